@@ -1,0 +1,31 @@
+# Every target builds its own virtual environment first, so each works as the first command on a fresh clone.
+PYTHON ?= python3.11
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: reproduce test figures clean clean-results help
+
+help:
+	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables"
+	@echo "make test        run the test suite"
+	@echo "make clean       remove the virtual environment and generated results"
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 2; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+reproduce: $(STAMP)
+	$(BIN)/accplat reproduce
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+clean-results:
+	find results -mindepth 1 ! -name README.md -exec rm -rf {} +
+
+clean: clean-results
+	rm -rf $(VENV)

@@ -1,0 +1,280 @@
+"""accplat: reproduce and extend Davis, "Nonlinear dynamics of autonomous vehicles with limits on acceleration".
+
+Thin Typer commands: parse, call, print. Heavy imports (numba kernels, matplotlib) happen inside the commands
+that need them, so `accplat --help` starts fast. User mistakes exit with code 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .config import ConfigError
+
+app = typer.Typer(
+    help=__doc__.split("\n\n")[0] + "\n\nExperiments are TOML files in experiments/ (one per figure); results are "
+    "Parquet tables under results/<name>/<config-hash>.parquet, figures under results/figures/.",
+    no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
+
+STATE = {"results": Path(os.environ.get("ACCPLAT_RESULTS", "results"))}
+
+
+def fail(message: str, code: int = 2):
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def user_errors(fn):
+    """ConfigError -> one line and exit 2; Ctrl-C -> one line and exit 130. No tracebacks for either."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except ConfigError as e:
+            fail(str(e))
+        except KeyboardInterrupt:
+            fail("interrupted; nothing was written under a final name", 130)
+
+    return wrapper
+
+
+@app.callback()
+def main(results_dir: Annotated[Path, typer.Option(
+        "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"]):
+    STATE["results"] = results_dir
+
+
+def _progress():
+    """A rich progress bar on stderr for a sweep; yields the callback the runners call."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+                        TimeElapsedColumn(), transient=True, disable=not sys.stderr.isatty())
+    return progress
+
+
+def _run_one(name: str, overrides: list[str], force: bool) -> tuple:
+    from . import experiments
+
+    exp = experiments.load_experiment(name, overrides)
+    with _progress() as progress:
+        task = progress.add_task(name, total=None)
+        result = experiments.run(exp, STATE["results"], force=force,
+                                 progress=lambda done, total: progress.update(task, completed=done, total=total))
+    return exp, result
+
+
+def _report(name: str, result) -> None:
+    if result.cache_hit:
+        typer.echo(f"{name}: cache hit, reused {result.path} (hash {result.hash}); nothing was run")
+    else:
+        runs = f", {result.kernel_runs} kernel runs" if result.kernel_runs else ""
+        typer.echo(f"{name}: computed in {result.wall_s:.1f} s{runs} -> {result.path}")
+
+
+SetOption = Annotated[Optional[list[str]], typer.Option(
+    "--set", help="Override a config value, section.key=value (value read as a TOML literal), "
+                  "e.g. --set model.vehicles=20 --set leader.profile=steady. Changes the hash.")]
+
+
+@app.command("list")
+@user_errors
+def list_cmd():
+    """List the experiments defined in experiments/, with their titles."""
+    from . import experiments
+    from .config import load
+
+    for name in experiments.available():
+        exp = load(experiments.experiments_dir() / f"{name}.toml", name)
+        typer.echo(f"{name:12s} {exp.kind:20s} {exp.title}")
+
+
+@app.command()
+@user_errors
+def run(name: Annotated[str, typer.Argument(help="Experiment name, e.g. fig02 (see `accplat list`).")],
+        set_: SetOption = None,
+        force: Annotated[bool, typer.Option("--force", help="Recompute even if a table for this config exists.")] = False):
+    """Run an experiment and store its table as results/NAME/<hash>.parquet.
+
+    The hash covers the resolved config (defaults filled in) and the source of the numeric modules, so the same
+    config again is a cache hit that runs nothing; any change of value or code is a miss.
+    """
+    _, result = _run_one(name, set_ or [], force)
+    _report(name, result)
+
+
+@app.command()
+@user_errors
+def plot(name: Annotated[str, typer.Argument(help="Experiment name.")], set_: SetOption = None):
+    """Draw results/figures/NAME.png from the stored table of this config (never simulates)."""
+    from . import experiments
+
+    exp = experiments.load_experiment(name, set_ or [])
+    typer.echo(f"{name}: figure -> {experiments.plot(exp, STATE['results'])}")
+
+
+@app.command()
+@user_errors
+def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute every table.")] = False):
+    """Run and plot every experiment in experiments/ (cache hits where nothing changed)."""
+    import time
+
+    from . import experiments
+    from .figures import FIGURES
+
+    start = time.perf_counter()
+    for name in experiments.available():
+        exp, result = _run_one(name, [], force)
+        _report(name, result)
+        if exp.kind in FIGURES:
+            typer.echo(f"{name}: figure -> {experiments.plot(exp, STATE['results'])}")
+    typer.echo(f"reproduce: done in {time.perf_counter() - start:.1f} s")
+
+
+@app.command()
+@user_errors
+def show(target: Annotated[str, typer.Argument(help="A .parquet result path, or an experiment name (its newest table).")]):
+    """Print a stored result's config, hash and provenance (package version, code version, git commit, timings)."""
+    from . import store
+
+    path = Path(target)
+    if not path.suffix == ".parquet":
+        from .config import NAME_RE
+
+        if not NAME_RE.match(target):
+            fail(f"{target!r}: not a .parquet path or an experiment name")
+        path = store.latest(STATE["results"], target)
+        if path is None:
+            fail(f"no stored table for experiment {target!r} under {STATE['results']}")
+    if not path.is_file():
+        fail(f"{path}: no such file")
+    try:
+        meta = store.read_meta(path)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is a user-facing error here
+        fail(f"{path}: not an accplat result table ({type(e).__name__})")
+    typer.echo(json.dumps({"path": str(path), **meta}, indent=2, sort_keys=True))
+
+
+class ModelName(str, Enum):
+    simple = "simple"
+    general = "general"
+
+
+class LeaderName(str, Enum):
+    square_wave = "square-wave"
+    brake_to_stop = "brake-to-stop"
+    steady = "steady"
+    csv = "csv"
+
+
+def _model_raw(model, alpha, k, h, a_max, v_max, tau, td, xi, vehicles) -> dict:
+    if model is None:
+        model = "general" if (tau or td or xi) else "simple"
+    else:
+        model = model.value
+    return dict(model=model, alpha=alpha, k=k, h=h, a_max=a_max, v_max=v_max, tau=tau, td=td, xi=xi,
+                vehicles=vehicles)
+
+
+Model_ = Annotated[Optional[ModelName], typer.Option(help="simple (Eqs. 2.1-2.3) or general (5.1-5.2); default: "
+                                                           "general if tau, td or xi is set")]
+Alpha = Annotated[float, typer.Option(help="Sensitivity alpha [1/s].")]
+K = Annotated[float, typer.Option("--k", help="Relative-velocity gain k [1/s].")]
+Hh = Annotated[float, typer.Option("--h", help="Headway time h [s].")]
+Tau = Annotated[float, typer.Option(help="Mechanical lag tau [s] (0 or >= dt).")]
+Td = Annotated[float, typer.Option(help="Delay t_d [s] (a multiple of dt).")]
+Xi = Annotated[float, typer.Option(help="Acceleration-feedback gain xi.")]
+
+
+@app.command()
+@user_errors
+def simulate(
+        model: Model_ = None, alpha: Alpha = 2.0, k: K = 1.0, h: Hh = 1.0,
+        a_max: Annotated[float, typer.Option(help="Acceleration limit a_max [m/s^2].")] = 1.0,
+        v_max: Annotated[float, typer.Option(help="Speed limit v_max [m/s].")] = 32.0,
+        tau: Tau = 0.0, td: Td = 0.0, xi: Xi = 0.0,
+        vehicles: Annotated[int, typer.Option(help="Followers behind the leader.")] = 10,
+        duration: Annotated[float, typer.Option(help="Simulated time [s].")] = 300.0,
+        dt: Annotated[float, typer.Option(help="Update time [s].")] = 0.01,
+        leader: Annotated[LeaderName, typer.Option(help="Leader profile.")] = LeaderName.square_wave,
+        v0: Annotated[float, typer.Option(help="Leader's (and the platoon's) initial speed [m/s].")] = 16.0,
+        period: Annotated[float, typer.Option(help="Square-wave period T_p [s].")] = 20.0,
+        trace: Annotated[str, typer.Option(help="CSV of time,speed for --leader csv.")] = "",
+        perturb_vehicle: Annotated[int, typer.Option(help="Which follower the perturbation moves.")] = 1,
+        perturb_dx: Annotated[float, typer.Option(help="Its position offset [m] (+ = forward, shorter headway).")] = 0.0,
+        perturb_dv: Annotated[float, typer.Option(help="Its speed offset [m/s].")] = 0.0,
+        update_order: Annotated[str, typer.Option(help="explicit or semi_implicit Euler.")] = "explicit",
+        speed_floor: Annotated[bool, typer.Option(help="Stop a vehicle whose speed would go negative.")] = True,
+        collision_threshold: Annotated[float, typer.Option(help="Collision when H <= this [m].")] = 0.0,
+        delay_history: Annotated[str, typer.Option(help="Delayed command before t=0: zero or initial.")] = "zero",
+        as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False):
+    """Run one platoon with every model parameter as an option and print what happened.
+
+    Reports whether and when a collision (H <= threshold, Eq. 3.1) first occurs and in which vehicle, and per
+    vehicle the minimum headway, peak |a| and the speed range. Nothing is stored.
+    """
+    from . import config, sweep
+
+    raw = dict(kind="single",
+               model=_model_raw(model, alpha, k, h, a_max, v_max, tau, td, xi, vehicles),
+               leader=dict(profile=leader.value, v0=v0, period=period, trace=trace),
+               numerics=dict(dt=dt, duration=duration, update_order=update_order, speed_floor=speed_floor,
+                             collision_threshold=collision_threshold, delay_history=delay_history),
+               perturbation=dict(vehicle=perturb_vehicle, dx=perturb_dx, dv=perturb_dv))
+    exp = config.resolve(raw, "simulate", base_dir=Path.cwd())
+    table, info = sweep.single(exp)
+    out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
+               collision_vehicle=info["collision_vehicle"], min_headway=float(table["min_headway"].min()),
+               **{name: table[col].tolist() for name, col in (
+                   ("min_headway_per_vehicle", "min_headway"), ("peak_abs_acceleration", "peak_abs_a"),
+                   ("min_speed", "min_speed"), ("max_speed", "max_speed"))})
+    if as_json:
+        typer.echo(json.dumps(out))
+        return
+    if info["diverged"]:
+        verdict = "NUMERICAL FAILURE (non-finite state): reduce dt or the gains"
+    elif info["collided"]:
+        verdict = f"COLLISION at t = {info['collision_time']:.2f} s, vehicle {info['collision_vehicle']}"
+    else:
+        verdict = "no collision"
+    typer.echo(f"{verdict}; minimum headway {out['min_headway']:.4g} m")
+    typer.echo(f"{'vehicle':>7} {'min H [m]':>11} {'at t [s]':>9} {'peak|a|':>8} {'min v':>8} {'max v':>8}")
+    for r in table.itertuples():
+        typer.echo(f"{r.vehicle:7d} {r.min_headway:11.4g} {r.min_headway_time:9.2f} {r.peak_abs_a:8.4f} "
+                   f"{r.min_speed:8.3f} {r.max_speed:8.3f}")
+
+
+@app.command()
+@user_errors
+def stability(alpha: Alpha = 2.0, k: K = 1.0, h: Hh = 1.0, tau: Tau = 0.0, td: Td = 0.0, xi: Xi = 0.0,
+              as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False):
+    """Linear string stability of the follower loop G(s) (see accplat.stability).
+
+    String stable = internally stable (no root of tau s^3 + s^2 + e^{-s td}(xi s^2 + (alpha+k) s + alpha/h) in
+    Re s >= 0) and sup over omega of |G(i omega)| <= 1.
+    """
+    from . import config as cfg
+    from . import stability as st
+
+    cfg.build_section(cfg.Model, "model", dict(alpha=alpha, k=k, h=h, tau=tau, td=td, xi=xi))
+    r = st.analyse(alpha, k, h, tau, td, xi)
+    out = dict(string_stable=bool(r["string_stable"]), internally_stable=bool(r["internally_stable"]),
+               peak_gain=float(r["peak_gain"]), peak_frequency=float(r["peak_omega"]),
+               low_frequency_stable=bool(r["low_frequency_stable"]), unstable_roots=int(r["unstable_roots"]))
+    if td == 0:
+        tm = float(st.tau_max(alpha, k, h, xi))
+        out["tau_max_at_td0"] = None if tm != tm else tm
+    if as_json:
+        typer.echo(json.dumps(out))
+        return
+    typer.echo("string stable" if out["string_stable"] else "NOT string stable")
+    for key, value in out.items():
+        typer.echo(f"  {key}: {value}")

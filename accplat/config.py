@@ -1,0 +1,326 @@
+"""Experiment configuration: frozen dataclasses, TOML loading, defaults, validation, canonical JSON, hash.
+
+Standard library only. Every field carries its allowed range in its metadata, so one validator gives every
+bad input the same one-line error: the field, the value, and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+NAME_RE = re.compile(r"^[a-z0-9_-]+$")
+
+
+class ConfigError(ValueError):
+    """A user mistake in a config, an option or an override. Its message is one line."""
+
+
+def _f(default, *, gt=None, ge=None, le=None, lt=None, doc=""):
+    return field(default=default, metadata=dict(kind="float", gt=gt, ge=ge, le=le, lt=lt, doc=doc))
+
+
+def _i(default, *, ge=None, le=None, doc=""):
+    return field(default=default, metadata=dict(kind="int", ge=ge, le=le, doc=doc))
+
+
+def _b(default, *, doc=""):
+    return field(default=default, metadata=dict(kind="bool", doc=doc))
+
+
+def _s(default, *, choices=None, doc=""):
+    return field(default=default, metadata=dict(kind="str", choices=choices, doc=doc))
+
+
+@dataclass(frozen=True)
+class Model:
+    """Control law and vehicle (Eqs. 2.1-2.3, 5.1-5.2). `simple` requires tau = t_d = xi = 0."""
+
+    model: str = _s("simple", choices=("simple", "general"), doc="simple: Eqs. 2.1-2.3; general: Eqs. 5.1-5.2")
+    alpha: float = _f(2.0, gt=0.0, le=1000.0, doc="sensitivity alpha [1/s]")
+    k: float = _f(1.0, ge=-100.0, le=100.0, doc="relative-velocity gain k [1/s]")
+    h: float = _f(1.0, gt=0.0, le=100.0, doc="headway time h [s]")
+    a_max: float = _f(1.0, gt=0.0, le=100.0, doc="acceleration limit a_max [m/s^2]")
+    v_max: float = _f(32.0, gt=0.0, le=1000.0, doc="speed limit v_max of V_op [m/s]")
+    tau: float = _f(0.0, ge=0.0, le=100.0, doc="mechanical lag tau [s]")
+    td: float = _f(0.0, ge=0.0, le=100.0, doc="explicit delay t_d [s]")
+    xi: float = _f(0.0, gt=-1.0, le=100.0, doc="acceleration-feedback gain xi")
+    vehicles: int = _i(10, ge=1, le=100000, doc="followers behind the leader")
+    D: float = _f(5.0, ge=0.0, le=1000.0, doc="vehicle length plus margin D [m]; shifts positions only")
+
+
+@dataclass(frozen=True)
+class Leader:
+    profile: str = _s("square-wave", choices=("square-wave", "brake-to-stop", "steady", "csv"),
+                      doc="leader speed profile")
+    v0: float = _f(16.0, ge=0.0, le=1000.0, doc="leader's initial speed [m/s]")
+    period: float = _f(20.0, gt=0.0, le=1e6, doc="square-wave period T_p [s] (Eq. 3.2)")
+    trace: str = _s("", doc="CSV of time [s], speed [m/s] (profile = csv)")
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """The choices the paper leaves open (see ../shared/paper/NOTES.md), each with the default we use."""
+
+    dt: float = _f(0.01, gt=0.0, le=1.0, doc="update time [s]")
+    duration: float = _f(300.0, gt=0.0, le=1e6, doc="simulated time [s]")
+    update_order: str = _s("explicit", choices=("explicit", "semi_implicit"),
+                           doc="explicit: x, v advance with values at t; semi_implicit: v first")
+    speed_floor: bool = _b(True, doc="a speed that would go negative is set to 0")
+    collision_threshold: float = _f(0.0, ge=-100.0, le=100.0,
+                                    doc="collision when H <= this [m]; the paper (Eq. 3.1): 0")
+    delay_rounding: str = _s("reject", choices=("reject", "round"),
+                             doc="t_d not a multiple of dt: reject, or round to the nearest step")
+    delay_history: str = _s("zero", choices=("zero", "initial"),
+                            doc="delayed command before t = 0: zero (equilibrium) or the initial command")
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Vehicle 1's initial offset from equilibrium (Sec. 6). dx > 0 moves it forward (shorter headway)."""
+
+    vehicle: int = _i(1, ge=1, doc="which follower is perturbed (1 = first)")
+    dx: float = _f(0.0, ge=-1e4, le=1e4, doc="position offset [m], + = forward")
+    dv: float = _f(0.0, ge=-1e3, le=1e3, doc="speed offset [m/s]")
+
+
+@dataclass(frozen=True)
+class BoundarySweep:
+    """A collision boundary per column: scan the row axis, then bisect the highest collision/safe bracket."""
+
+    column: str = _s("alpha", choices=("alpha", "k", "tau", "td", "xi"), doc="swept parameter, one column each")
+    column_start: float = _f(0.1, ge=-100.0, le=1000.0)
+    column_stop: float = _f(4.0, ge=-100.0, le=1000.0)
+    column_num: int = _i(40, ge=1, le=10000)
+    row: str = _s("k", choices=("alpha", "k", "tau", "td", "xi"), doc="parameter searched for the boundary")
+    row_min: float = _f(0.0, ge=-100.0, le=1000.0)
+    row_max: float = _f(2.0, ge=-100.0, le=1000.0)
+    scan_step: float = _f(0.05, gt=0.0, le=100.0, doc="coarse scan step along the row axis")
+    resolution: float = _f(0.005, gt=0.0, le=100.0, doc="bisection stops when the bracket is this small")
+
+
+@dataclass(frozen=True)
+class ClosedFormSweep:
+    """Fig. 3: alpha grid at k = k_min(alpha), closed forms beside the kernel."""
+
+    alpha_start: float = _f(0.1, gt=0.0, le=1000.0)
+    alpha_stop: float = _f(4.0, gt=0.0, le=1000.0)
+    alpha_num: int = _i(40, ge=1, le=10000)
+
+
+@dataclass(frozen=True)
+class Single:
+    """One platoon, no sweep: the table is its per-vehicle summary."""
+
+
+SWEEPS = {"collision_boundary": BoundarySweep, "brake_closed_form": ClosedFormSweep, "single": Single}
+SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    kind: str
+    model: Model
+    leader: Leader
+    numerics: Numerics
+    perturbation: Perturbation
+    sweep: Any
+    title: str = ""
+    caption: str = ""
+    trace_sha256: str = ""  # content hash of a CSV leader trace, so editing the file changes the key
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def numeric_dict(self) -> dict:
+        """Everything that changes a number: the part of the config that is hashed."""
+        d = self.to_dict()
+        for presentation in ("name", "title", "caption"):
+            d.pop(presentation)
+        return d
+
+
+def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
+    """Type- and range-check one value; return it normalised (int -> float for float fields)."""
+    m = f.metadata
+    where = f"{section}.{f.name}" if section else f.name
+    kind = m["kind"]
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r}: must be a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r}: must be a finite number")
+        rng = _range_text(m)
+        if ((m["gt"] is not None and not value > m["gt"]) or (m["ge"] is not None and not value >= m["ge"])
+                or (m["lt"] is not None and not value < m["lt"]) or (m["le"] is not None and not value <= m["le"])):
+            raise ConfigError(f"{where} = {value!r} is out of range: allowed {rng}")
+    elif kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: must be an integer")
+        if (m["ge"] is not None and value < m["ge"]) or (m["le"] is not None and value > m["le"]):
+            raise ConfigError(f"{where} = {value!r} is out of range: allowed {_range_text(m)}")
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: must be true or false")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r}: must be a string")
+        if m["choices"] and value not in m["choices"]:
+            raise ConfigError(f"{where} = {value!r}: allowed values are {', '.join(m['choices'])}")
+    return value
+
+
+def _range_text(m) -> str:
+    parts = []
+    if m.get("gt") is not None:
+        parts.append(f"> {m['gt']:g}")
+    if m.get("ge") is not None:
+        parts.append(f">= {m['ge']:g}")
+    if m.get("lt") is not None:
+        parts.append(f"< {m['lt']:g}")
+    if m.get("le") is not None:
+        parts.append(f"<= {m['le']:g}")
+    return " and ".join(parts) if parts else "any value"
+
+
+def build_section(cls, section: str, raw: dict) -> Any:
+    """Build one frozen section from a TOML table: defaults filled, unknown keys and bad values refused."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"[{section}] must be a table")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise ConfigError(f"{section}.{unknown[0]}: unknown key; allowed keys are {', '.join(fields)}")
+    values = {name: _check_value(section, f, raw[name]) for name, f in fields.items() if name in raw}
+    return cls(**values)
+
+
+def field_docs(cls) -> dict[str, str]:
+    return {f.name: f.metadata.get("doc", "") for f in dataclasses.fields(cls)}
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """`section.key=value` with the value read as a TOML literal (never evaluated as code).
+
+    A value that is not a TOML literal is taken as a bare string, so `leader.profile=steady` works.
+    """
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    key, value = text.split("=", 1)
+    path = key.strip().split(".")
+    if not all(path):
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return path, parsed
+
+
+def apply_overrides(raw: dict, overrides: list[str]) -> dict:
+    raw = json.loads(json.dumps(raw))  # deep copy of plain TOML data
+    for text in overrides:
+        path, value = parse_override(text)
+        if len(path) == 1 and path[0] in ("title", "caption"):
+            raw[path[0]] = value
+            continue
+        if len(path) != 2 or path[0] not in (*SECTIONS, "sweep"):
+            raise ConfigError(f"--set {text!r}: unknown key {'.'.join(path)}; use one of "
+                              f"{', '.join((*SECTIONS, 'sweep'))} followed by .key")
+        raw.setdefault(path[0], {})[path[1]] = value
+    return raw
+
+
+def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
+    """Turn TOML data into a validated Experiment with every default filled in."""
+    if not NAME_RE.match(name):
+        raise ConfigError(f"name = {name!r}: must match [a-z0-9_-]+")
+    top_allowed = {"kind", "title", "caption", "sweep", *SECTIONS}
+    unknown = sorted(set(raw) - top_allowed)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown top-level key; allowed keys are {', '.join(sorted(top_allowed))}")
+    kind = raw.get("kind")
+    if kind not in SWEEPS:
+        raise ConfigError(f"kind = {kind!r}: allowed values are {', '.join(SWEEPS)}")
+    sections = {s: build_section(cls, s, raw.get(s, {})) for s, cls in SECTIONS.items()}
+    sweep = build_section(SWEEPS[kind], "sweep", raw.get("sweep", {}))
+    for key in ("title", "caption"):
+        if not isinstance(raw.get(key, ""), str):
+            raise ConfigError(f"{key}: must be a string")
+    model, leader, num = sections["model"], sections["leader"], sections["numerics"]
+    if model.model == "simple" and (model.tau, model.td, model.xi) != (0.0, 0.0, 0.0):
+        raise ConfigError("model.model = 'simple' needs tau = td = xi = 0; use model = 'general' for Eqs. 5.1-5.2")
+    if leader.v0 > model.v_max:
+        raise ConfigError(f"leader.v0 = {leader.v0!r} is out of range: allowed <= model.v_max = {model.v_max!r}")
+    if num.duration < num.dt:
+        raise ConfigError(f"numerics.duration = {num.duration!r} is out of range: allowed >= numerics.dt = {num.dt!r}")
+    check_timing(model.tau, model.td, num.dt, num.delay_rounding)
+    if sections["perturbation"].vehicle > model.vehicles:
+        raise ConfigError(f"perturbation.vehicle = {sections['perturbation'].vehicle}: allowed 1..model.vehicles")
+    if isinstance(sweep, BoundarySweep):
+        if sweep.row_max <= sweep.row_min:
+            raise ConfigError(f"sweep.row_max = {sweep.row_max!r}: allowed > sweep.row_min = {sweep.row_min!r}")
+        if sweep.row == sweep.column:
+            raise ConfigError(f"sweep.row = {sweep.row!r}: must differ from sweep.column")
+        if sweep.resolution > sweep.scan_step:
+            raise ConfigError(f"sweep.resolution = {sweep.resolution!r}: allowed <= sweep.scan_step")
+    trace_sha = ""
+    if leader.profile == "csv":
+        if not leader.trace:
+            raise ConfigError("leader.trace: a CSV path is required when leader.profile = 'csv'")
+        path = Path(leader.trace)
+        if base_dir is not None and not path.is_absolute():
+            path = base_dir / path
+        if not path.is_file():
+            raise ConfigError(f"leader.trace = {leader.trace!r}: file not found")
+        trace_sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        leader = dataclasses.replace(leader, trace=str(path.resolve()))
+    return Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num,
+                      perturbation=sections["perturbation"], sweep=sweep, title=raw.get("title", ""),
+                      caption=raw.get("caption", ""), trace_sha256=trace_sha)
+
+
+def check_timing(tau: float, td: float, dt: float, delay_rounding: str = "reject") -> int:
+    """Validate tau and t_d against dt; return t_d in steps.
+
+    Forward Euler on Eq. 5.1 is stable only for dt < 2 tau and overshoots for dt > tau, so a lag is
+    either 0 (instantaneous) or at least one update time.
+    """
+    if 0.0 < tau < dt:
+        raise ConfigError(f"model.tau = {tau!r} is out of range: allowed 0 or >= numerics.dt = {dt!r}")
+    steps = td / dt
+    nearest = round(steps)
+    if abs(steps - nearest) > 1e-6 * max(1.0, steps) and delay_rounding == "reject":
+        raise ConfigError(f"model.td = {td!r}: must be a multiple of numerics.dt = {dt!r} "
+                          "(or set numerics.delay_rounding = 'round')")
+    return int(nearest)
+
+
+def load(path: Path, name: str | None = None, overrides: list[str] = ()) -> Experiment:
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path.name}: malformed TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
+    raw = apply_overrides(raw, list(overrides))
+    return resolve(raw, name or path.stem, base_dir=path.parent)
+
+
+def canonical_json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def config_hash(exp: Experiment, code_version: str) -> str:
+    """sha256 of the canonical JSON of the numeric config plus the model/kernel code version."""
+    payload = canonical_json({"config": exp.numeric_dict(), "code": code_version})
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]

@@ -1,0 +1,92 @@
+"""The registry and the orchestration: experiment name -> config -> (cached) table -> figure.
+
+Experiments are data: experiments/<name>.toml. Its `kind` picks the runner (accplat.sweep.RUNNERS) and the
+drawing function (accplat.figures.FIGURES).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import __version__, store
+from .config import ConfigError, Experiment, config_hash, load, NAME_RE
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def experiments_dir() -> Path:
+    """$ACCPLAT_EXPERIMENTS, else ./experiments, else the repository's experiments/ beside the package."""
+    env = os.environ.get("ACCPLAT_EXPERIMENTS")
+    if env:
+        return Path(env)
+    here = Path.cwd() / "experiments"
+    return here if here.is_dir() else PACKAGE_DIR.parent / "experiments"
+
+
+def available(directory: Path | None = None) -> list[str]:
+    directory = directory or experiments_dir()
+    return sorted(p.stem for p in directory.glob("*.toml") if NAME_RE.match(p.stem))
+
+
+def load_experiment(name: str, overrides: list[str] = (), directory: Path | None = None) -> Experiment:
+    directory = directory or experiments_dir()
+    if not NAME_RE.match(name):
+        raise ConfigError(f"experiment name {name!r}: must match [a-z0-9_-]+")
+    path = directory / f"{name}.toml"
+    if not path.is_file():
+        names = ", ".join(available(directory)) or "none"
+        raise ConfigError(f"experiment {name!r}: unknown; available: {names}")
+    return load(path, name, overrides)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    path: Path
+    hash: str
+    cache_hit: bool
+    wall_s: float
+    kernel_runs: int | None
+
+
+def key(exp: Experiment) -> str:
+    return config_hash(exp, store.code_version())
+
+
+def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None) -> RunResult:
+    from .sweep import RUNNERS  # numba compiles on first use: keep it out of `accplat --help`
+
+    h = key(exp)
+    path = store.table_path(results_dir, exp.name, h)
+    if not force and store.cached(path, h):
+        meta = store.read_meta(path)
+        return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"))
+    start = time.perf_counter()
+    table, info = RUNNERS[exp.kind](exp, **({"progress": progress} if progress else {}))
+    wall = time.perf_counter() - start
+    meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(),
+                git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
+                **info)
+    store.write_table(path, table, meta)
+    return RunResult(path, h, False, wall, info.get("kernel_runs"))
+
+
+def figure_path(results_dir: Path, name: str) -> Path:
+    return results_dir / "figures" / f"{name}.png"
+
+
+def plot(exp: Experiment, results_dir: Path) -> Path:
+    """Draw the figure from the stored table of this exact config; never runs a simulation."""
+    from .figures import FIGURES
+
+    h = key(exp)
+    path = store.table_path(results_dir, exp.name, h)
+    if not store.cached(path, h):
+        raise ConfigError(f"no stored table for {exp.name} with this config (hash {h}); "
+                          f"run `accplat run {exp.name}` first")
+    table, meta = store.read_table(path)
+    out = figure_path(results_dir, exp.name)
+    FIGURES[exp.kind](table, meta, out)
+    return out

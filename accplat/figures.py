@@ -1,0 +1,94 @@
+"""One drawing function per experiment kind, from a stored table and its metadata only (no simulation).
+
+Analytic curves (the string-stability line, k_min) are drawn from the stored config's parameters with the
+closed forms in accplat.stability, which are cheap and exact.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from . import stability  # noqa: E402
+from .store import atomic_write_bytes  # noqa: E402
+
+LABELS = {"alpha": r"$\alpha$ [1/s]", "k": r"$k$ [1/s]", "tau": r"$\tau$ [s]", "td": r"$t_d$ [s]", "xi": r"$\xi$"}
+
+
+def _finish(fig, ax, meta: dict, out: Path, note: str) -> None:
+    cfg = meta["config"]
+    ax.set_title(cfg.get("title", ""), fontsize=10)
+    caption = cfg.get("caption", "") + (" " + note if note else "")
+    fig.text(0.01, 0.01, "\n".join(textwrap.wrap(caption, 120)) + f"\nconfig hash {meta['hash']}",
+             fontsize=6.5, va="bottom", ha="left", color="0.25")
+    atomic_write_bytes(out, lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
+    plt.close(fig)
+
+
+def _new(height=5.6):
+    fig, ax = plt.subplots(figsize=(7.2, height))
+    fig.subplots_adjust(bottom=0.27, top=0.93, left=0.11, right=0.97)
+    return fig, ax
+
+
+def collision_boundary(table: pd.DataFrame, meta: dict, out: Path) -> None:
+    cfg = meta["config"]
+    sw, model = cfg["sweep"], cfg["model"]
+    col, row = sw["column"], sw["row"]
+    fig, ax = _new()
+    x = table[col].to_numpy()
+    b = table["boundary"].to_numpy()
+    status = table["status"].to_numpy()
+    lo, hi = sw["row_min"], sw["row_max"]
+    top = np.where(status == "collides_to_row_max", hi, np.where(status == "no_collision", lo, b))
+    ax.fill_between(x, lo, top, color="#f4b6b6", step=None, label="collision (H ≤ threshold)")
+    ax.fill_between(x, top, hi, color="0.85", label="no collision")
+    ok = status == "boundary"
+    ax.plot(x[ok], b[ok], "s", color="tab:red", ms=4,
+            label=f"simulated boundary (±{sw['resolution'] / 2:g} in {row})")
+    if (col, row) == ("alpha", "k"):
+        alpha = np.linspace(x.min(), x.max(), 400)
+        h, xi = model["h"], model["xi"]
+        ax.plot(alpha, (2 * (1 + xi) / h - alpha) / 2, color="tab:blue", lw=1.5,
+                label=r"string stability $\alpha + 2k = 2(1+\xi)/h$")
+        if cfg["leader"]["profile"] == "brake-to-stop":
+            ax.plot(alpha, stability.k_min(alpha, h), color="k", lw=1.5, label=r"$k_{min}(\alpha)$")
+    ax.set_xlim(x.min(), x.max())
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel(LABELS.get(col, col))
+    ax.set_ylabel(LABELS.get(row, row))
+    ax.legend(fontsize=7, loc="upper right")
+    nonmono = int((~table["monotone"]).sum())
+    note = (f"Boundary: scan step {sw['scan_step']:g}, bisected to {sw['resolution']:g}; "
+            f"{meta.get('kernel_runs', '?')} kernel runs; {nonmono} column(s) non-monotone.")
+    _finish(fig, ax, meta, out, note)
+
+
+def brake_closed_form(table: pd.DataFrame, meta: dict, out: Path) -> None:
+    fig, ax = _new()
+    a = table["alpha"]
+    ax.plot(a, table["H_t0_closed"], color="tab:red", label=r"$H(t_0)$, Eq. 4.15")
+    ax.plot(a, table["v_t0_closed"], color="tab:green", label=r"$v(t_0)$, Eq. 4.17")
+    ax.plot(a, table["v_bound_closed"], color="0.5", label=r"$\alpha H(t_0)/(h\gamma)$, Eq. 4.24")
+    ax.plot(a, table["k_min"], color="tab:blue", label=r"$k_{min}(\alpha)$")
+    ax.plot(a, table["H_t0_sim"], "o", mfc="none", color="tab:red", ms=4, label=r"$H(t_0)$, kernel")
+    ax.plot(a, table["v_t0_sim"], "^", mfc="none", color="tab:green", ms=4, label=r"$v(t_0)$, kernel")
+    hit = table["vehicle1_collided_sim"].to_numpy()
+    if hit.any():
+        ax.plot(a[hit], np.zeros(hit.sum()), "x", color="k", ms=5, label="kernel: vehicle 1 collides")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel(LABELS["alpha"])
+    ax.set_ylabel("m, m/s, 1/s")
+    ax.set_xlim(a.min(), a.max())
+    ax.legend(fontsize=7, loc="lower right", ncol=2)
+    _finish(fig, ax, meta, out, "")
+
+
+FIGURES = {"collision_boundary": collision_boundary, "brake_closed_form": brake_closed_form}

@@ -1,0 +1,118 @@
+"""Public wrappers around the kernel: validate, cast to fixed dtypes, allocate, call, package the result.
+
+Casting here (float64 / int64, C-contiguous) means numba compiles each kernel once per signature.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernel
+from .config import Experiment, Model, Numerics, Perturbation, check_timing
+from .leaders import leader_arrays
+
+BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
+                "final_speed", "final_headway")
+
+
+def param_row(model: Model) -> np.ndarray:
+    """One row of the kernel's parameter matrix (column order: kernel.PARAM_*)."""
+    return np.array([model.alpha, model.k, model.h, model.a_max, model.v_max, model.tau, model.xi])
+
+
+def equilibrium(model: Model, v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 3.3: every follower at speed v with headway H = h V_op^{-1}(v) = h v, at rest in acceleration."""
+    n = model.vehicles
+    return np.full(n, model.h * min(v, model.v_max)), np.full(n, float(v)), np.zeros(n)
+
+
+def perturb(H: np.ndarray, v: np.ndarray, p: Perturbation) -> tuple[np.ndarray, np.ndarray]:
+    """Sec. 6: move vehicle p.vehicle forward by dx (its headway shrinks, the next one's grows), add dv."""
+    H, v = H.copy(), v.copy()
+    j = p.vehicle - 1
+    H[j] -= p.dx
+    if j + 1 < H.size:
+        H[j + 1] += p.dx
+    v[j] += p.dv
+    return H, v
+
+
+@dataclass(frozen=True)
+class Platoon:
+    """Everything one kernel run needs, as arrays: parameters, initial state, leader."""
+
+    params: np.ndarray  # (7,)
+    delay_steps: int
+    H0: np.ndarray
+    v0: np.ndarray
+    a0: np.ndarray
+    v_lead0: float
+
+
+def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None) -> Platoon:
+    model = model or exp.model
+    perturbation = perturbation or exp.perturbation
+    nd = check_timing(model.tau, model.td, exp.numerics.dt, exp.numerics.delay_rounding)
+    H, v, a = equilibrium(model, exp.leader.v0)
+    H, v = perturb(H, v, perturbation)
+    return Platoon(param_row(model), nd, H, v, a, exp.leader.v0)
+
+
+def leader(exp: Experiment) -> tuple[float, np.ndarray]:
+    return leader_arrays(exp.leader, exp.model.a_max, exp.numerics.duration, exp.numerics.dt)
+
+
+def _options(num: Numerics) -> tuple[bool, bool, bool]:
+    return num.update_order == "semi_implicit", bool(num.speed_floor), num.delay_history == "initial"
+
+
+def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
+              stop_at_collision: bool = False) -> dict[str, np.ndarray]:
+    """Run many platoons (same size, same leader acceleration) in parallel; return summary arrays.
+
+    Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
+    0 if none). Per run and vehicle (R, N): the BATCH_FIELDS.
+    """
+    R = len(platoons)
+    N = platoons[0].H0.size
+    if any(p.H0.size != N for p in platoons):
+        raise ValueError("all platoons in one batch must have the same number of vehicles")
+    f64 = lambda xs: np.ascontiguousarray(np.array(xs, dtype=np.float64))  # noqa: E731
+    params = f64([p.params for p in platoons]).reshape(R, kernel.N_PARAMS)
+    nd = np.array([p.delay_steps for p in platoons], dtype=np.int64)
+    H0, v0, a0 = f64([p.H0 for p in platoons]), f64([p.v0 for p in platoons]), f64([p.a0 for p in platoons])
+    v_lead0 = f64([p.v_lead0 for p in platoons])
+    status = np.empty(R, dtype=np.int64)
+    event_time = np.empty(R)
+    event_vehicle = np.empty(R, dtype=np.int64)
+    out = {name: np.empty((R, N)) for name in BATCH_FIELDS}
+    semi, floor, hist = _options(num)
+    kernel._run_batch(params, nd, H0, v0, a0, v_lead0, np.ascontiguousarray(a_lead, dtype=np.float64),
+                      float(num.dt), semi, floor, float(num.collision_threshold), hist, bool(stop_at_collision),
+                      status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
+    out.update(status=status, collided=status == kernel.STATUS_COLLIDED, diverged=status == kernel.STATUS_DIVERGED,
+               collision_time=np.where(status == kernel.STATUS_COLLIDED, event_time, np.nan),
+               collision_vehicle=np.where(status == kernel.STATUS_COLLIDED, event_vehicle + 1, 0))
+    return out
+
+
+def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1, D: float = 0.0) -> dict:
+    """Full time series of one run, every `every`-th step: t, H, v, a, x (N columns) and the leader's v, x."""
+    if every < 1:
+        raise ValueError("every must be >= 1")
+    steps = a_lead.size
+    rows = steps // every + 1
+    N = p.H0.size
+    H, v, a = np.empty((rows, N)), np.empty((rows, N)), np.empty((rows, N))
+    v_lead, x_lead = np.empty(rows), np.empty(rows)
+    semi, floor, hist = _options(num)
+    n = kernel._run_trajectory(np.ascontiguousarray(p.params, dtype=np.float64), np.int64(p.delay_steps),
+                               np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
+                               np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0),
+                               np.ascontiguousarray(a_lead, dtype=np.float64), float(num.dt), semi, floor, hist,
+                               np.int64(every), H, v, a, v_lead, x_lead)
+    assert n == rows
+    x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
+    return dict(t=np.arange(rows) * every * num.dt, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead)

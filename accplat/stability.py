@@ -1,0 +1,179 @@
+"""Linear analysis: the follower transfer function G(s), internal and string stability, k_min, and the
+closed forms of Sec. 4 (Eqs. 4.15, 4.17, 4.24). NumPy only; every function broadcasts over its arguments.
+
+Linearised about uniform flow, below the clips, vehicle n answers its predecessor through (NOTES.md)
+
+    G(s) = e^{-s t_d} (k s + alpha/h) / D(s),
+    D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 + (alpha + k) s + alpha/h).
+
+String stable: D has no root with Re s >= 0 (internal stability of the single-follower loop) and
+|G(i omega)| <= 1 for every omega > 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Dominance margin for the tail of the argument principle: beyond omega_end, |delayed part| < this * |P|.
+_TAIL = 0.05
+# A gain within this of 1 counts as <= 1: G(0) = 1 exactly, and round-off near omega -> 0 is ~1e-15.
+GAIN_TOL = 1e-9
+
+
+def transfer(omega, alpha, k, h, tau=0.0, td=0.0, xi=0.0):
+    """G(i omega)."""
+    s = 1j * np.asarray(omega, dtype=float)
+    e = np.exp(-s * td)
+    return e * (k * s + alpha / h) / (tau * s**3 + s**2 + e * (xi * s**2 + (alpha + k) * s + alpha / h))
+
+
+def low_frequency_stable(alpha, k, h, xi=0.0):
+    """|G(i omega)| <= 1 as omega -> 0 iff alpha + 2k >= 2(1 + xi)/h, for any tau, t_d (the omega^2 term of
+    |D|^2 - |num|^2). At xi = 0 this is Liang and Peng's alpha + 2k > 2/h."""
+    return np.asarray(alpha) + 2 * np.asarray(k) >= 2 * (1 + np.asarray(xi)) / np.asarray(h) - 1e-12
+
+
+def tau_max(alpha, k, h, xi=0.0):
+    """Largest tau with string stability at t_d = 0 (from |D|^2 - |num|^2 >= 0, a cubic in omega^2):
+    tau_max = (1 + xi)^2 / (2 [alpha + k - sqrt(alpha (alpha + 2k - 2(1 + xi)/h))]).
+    NaN where the low-frequency condition already fails."""
+    alpha, k, h, xi = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (alpha, k, h, xi)))
+    c0 = alpha * (alpha + 2 * k - 2 * (1 + xi) / h)
+    with np.errstate(invalid="ignore"):
+        out = (1 + xi) ** 2 / (2 * (alpha + k - np.sqrt(c0)))
+    return np.where(c0 >= 0, out, np.nan)
+
+
+def k_min(alpha, h=1.0):
+    """Sec. 4: the smallest k that is string stable (alpha + 2k > 2/h) and makes omega (Eq. 4.13) real:
+    k_min = max(1/h - alpha/2, 2 sqrt(alpha/h) - alpha)."""
+    alpha = np.asarray(alpha, dtype=float)
+    return np.maximum(1 / h - alpha / 2, 2 * np.sqrt(alpha / h) - alpha)
+
+
+def _omega_end(alpha, k, h, tau, td, xi):
+    """A frequency beyond which D's undelayed part P dominates: |delayed part| <= _TAIL |P| for all larger
+    omega, so D(i omega) winds no further than P does. Found on a geometric grid (monotone tail)."""
+    w = np.geomspace(1.0, 1e7, 400)[None, :]
+    a, kk, hh, ta, x = (np.asarray(v, dtype=float).reshape(-1, 1) for v in (alpha, k, h, tau, xi))
+    q = np.abs(-x * w**2 + 1j * (a + kk) * w + a / hh)
+    p = np.where(ta > 0, w**2 * np.sqrt(1 + (ta * w) ** 2), w**2 * np.abs(1 - np.abs(x)))
+    ok = q <= _TAIL * p
+    # the first index after which every point dominates
+    last_bad = np.where(~ok, np.arange(w.shape[1]), -1).max(axis=1)
+    idx = np.minimum(last_bad + 1, w.shape[1] - 1)
+    end = w[0, idx]
+    td = np.asarray(td, dtype=float).reshape(-1)
+    ta = ta.reshape(-1)
+    # Neutral case (tau = 0, t_d > 0): end where e^{-i omega t_d} = 1, so P = -omega^2 (1 + xi) is real.
+    neutral = (ta == 0) & (td > 0)
+    period = np.where(td > 0, 2 * np.pi / np.where(td > 0, td, 1.0), 1.0)
+    return np.where(neutral, np.ceil(end / period) * period, end)
+
+
+def _unit_grid(n_lin: int) -> np.ndarray:
+    """Fractions of omega_end: dense geometric near 0 (where |G| -> 1) plus a uniform part."""
+    return np.unique(np.concatenate([np.geomspace(1e-6, 1.0, 3000), np.linspace(0.0, 1.0, n_lin)]))[1:]
+
+
+def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) -> dict:
+    """Internal stability, peak gain and string stability for every parameter set (broadcast, flattened
+    and restored). Returns arrays: internally_stable, unstable_roots, peak_gain, peak_omega,
+    low_frequency_stable, string_stable.
+
+    Internal stability by the argument principle on the imaginary axis: with n = 3 (tau > 0) or 2
+    (tau = 0) the number of roots of D in Re s > 0 is n/2 - Delta arg D(i omega)|_{0}^{inf} / pi. The
+    winding is followed on a grid fine enough to resolve e^{-i omega t_d} (>= 16 points per turn) up to
+    omega_end, and the rest of the way analytically (P = tau s^3 + s^2 dominates there).
+    """
+    shape = np.broadcast(*(np.asarray(v) for v in (alpha, k, h, tau, td, xi))).shape
+    args = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1) for v in (alpha, k, h, tau, td, xi)]
+    a, kk, hh, ta, d, x = args
+    w_end = _omega_end(a, kk, hh, ta, d, x)
+    n_lin = int(min(2_000_000, max(4000, np.max(w_end * np.maximum(d, 0.0)) * 16 / (2 * np.pi) + 1, np.max(w_end) * 20)))
+    u = _unit_grid(n_lin)
+    out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega")}
+    rows = max(1, chunk_elems // u.size)
+    for lo in range(0, a.size, rows):
+        sl = slice(lo, lo + rows)
+        _analyse_chunk(u, w_end[sl], *(v[sl] for v in args), out, sl)
+    neutral_bad = (ta == 0) & (d > 0) & (np.abs(x) >= 1)  # essential spectrum at Re s = ln|xi|/t_d >= 0
+    roots = np.where(neutral_bad, np.maximum(out["unstable_roots"], 1), out["unstable_roots"])
+    internal = roots == 0
+    lowf = low_frequency_stable(a, kk, hh, x)
+    string = internal & lowf & (out["peak_gain"] <= 1 + GAIN_TOL)
+    res = dict(internally_stable=internal, unstable_roots=roots, peak_gain=out["peak_gain"],
+               peak_omega=out["peak_omega"], low_frequency_stable=lowf, string_stable=string)
+    return {name: v.reshape(shape) for name, v in res.items()}
+
+
+def _analyse_chunk(u, w_end, a, kk, hh, ta, d, x, out, sl):
+    w = w_end[:, None] * u[None, :]
+    s = 1j * w
+    e = np.exp(-s * d[:, None])
+    poly = x[:, None] * s**2 + (a + kk)[:, None] * s + (a / hh)[:, None]
+    P = ta[:, None] * s**3 + s**2
+    D = P + e * poly
+    gain = np.abs(e * (kk[:, None] * s + (a / hh)[:, None]) / D)
+    # Argument principle: unwrapped phase of D from omega = 0 (D(0) = alpha/h > 0, arg 0) to omega_end.
+    phase = np.unwrap(np.concatenate([np.zeros((w.shape[0], 1)), np.angle(D)], axis=1), axis=1)[:, -1]
+    ratio_end = 1 + (e * poly / P)[:, -1]
+    # arg P(i omega) = pi + atan(tau omega) continuously; at infinity pi + pi/2 (tau > 0) or pi (tau = 0).
+    argP_end = np.pi + np.arctan(ta * w_end)
+    argP_inf = np.where(ta > 0, 1.5 * np.pi, np.pi)
+    unwrapped_P_end = phase - np.angle(ratio_end)
+    total = unwrapped_P_end + (argP_inf - argP_end)
+    n = np.where(ta > 0, 3, 2)
+    out["unstable_roots"][sl] = np.maximum(0, np.rint(n / 2 - total / np.pi))
+    j = np.argmax(gain, axis=1)
+    out["peak_gain"][sl], out["peak_omega"][sl] = _refine_peak(w, gain, j, a, kk, hh, ta, d, x)
+
+
+def _refine_peak(w, gain, j, a, kk, hh, ta, d, x, iterations: int = 40):
+    """Golden-section search for the maximum of |G| between the grid neighbours of the grid maximum."""
+    rows = np.arange(w.shape[0])
+    lo = w[rows, np.maximum(j - 1, 0)]
+    hi = w[rows, np.minimum(j + 1, w.shape[1] - 1)]
+    g = (np.sqrt(5) - 1) / 2
+    f = lambda om: np.abs(transfer(om, a, kk, hh, ta, d, x))  # noqa: E731
+    c, dd = hi - g * (hi - lo), lo + g * (hi - lo)
+    fc, fd = f(c), f(dd)
+    for _ in range(iterations):
+        left = fc > fd
+        hi = np.where(left, dd, hi)
+        lo = np.where(left, lo, c)
+        c, dd = hi - g * (hi - lo), lo + g * (hi - lo)
+        fc, fd = f(c), f(dd)
+    best_w = np.where(fc > fd, c, dd)
+    best = np.maximum(np.maximum(fc, fd), gain[rows, j])
+    return best, np.where(np.maximum(fc, fd) >= gain[rows, j], best_w, w[rows, j])
+
+
+def _sinhc(omega, t):
+    """sinh(omega t) / omega, with its omega -> 0 limit t (omega may be imaginary: then sin/|omega|)."""
+    omega = np.asarray(omega, dtype=complex)
+    small = np.abs(omega) < 1e-9
+    safe = np.where(small, 1.0, omega)
+    return np.where(small, t, np.sinh(safe * t) / safe)
+
+
+def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
+    """Vehicle 1 behind a leader braking at a_max from v0 (Sec. 4), valid while |a_1| <= a_max.
+
+    Returns t0 = v0/a_max, H(t0) from Eq. 4.15, v(t0) from Eq. 4.17, and the no-collision bound of
+    Eq. 4.24, alpha H(t0) / (h gamma), with gamma = (alpha + k)/2 (Eq. 4.16) and omega from Eq. 4.13.
+    """
+    alpha, k = np.broadcast_arrays(np.asarray(alpha, dtype=float), np.asarray(k, dtype=float))
+    t0 = v0 / a_max
+    gamma = (alpha + k) / 2
+    omega = 0.5 * np.sqrt((alpha + k) ** 2 - 4 * alpha / h + 0j)
+    decay = np.exp(-gamma * t0)
+    cosh = np.cosh(omega * t0)
+    sinhc = _sinhc(omega, t0)
+    H = (h * v0 - h * a_max * t0 + a_max * h / alpha * (h * (alpha + k) - 1) * (1 - decay * cosh)
+         + h * a_max * (3 * alpha + k - h * (alpha + k) ** 2) / (2 * alpha) * decay * sinhc)  # Eq. 4.15
+    v = h * a_max * (1 - decay * (cosh + ((2 * omega**2 + alpha / h) * (2 * gamma * h - 1) - alpha * gamma)
+                                  / alpha * sinhc))  # Eq. 4.17
+    H, v = np.real(H), np.real(v)
+    return dict(t0=np.full(alpha.shape, t0), H_t0=H, v_t0=v, v_bound=alpha * H / (h * gamma), omega_real=np.real(
+        (alpha + k) ** 2 - 4 * alpha / h) >= 0)

@@ -1,0 +1,152 @@
+"""Sweeps over parameter grids: each kernel call is one batch of independent runs across the cores.
+
+A collision boundary is found per column in two stages: a coarse scan of the row axis (one batch for all
+columns), then bisection of the bracket between the highest colliding scan point and the scan point above
+it (one batch per halving, all columns together), until the bracket is narrower than the resolution. The
+scan also tells whether the verdict is monotone along the column (collisions below, none above); where it
+is not, the table says so, and the boundary reported is still the highest collision on the scan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from . import simulate, stability
+from .config import BoundarySweep, ClosedFormSweep, Experiment
+
+Progress = Callable[[int, int], None]  # (runs done, runs planned)
+
+
+def _noop(done: int, total: int) -> None:
+    pass
+
+
+def axis(start: float, stop: float, num: int) -> np.ndarray:
+    return np.linspace(start, stop, num)
+
+
+def scan_rows(sw: BoundarySweep) -> np.ndarray:
+    n = int(math.floor((sw.row_max - sw.row_min) / sw.scan_step + 1e-9)) + 1
+    return sw.row_min + sw.scan_step * np.arange(n)
+
+
+def _verdicts(exp: Experiment, sw: BoundarySweep, cols: np.ndarray, rows: np.ndarray, a_lead: np.ndarray,
+              stop_at_collision: bool = True) -> dict:
+    """Run one batch: run i has column value cols[i] and row value rows[i]."""
+    platoons = [simulate.platoon(exp, dataclasses.replace(exp.model, **{sw.column: float(c), sw.row: float(r)}))
+                for c, r in zip(cols, rows)]
+    return simulate.run_batch(platoons, a_lead, exp.numerics, stop_at_collision=stop_at_collision)
+
+
+def bisection_steps(sw: BoundarySweep) -> int:
+    return max(0, math.ceil(math.log2(sw.scan_step / sw.resolution) - 1e-12))
+
+
+def collision_boundary(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
+    """Per column: the highest row value with a collision and the lowest one above it without."""
+    sw: BoundarySweep = exp.sweep
+    cols = axis(sw.column_start, sw.column_stop, sw.column_num)
+    rows = scan_rows(sw)
+    _, a_lead = simulate.leader(exp)
+    n_bisect = bisection_steps(sw)
+    total = cols.size * rows.size + cols.size * (n_bisect + 1)
+    cc, rr = np.meshgrid(cols, rows, indexing="ij")
+    scan = _verdicts(exp, sw, cc.ravel(), rr.ravel(), a_lead)
+    unsafe = (scan["collided"] | scan["diverged"]).reshape(cc.shape)
+    diverged = scan["diverged"].reshape(cc.shape)
+    done = cc.size
+    progress(done, total)
+
+    any_unsafe = unsafe.any(axis=1)
+    top = np.where(any_unsafe, rows.size - 1 - np.argmax(unsafe[:, ::-1], axis=1), -1)
+    monotone = np.array([bool(unsafe[j, : top[j] + 1].all()) for j in range(cols.size)])
+    bracketed = any_unsafe & (top < rows.size - 1)
+    lo = np.where(bracketed, rows[np.clip(top, 0, rows.size - 1)], np.nan)
+    hi = np.where(bracketed, rows[np.clip(top + 1, 0, rows.size - 1)], np.nan)
+    active = np.flatnonzero(bracketed)
+    for _ in range(n_bisect):
+        if active.size:
+            mid = (lo[active] + hi[active]) / 2
+            res = _verdicts(exp, sw, cols[active], mid, a_lead)
+            bad = res["collided"] | res["diverged"]
+            lo[active] = np.where(bad, mid, lo[active])
+            hi[active] = np.where(bad, hi[active], mid)
+        done += cols.size
+        progress(done, total)
+    # The first safe value above the boundary, run to the end: how hard does the last vehicle accelerate?
+    peak_last = np.full(cols.size, np.nan)
+    min_h = np.full(cols.size, np.nan)
+    if active.size:
+        res = _verdicts(exp, sw, cols[active], hi[active], a_lead, stop_at_collision=False)
+        peak_last[active] = res["peak_abs_a"][:, -1]
+        min_h[active] = res["min_headway"].min(axis=1)
+    progress(total, total)
+    status = np.where(~any_unsafe, "no_collision", np.where(bracketed, "boundary", "collides_to_row_max"))
+    table = pd.DataFrame({
+        sw.column: cols,
+        f"{sw.row}_collision": lo,  # highest row value found to collide
+        f"{sw.row}_safe": hi,  # lowest row value above it found safe
+        "boundary": (lo + hi) / 2,
+        "status": status,
+        "monotone": monotone,
+        "scan_collisions": unsafe.sum(axis=1),
+        "scan_diverged": diverged.sum(axis=1),
+        "scan_points": np.full(cols.size, rows.size),
+        "last_vehicle_peak_abs_a_at_safe": peak_last,
+        "min_headway_at_safe": min_h,
+    })
+    info = dict(kernel_runs=int(cc.size + active.size * (n_bisect + 1)), resolution=sw.resolution,
+                scan_step=sw.scan_step, bisection_steps=n_bisect)
+    return table, info
+
+
+def brake_closed_form(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
+    """Fig. 3: at k = k_min(alpha), vehicle 1's H(t0) and v(t0) from Eqs. 4.15/4.17 and from the kernel."""
+    sw: ClosedFormSweep = exp.sweep
+    m, lead = exp.model, exp.leader
+    alphas = axis(sw.alpha_start, sw.alpha_stop, sw.alpha_num)
+    kmin = stability.k_min(alphas, m.h)
+    cf = stability.brake_closed_form(alphas, kmin, m.h, m.a_max, lead.v0)
+    t0 = lead.v0 / m.a_max
+    models = [dataclasses.replace(m, alpha=float(a), k=float(k)) for a, k in zip(alphas, kmin)]
+    platoons = [simulate.platoon(exp, mm) for mm in models]
+    # Up to t0 exactly: the kernel's state after t0/dt steps is H(t0), v(t0).
+    short = dataclasses.replace(exp.numerics, duration=t0)
+    _, a_to_t0 = simulate.leader(dataclasses.replace(exp, numerics=short))
+    at_t0 = simulate.run_batch(platoons, a_to_t0, short)
+    progress(1, 2)
+    _, a_lead = simulate.leader(exp)
+    full = simulate.run_batch(platoons, a_lead, exp.numerics)
+    progress(2, 2)
+    table = pd.DataFrame({
+        "alpha": alphas, "k_min": kmin, "t0": cf["t0"],
+        "H_t0_closed": cf["H_t0"], "v_t0_closed": cf["v_t0"], "v_bound_closed": cf["v_bound"],
+        "H_t0_sim": at_t0["final_headway"][:, 0], "v_t0_sim": at_t0["final_speed"][:, 0],
+        "peak_abs_a_1_before_t0": at_t0["peak_abs_a"][:, 0],
+        "no_collision_predicted": cf["v_t0"] < cf["v_bound"],
+        "vehicle1_collided_sim": full["min_headway"][:, 0] <= exp.numerics.collision_threshold,
+        "vehicle1_min_headway_sim": full["min_headway"][:, 0],
+        "platoon_collided_sim": full["collided"],
+    })
+    return table, dict(kernel_runs=2 * alphas.size)
+
+
+def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
+    """One platoon: per-vehicle summary (vehicle 1 first)."""
+    _, a_lead = simulate.leader(exp)
+    res = simulate.run_batch([simulate.platoon(exp)], a_lead, exp.numerics)
+    progress(1, 1)
+    table = pd.DataFrame({"vehicle": np.arange(1, exp.model.vehicles + 1),
+                          **{name: res[name][0] for name in simulate.BATCH_FIELDS}})
+    info = dict(kernel_runs=1, collided=bool(res["collided"][0]), diverged=bool(res["diverged"][0]),
+                collision_time=None if np.isnan(res["collision_time"][0]) else float(res["collision_time"][0]),
+                collision_vehicle=int(res["collision_vehicle"][0]) or None)
+    return table, info
+
+
+RUNNERS = {"single": single, "collision_boundary": collision_boundary, "brake_closed_form": brake_closed_form}
