@@ -56,7 +56,9 @@ def _omega_end(alpha, k, h, tau, td, xi):
     omega, so D(i omega) winds no further than P does. Found on a geometric grid (monotone tail)."""
     w = np.geomspace(1.0, 1e7, 400)[None, :]
     a, kk, hh, ta, x = (np.asarray(v, dtype=float).reshape(-1, 1) for v in (alpha, k, h, tau, xi))
-    q = np.abs(-x * w**2 + 1j * (a + kk) * w + a / hh)
+    # tau > 0: P = tau s^3 + s^2 and the delayed part holds xi s^2; tau = 0 (neutral): P = s^2 (1 + xi e^{-s t_d}),
+    # |P| >= omega^2 (1 - |xi|), and the delayed part is (alpha + k) s + alpha/h.
+    q = np.abs(np.where(ta > 0, -x * w**2, 0.0) + 1j * (a + kk) * w + a / hh)
     p = np.where(ta > 0, w**2 * np.sqrt(1 + (ta * w) ** 2), w**2 * np.abs(1 - np.abs(x)))
     ok = q <= _TAIL * p
     # the first index after which every point dominates
@@ -71,9 +73,13 @@ def _omega_end(alpha, k, h, tau, td, xi):
     return np.where(neutral, np.ceil(end / period) * period, end)
 
 
-def _unit_grid(n_lin: int) -> np.ndarray:
-    """Fractions of omega_end: dense geometric near 0 (where |G| -> 1) plus a uniform part."""
-    return np.unique(np.concatenate([np.geomspace(1e-6, 1.0, 3000), np.linspace(0.0, 1.0, n_lin)]))[1:]
+def _grid(w_end: np.ndarray, n_lin: int) -> np.ndarray:
+    """Per-row frequency grid: geometric from 1e-4 rad/s (where |G| -> 1) plus uniform up to omega_end."""
+    geo = np.geomspace(1e-4, 10.0, 1500)
+    lin = np.linspace(0.0, 1.0, n_lin)[1:]
+    w = np.concatenate([np.broadcast_to(geo, (w_end.size, geo.size)), w_end[:, None] * lin[None, :]], axis=1)
+    w = np.sort(w, axis=1)
+    return np.where(w <= w_end[:, None], w, w_end[:, None])  # the grid ends exactly at omega_end
 
 
 def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) -> dict:
@@ -91,12 +97,11 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) 
     a, kk, hh, ta, d, x = args
     w_end = _omega_end(a, kk, hh, ta, d, x)
     n_lin = int(min(2_000_000, max(4000, np.max(w_end * np.maximum(d, 0.0)) * 16 / (2 * np.pi) + 1, np.max(w_end) * 20)))
-    u = _unit_grid(n_lin)
     out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega")}
-    rows = max(1, chunk_elems // u.size)
+    rows = max(1, chunk_elems // (n_lin + 1500))
     for lo in range(0, a.size, rows):
         sl = slice(lo, lo + rows)
-        _analyse_chunk(u, w_end[sl], *(v[sl] for v in args), out, sl)
+        _analyse_chunk(_grid(w_end[sl], n_lin), *(v[sl] for v in args), out, sl)
     neutral_bad = (ta == 0) & (d > 0) & (np.abs(x) >= 1)  # essential spectrum at Re s = ln|xi|/t_d >= 0
     roots = np.where(neutral_bad, np.maximum(out["unstable_roots"], 1), out["unstable_roots"])
     internal = roots == 0
@@ -107,17 +112,19 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) 
     return {name: v.reshape(shape) for name, v in res.items()}
 
 
-def _analyse_chunk(u, w_end, a, kk, hh, ta, d, x, out, sl):
-    w = w_end[:, None] * u[None, :]
+def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
+    w_end = w[:, -1]
     s = 1j * w
     e = np.exp(-s * d[:, None])
-    poly = x[:, None] * s**2 + (a + kk)[:, None] * s + (a / hh)[:, None]
-    P = ta[:, None] * s**3 + s**2
-    D = P + e * poly
+    lag = (ta > 0)[:, None]
+    # D = P + Q: P the part that dominates at high frequency, Q the rest (see _omega_end).
+    P = ta[:, None] * s**3 + s**2 + np.where(lag, 0.0, x[:, None] * s**2 * e)
+    Q = e * (np.where(lag, x[:, None] * s**2, 0.0) + (a + kk)[:, None] * s + (a / hh)[:, None])
+    D = P + Q
     gain = np.abs(e * (kk[:, None] * s + (a / hh)[:, None]) / D)
     # Argument principle: unwrapped phase of D from omega = 0 (D(0) = alpha/h > 0, arg 0) to omega_end.
     phase = np.unwrap(np.concatenate([np.zeros((w.shape[0], 1)), np.angle(D)], axis=1), axis=1)[:, -1]
-    ratio_end = 1 + (e * poly / P)[:, -1]
+    ratio_end = 1 + (Q / P)[:, -1]
     # arg P(i omega) = pi + atan(tau omega) continuously; at infinity pi + pi/2 (tau > 0) or pi (tau = 0).
     argP_end = np.pi + np.arctan(ta * w_end)
     argP_inf = np.where(ta > 0, 1.5 * np.pi, np.pi)
@@ -160,20 +167,27 @@ def _sinhc(omega, t):
 def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
     """Vehicle 1 behind a leader braking at a_max from v0 (Sec. 4), valid while |a_1| <= a_max.
 
-    Returns t0 = v0/a_max, H(t0) from Eq. 4.15, v(t0) from Eq. 4.17, and the no-collision bound of
-    Eq. 4.24, alpha H(t0) / (h gamma), with gamma = (alpha + k)/2 (Eq. 4.16) and omega from Eq. 4.13.
+    Returns t0 = v0/a_max; H(t0) from Eq. 4.15; v(t0) twice: `v_t0_eq417` is Eq. 4.17 as printed, `v_t0` is
+    the derivative of Eq. 4.4 worked out again,
+        v(t0) = h a_max [1 - e^{-gamma t0} (cosh(omega t0) + (gamma h - 1)/(omega h) sinh(omega t0))],
+    which agrees with the kernel where Eq. 4.17's transient coefficient does not (they differ only by terms
+    of order e^{-(gamma - omega) t0}); and the no-collision bound of Eq. 4.24, alpha H(t0) / (h gamma), with
+    gamma = (alpha + k)/2 (Eq. 4.16) and omega from Eq. 4.13 (the omega -> 0 limit taken where it vanishes;
+    an imaginary omega turns cosh, sinh into cos, sin).
     """
     alpha, k = np.broadcast_arrays(np.asarray(alpha, dtype=float), np.asarray(k, dtype=float))
     t0 = v0 / a_max
     gamma = (alpha + k) / 2
-    omega = 0.5 * np.sqrt((alpha + k) ** 2 - 4 * alpha / h + 0j)
+    disc = (alpha + k) ** 2 - 4 * alpha / h
+    omega = 0.5 * np.sqrt(disc + 0j)
     decay = np.exp(-gamma * t0)
     cosh = np.cosh(omega * t0)
     sinhc = _sinhc(omega, t0)
     H = (h * v0 - h * a_max * t0 + a_max * h / alpha * (h * (alpha + k) - 1) * (1 - decay * cosh)
          + h * a_max * (3 * alpha + k - h * (alpha + k) ** 2) / (2 * alpha) * decay * sinhc)  # Eq. 4.15
-    v = h * a_max * (1 - decay * (cosh + ((2 * omega**2 + alpha / h) * (2 * gamma * h - 1) - alpha * gamma)
-                                  / alpha * sinhc))  # Eq. 4.17
-    H, v = np.real(H), np.real(v)
-    return dict(t0=np.full(alpha.shape, t0), H_t0=H, v_t0=v, v_bound=alpha * H / (h * gamma), omega_real=np.real(
-        (alpha + k) ** 2 - 4 * alpha / h) >= 0)
+    v_printed = h * a_max * (1 - decay * (cosh + ((2 * omega**2 + alpha / h) * (2 * gamma * h - 1) - alpha * gamma)
+                                          / alpha * sinhc))  # Eq. 4.17 as printed
+    v = h * a_max * (1 - decay * (cosh + (gamma * h - 1) / h * sinhc))
+    H = np.real(H)
+    return dict(t0=np.full(alpha.shape, t0), H_t0=H, v_t0=np.real(v), v_t0_eq417=np.real(v_printed),
+                v_bound=alpha * H / (h * gamma), omega_real=disc >= -1e-12 * (alpha + k) ** 2)

@@ -125,7 +125,8 @@ def brake_closed_form(exp: Experiment, progress: Progress = _noop) -> tuple[pd.D
     progress(2, 2)
     table = pd.DataFrame({
         "alpha": alphas, "k_min": kmin, "t0": cf["t0"],
-        "H_t0_closed": cf["H_t0"], "v_t0_closed": cf["v_t0"], "v_bound_closed": cf["v_bound"],
+        "H_t0_closed": cf["H_t0"], "v_t0_closed": cf["v_t0"], "v_t0_eq417": cf["v_t0_eq417"],
+        "v_bound_closed": cf["v_bound"], "omega_real": cf["omega_real"],
         "H_t0_sim": at_t0["final_headway"][:, 0], "v_t0_sim": at_t0["final_speed"][:, 0],
         "peak_abs_a_1_before_t0": at_t0["peak_abs_a"][:, 0],
         "no_collision_predicted": cf["v_t0"] < cf["v_bound"],
