@@ -1,0 +1,20 @@
+import pytest
+
+from accplat import experiments, store
+
+
+@pytest.fixture(scope="session")
+def figure_table(tmp_path_factory):
+    """Run a shipped experiment once per session (optionally with overrides); return (table, meta)."""
+    results = tmp_path_factory.mktemp("results")
+    cache = {}
+
+    def get(name, *overrides):
+        key = (name, overrides)
+        if key not in cache:
+            exp = experiments.load_experiment(name, list(overrides))
+            res = experiments.run(exp, results)
+            cache[key] = (*store.read_table(res.path), experiments.plot(exp, results))
+        return cache[key]
+
+    return get
