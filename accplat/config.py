@@ -35,6 +35,10 @@ def _b(default, *, doc=""):
     return field(default=default, metadata=dict(kind="bool", doc=doc))
 
 
+def _fl(default, *, ge=None, le=None, doc=""):
+    return field(default=default, metadata=dict(kind="floats", ge=ge, le=le, gt=None, lt=None, doc=doc))
+
+
 def _s(default, *, choices=None, doc=""):
     return field(default=default, metadata=dict(kind="str", choices=choices, doc=doc))
 
@@ -115,12 +119,37 @@ class ClosedFormSweep:
     alpha_num: int = _i(40, ge=1, le=10000)
 
 
+PARAMS = ("alpha", "k", "tau", "td", "xi")
+
+
+@dataclass(frozen=True)
+class MapSweep:
+    """A 2-D map (x columns, y rows) per panel: string stability from G (every cell) and collisions from the
+    kernel (every cell), plus per column the smallest y with a collision, bisected to `boundary_resolution`."""
+
+    x: str = _s("tau", choices=PARAMS)
+    x_start: float = _f(0.0, ge=-100.0, le=1000.0)
+    x_stop: float = _f(1.0, ge=-100.0, le=1000.0)
+    x_num: int = _i(41, ge=2, le=2000)
+    y: str = _s("xi", choices=PARAMS)
+    y_start: float = _f(0.0, ge=-100.0, le=1000.0)
+    y_stop: float = _f(1.5, ge=-100.0, le=1000.0)
+    y_num: int = _i(41, ge=2, le=2000)
+    panel: str = _s("", choices=("", *PARAMS), doc="parameter that differs between panels ('' = one panel)")
+    panel_values: tuple = _fl((0.0,), ge=-100.0, le=1000.0, doc="its value in each panel")
+    outline: tuple = _fl((), ge=-100.0, le=1000.0,
+                         doc="extra panel values computed for an outline drawn on every panel")
+    boundary_in_stable: bool = _b(False, doc="boundary: smallest y with a collision among string-stable cells only")
+    boundary_resolution: float = _f(0.01, gt=0.0, le=100.0)
+
+
 @dataclass(frozen=True)
 class Single:
     """One platoon, no sweep: the table is its per-vehicle summary."""
 
 
-SWEEPS = {"collision_boundary": BoundarySweep, "brake_closed_form": ClosedFormSweep, "single": Single}
+SWEEPS = {"collision_boundary": BoundarySweep, "brake_closed_form": ClosedFormSweep, "stability_map": MapSweep,
+          "single": Single}
 SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation}
 
 
@@ -168,6 +197,13 @@ def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
             raise ConfigError(f"{where} = {value!r}: must be an integer")
         if (m["ge"] is not None and value < m["ge"]) or (m["le"] is not None and value > m["le"]):
             raise ConfigError(f"{where} = {value!r} is out of range: allowed {_range_text(m)}")
+    elif kind == "floats":
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(f"{where} = {value!r}: must be a non-empty list of numbers")
+        sub = dict(m, kind="float")
+        fake = dataclasses.field(metadata=sub)
+        fake.name = f.name
+        value = tuple(_check_value(section, fake, x) for x in value)
     elif kind == "bool":
         if not isinstance(value, bool):
             raise ConfigError(f"{where} = {value!r}: must be true or false")
@@ -273,6 +309,21 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
             raise ConfigError(f"sweep.row = {sweep.row!r}: must differ from sweep.column")
         if sweep.resolution > sweep.scan_step:
             raise ConfigError(f"sweep.resolution = {sweep.resolution!r}: allowed <= sweep.scan_step")
+    if isinstance(sweep, MapSweep):
+        if len({sweep.x, sweep.y, sweep.panel or sweep.x}) < 2 + bool(sweep.panel):
+            raise ConfigError(f"sweep.x, sweep.y, sweep.panel = {sweep.x!r}, {sweep.y!r}, {sweep.panel!r}: must differ")
+        if sweep.x_stop <= sweep.x_start or sweep.y_stop <= sweep.y_start:
+            raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
+        if model.model != "general":
+            raise ConfigError("model.model: a stability_map needs model = 'general'")
+        for ax in ("x", "y"):
+            p, lo, hi = getattr(sweep, ax), getattr(sweep, f"{ax}_start"), getattr(sweep, f"{ax}_stop")
+            step = (hi - lo) / (getattr(sweep, f"{ax}_num") - 1)
+            for v in (lo, hi, step):
+                if p == "tau" and 0 < v < num.dt:
+                    raise ConfigError(f"sweep.{ax}: tau values and steps must be 0 or >= numerics.dt = {num.dt}")
+                if p == "td":
+                    check_timing(0.0, v, num.dt, num.delay_rounding)
     trace_sha = ""
     if leader.profile == "csv":
         if not leader.trace:

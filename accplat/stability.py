@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-# Dominance margin for the tail of the argument principle: beyond omega_end, |delayed part| < this * |P|.
-_TAIL = 0.05
+# Dominance margin for the tail of the argument principle: beyond omega_end, |Q| < this * |P|, so
+# arg(1 + Q/P) stays within (-pi/6, pi/6) and D winds no further than P does.
+_TAIL = 0.5
 # A gain within this of 1 counts as <= 1: G(0) = 1 exactly, and round-off near omega -> 0 is ~1e-15.
 GAIN_TOL = 1e-9
 
@@ -96,19 +97,36 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) 
     args = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1) for v in (alpha, k, h, tau, td, xi)]
     a, kk, hh, ta, d, x = args
     w_end = _omega_end(a, kk, hh, ta, d, x)
-    n_lin = int(min(2_000_000, max(4000, np.max(w_end * np.maximum(d, 0.0)) * 16 / (2 * np.pi) + 1, np.max(w_end) * 20)))
-    out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega")}
-    rows = max(1, chunk_elems // (n_lin + 1500))
-    for lo in range(0, a.size, rows):
-        sl = slice(lo, lo + rows)
-        _analyse_chunk(_grid(w_end[sl], n_lin), *(v[sl] for v in args), out, sl)
+    # Grid points a cell needs: >= 16 per turn of e^{-i omega t_d}, >= 20 per rad/s, >= 4000 in all.
+    need = np.maximum(4000, np.maximum(w_end * d * 16 / (2 * np.pi), w_end * 20)).astype(np.int64) + 1
+    need = np.minimum(need, 2_000_000)
+    out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega", "resonant_peak")}
+    order = np.argsort(need)  # chunks of similar size, so no cell pays for the largest grid
+    lo = 0
+    while lo < a.size:
+        n_lin = int(need[order[min(a.size - 1, lo + max(1, chunk_elems // int(need[order[lo]]) ) - 1)]])
+        rows = max(1, chunk_elems // (n_lin + 1500))
+        idx = order[lo:lo + rows]
+        n_lin = int(need[idx].max())
+        sub = {name: np.empty(idx.size) for name in out}
+        _analyse_chunk(_grid(w_end[idx], n_lin), *(v[idx] for v in args), sub, slice(None))
+        for name in out:
+            out[name][idx] = sub[name]
+        lo += idx.size
     neutral_bad = (ta == 0) & (d > 0) & (np.abs(x) >= 1)  # essential spectrum at Re s = ln|xi|/t_d >= 0
     roots = np.where(neutral_bad, np.maximum(out["unstable_roots"], 1), out["unstable_roots"])
     internal = roots == 0
     lowf = low_frequency_stable(a, kk, hh, x)
     string = internal & lowf & (out["peak_gain"] <= 1 + GAIN_TOL)
+    resonant = out["resonant_peak"] > 0
     res = dict(internally_stable=internal, unstable_roots=roots, peak_gain=out["peak_gain"],
-               peak_omega=out["peak_omega"], low_frequency_stable=lowf, string_stable=string)
+               peak_omega=out["peak_omega"], low_frequency_stable=lowf, string_stable=string,
+               resonant=resonant, resonant_peak=out["resonant_peak"],
+               oscillatory=string & resonant)
+    # `oscillatory`: our definition of the paper's "string stable but with unacceptable acceleration
+    # oscillations" (ref. [22], which we do not have): string stable, and |G(i omega)| is not monotonically
+    # non-increasing in omega, i.e. it has a resonant peak at some omega > 0 (NOTES.md candidate A, with no
+    # threshold on the peak's height). `resonant_peak` is that peak's height (0 where |G| is monotone).
     return {name: v.reshape(shape) for name, v in res.items()}
 
 
@@ -134,6 +152,12 @@ def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
     out["unstable_roots"][sl] = np.maximum(0, np.rint(n / 2 - total / np.pi))
     j = np.argmax(gain, axis=1)
     out["peak_gain"][sl], out["peak_omega"][sl] = _refine_peak(w, gain, j, a, kk, hh, ta, d, x)
+    # Resonance: |G| rises somewhere along omega (beyond round-off); its height is the largest |G| after
+    # the first rise.
+    rises = np.diff(gain, axis=1) > 1e-9 * gain[:, :-1]
+    first = np.where(rises.any(axis=1), np.argmax(rises, axis=1), gain.shape[1])
+    after = np.arange(gain.shape[1] - 1)[None, :] >= first[:, None]
+    out["resonant_peak"][sl] = np.where(after, gain[:, 1:], 0.0).max(axis=1)
 
 
 def _refine_peak(w, gain, j, a, kk, hh, ta, d, x, iterations: int = 40):

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from . import simulate, stability
-from .config import BoundarySweep, ClosedFormSweep, Experiment
+from .config import BoundarySweep, ClosedFormSweep, Experiment, MapSweep
 
 Progress = Callable[[int, int], None]  # (runs done, runs planned)
 
@@ -137,6 +137,92 @@ def brake_closed_form(exp: Experiment, progress: Progress = _noop) -> tuple[pd.D
     return table, dict(kernel_runs=2 * alphas.size)
 
 
+def _snap(param: str, values: np.ndarray, dt: float) -> np.ndarray:
+    """A delay must sit on the dt grid (the kernel counts it in steps); other parameters are free."""
+    return np.round(values / dt) * dt if param == "td" else values
+
+
+def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
+    """Per panel, an x-y map: linear string stability and oscillation class (accplat.stability.analyse) and
+    the kernel's collision verdict in every cell; per x column, the smallest y with a collision (among
+    string-stable cells if `boundary_in_stable`), bisected between that cell and the safe cell below it."""
+    sw: MapSweep = exp.sweep
+    m, dt = exp.model, exp.numerics.dt
+    xs = _snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt)
+    ys = _snap(sw.y, axis(sw.y_start, sw.y_stop, sw.y_num), dt)
+    panels = np.array(sw.panel_values + sw.outline, dtype=float)
+    P, X, Y = np.meshgrid(panels, xs, ys, indexing="ij")  # (panels, x, y)
+    base = {name: np.full(P.shape, float(getattr(m, name))) for name in ("alpha", "k", "tau", "td", "xi")}
+    base[sw.x], base[sw.y] = X, Y
+    if sw.panel:
+        base[sw.panel] = P
+    lin = stability.analyse(base["alpha"], base["k"], m.h, base["tau"], base["td"], base["xi"])
+    _, a_lead = simulate.leader(exp)
+
+    def batch(values: dict[str, np.ndarray], stop: bool) -> dict:
+        models = [dataclasses.replace(m, **{name: float(values[name][i]) for name in values})
+                  for i in range(next(iter(values.values())).size)]
+        return simulate.run_batch([simulate.platoon(exp, mm) for mm in models], a_lead, exp.numerics,
+                                  stop_at_collision=stop)
+
+    n_bisect = max(0, math.ceil(math.log2((ys[1] - ys[0]) / max(sw.boundary_resolution, dt if sw.y == "td" else 0))
+                                - 1e-12))
+    total = P.size + P.shape[0] * P.shape[1] * (n_bisect + 0)
+    # Cells run to the end, so their minimum headway gives the verdict for any other threshold too.
+    cells = batch({name: v.ravel() for name, v in base.items()}, stop=False)
+    done = P.size
+    progress(done, total)
+    collided = (cells["collided"] | cells["diverged"]).reshape(P.shape)
+    eligible = collided & (lin["string_stable"] if sw.boundary_in_stable else True)  # (panels, x, y)
+    has = eligible.any(axis=2)
+    j = np.where(has, np.argmax(eligible, axis=2), 0)  # first eligible collision along y
+    pi, xi_ = np.meshgrid(np.arange(P.shape[0]), np.arange(P.shape[1]), indexing="ij")
+    below_safe = has & (j > 0) & ~collided[pi, xi_, np.maximum(j - 1, 0)]
+    lo = np.where(below_safe, ys[np.maximum(j - 1, 0)], np.nan)
+    hi = np.where(has, ys[j], np.nan)
+    candidates = lin["string_stable"] if sw.boundary_in_stable else np.ones(P.shape, dtype=bool)
+    # Monotone: every candidate cell at or above the first collision collides too.
+    monotone = np.ones(P.shape[:2], dtype=bool)
+    for a, b in zip(*np.nonzero(has)):
+        above = slice(j[a, b], None)
+        monotone[a, b] = bool(collided[a, b, above][candidates[a, b, above]].all())
+    active = np.flatnonzero(below_safe.ravel())
+    lo_f, hi_f = lo.ravel(), hi.ravel()
+    bisect_runs = 0
+    for _ in range(n_bisect):
+        if active.size:
+            mid = _snap(sw.y, (lo_f[active] + hi_f[active]) / 2, dt)
+            keep = (mid > lo_f[active] + 1e-12) & (mid < hi_f[active] - 1e-12)
+            act = active[keep]
+            if act.size:
+                vals = {name: v[:, :, 0].ravel()[act] for name, v in base.items()}
+                vals[sw.y] = mid[keep]
+                res = batch(vals, stop=True)
+                bad = res["collided"] | res["diverged"]
+                lo_f[act] = np.where(bad, lo_f[act], mid[keep])
+                hi_f[act] = np.where(bad, mid[keep], hi_f[act])
+                bisect_runs += act.size
+        done += P.shape[0] * P.shape[1]
+        progress(done, total)
+    status = np.where(~has, "no_collision", np.where(below_safe, "boundary",
+                      np.where(j == 0, "collides_from_y_start", "below_is_unstable_and_collides")))
+    pname = sw.panel or "panel"
+    rep = lambda a: np.repeat(a.reshape(P.shape[0], P.shape[1], 1), P.shape[2], axis=2).ravel()  # noqa: E731
+    table = pd.DataFrame({
+        pname: P.ravel(), sw.x: X.ravel(), sw.y: Y.ravel(),
+        "outline_panel": np.isin(P, np.array(sw.outline, dtype=float)).ravel(),
+        **{name: lin[name].ravel() for name in ("string_stable", "internally_stable", "low_frequency_stable",
+                                                 "peak_gain", "resonant_peak", "oscillatory")},
+        "collided": cells["collided"], "diverged": cells["diverged"],
+        "min_headway": cells["min_headway"].min(axis=1),
+        "boundary_safe": rep(lo_f), "boundary_collision": rep(hi_f),
+        "boundary_status": rep(status), "boundary_monotone": rep(monotone),
+    })
+    info = dict(kernel_runs=int(P.size + bisect_runs), cells=int(P.size), bisection_steps=n_bisect,
+                resolution=float(sw.boundary_resolution))
+    return table, info
+
+
 def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
     """One platoon: per-vehicle summary (vehicle 1 first)."""
     _, a_lead = simulate.leader(exp)
@@ -150,4 +236,4 @@ def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, d
     return table, info
 
 
-RUNNERS = {"single": single, "collision_boundary": collision_boundary, "brake_closed_form": brake_closed_form}
+RUNNERS = {"single": single, "stability_map": stability_map, "collision_boundary": collision_boundary, "brake_closed_form": brake_closed_form}

@@ -1,0 +1,603 @@
+"""Benchmarks: the numba kernel against hand-written NumPy and pure-Python platoons (and, optionally, SUMO).
+
+`run_bench()` measures, in this one process and one measurement after another (never two at once):
+
+* kernel throughput in vehicle-steps per second (followers x update steps / wall seconds, the first call,
+  which compiles or loads the numba cache, excluded and reported in the notes), for the simple model and the
+  general model (tau = t_d = 0.3 s, xi = 0.75), alpha = 2, k = 1, h = 1, 10 followers, 300 s at dt = 0.01 s
+  behind the square-wave leader of Fig. 1: one platoon on one core, a batch of 1000 platoons on one core,
+  the same batch on all cores. Timed through the public `accplat.simulate.run_batch`, so the (small) cost of
+  its argument packing is included;
+* the baselines of `accplat.baselines` (simple model): NumPy for one platoon and for the batch, the pure-Python
+  loop for one platoon, on fewer steps where that would take long (scaled to vehicle-steps per second; the
+  notes say how many steps), and SUMO's ACC car-following model where `libsumo` is importable (a speed
+  reference only: a different control law);
+* numba's cold compile time, the start-up of `accplat --help`, a warm `accplat simulate`, and (unless quick)
+  a full `accplat reproduce` warm and cold with its peak memory, each in a subprocess.
+
+Before anything is timed, every implementation is checked against the kernel on a shorter run of both
+models (`check_baselines`): a mismatch beyond round-off raises, and nothing is timed.
+
+Medians of `repeats` repeats throughout. The result is written to <results_dir>/bench.json atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from . import baselines, config, leaders, simulate
+from .config import Perturbation
+
+DT = 0.01
+VEHICLES = 10
+V0, A_MAX, PERIOD = 16.0, 1.0, 20.0
+FULL_STEPS = 30000  # 300 s at 0.01 s
+MODELS = {
+    "simple": dict(model="simple", alpha=2.0, k=1.0, h=1.0),
+    "general": dict(model="general", alpha=2.0, k=1.0, h=1.0, tau=0.3, td=0.3, xi=0.75),
+}
+
+# How much each measurement simulates. Kernel rows always use the full 300 s for one platoon; the batch and the
+# baselines use fewer steps where noted (throughput does not depend on the run length once it is past the
+# per-call overhead). `min_time`: short calls are repeated inside one timing until it lasts this long.
+SIZES = {
+    "full": dict(batch=1000, batch_steps=FULL_STEPS, numpy_one_steps=FULL_STEPS, numpy_batch_steps=3000,
+                 python_steps=3000, sumo_steps=FULL_STEPS, check_steps=2000, check_batch=8, min_time=0.2),
+    "quick": dict(batch=1000, batch_steps=3000, numpy_one_steps=2000, numpy_batch_steps=300,
+                  python_steps=500, sumo_steps=3000, check_steps=1000, check_batch=4, min_time=0.05),
+}
+SUBPROCESS_TIMEOUT_S = 3600.0
+SUMO_LABEL = "speed reference only: a different control law"
+
+TARGETS = dict(simple_per_core=2e8, general_per_core=1e8, parallel_2_cores=1.8, numpy_one_platoon=100.0,
+               numpy_batch=5.0, help_s=1.0)
+
+# Imports the kernel and runs one tiny batch and one trajectory: what every first command pays.
+_JIT_PROBE = (
+    "from accplat import config, simulate\n"
+    "exp = config.resolve({'kind': 'single', 'numerics': {'duration': 1.0}}, 'bench')\n"
+    "p = simulate.platoon(exp)\n"
+    "_, a_lead = simulate.leader(exp)\n"
+    "simulate.run_batch([p, p], a_lead, exp.numerics)\n"
+    "simulate.run_trajectory(p, a_lead, exp.numerics)\n"
+)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Inputs
+
+
+def experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
+    raw = dict(kind="single", model=dict(MODELS[model], vehicles=VEHICLES),
+               leader=dict(profile="square-wave", v0=V0, period=PERIOD),
+               numerics=dict(dt=DT, duration=steps * DT))
+    return config.resolve(raw, "bench")
+
+
+def square_wave(steps: int = FULL_STEPS) -> tuple[float, np.ndarray]:
+    return leaders.square_wave(V0, A_MAX, PERIOD, DT, steps)
+
+
+def batch_platoons(exp: config.Experiment, count: int) -> list[simulate.Platoon]:
+    """`count` platoons differing only in vehicle 1's initial offset dx in [0, 1] m."""
+    return [simulate.platoon(exp, perturbation=Perturbation(dx=float(dx))) for dx in np.linspace(0.0, 1.0, count)]
+
+
+def stack(platoons: list[simulate.Platoon]) -> tuple:
+    """The kernel's argument arrays for `baselines.numpy_platoons`: params, delay_steps, H0, v0, a0, v_lead0."""
+    return (np.array([p.params for p in platoons]), np.array([p.delay_steps for p in platoons], dtype=np.int64),
+            np.array([p.H0 for p in platoons]), np.array([p.v0 for p in platoons]),
+            np.array([p.a0 for p in platoons]), np.array([p.v_lead0 for p in platoons]))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Equality before timing
+
+
+def check_baselines(steps: int = 1000, n_batch: int = 4, rtol: float = 1e-9, atol: float = 1e-9) -> float:
+    """Both baselines against the kernel for both models; raise RuntimeError on a mismatch.
+
+    Per model: the full trajectory (H, v, a and the leader's speed at every step) of one perturbed platoon
+    from `baselines.numpy_platoons` and `baselines.python_platoon` against `simulate.run_trajectory`, and the
+    final headways and speeds of `n_batch` platoons from `numpy_platoons` against `simulate.run_batch`.
+    Returns the largest absolute difference seen.
+    """
+    v_lead0, a_lead = square_wave(steps)
+    worst = 0.0
+
+    def compare(what: str, got, want) -> None:
+        nonlocal worst
+        got, want = np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64)
+        if got.shape != want.shape or not np.allclose(got, want, rtol=rtol, atol=atol):
+            diff = np.abs(got - want).max() if got.shape == want.shape else float("nan")
+            raise RuntimeError(f"baseline mismatch: {what} differs from the kernel (max |diff| = {diff:.3g}, "
+                               f"shapes {got.shape} vs {want.shape}); benchmark numbers would be meaningless")
+        worst = max(worst, float(np.abs(got - want).max()) if got.size else 0.0)
+
+    for model in MODELS:
+        exp = experiment(model, steps)
+        p = simulate.platoon(exp, perturbation=Perturbation(dx=1.0, dv=0.5))
+        tr = simulate.run_trajectory(p, a_lead, exp.numerics)
+        args = (p.params, p.delay_steps, p.H0, p.v0, p.a0, p.v_lead0)
+        nb = baselines.numpy_platoons(*(np.asarray(x)[None] for x in args), a_lead, DT, record=True)
+        py = baselines.python_platoon(*args, a_lead, DT, record=True)
+        for key in ("H", "v", "a"):
+            compare(f"{model} numpy_platoons {key}(t)", nb[f"{key}_t"][:, 0], tr[key])
+            compare(f"{model} python_platoon {key}(t)", py[f"{key}_t"], tr[key])
+        compare(f"{model} numpy_platoons v_lead(t)", nb["v_lead_t"][:, 0], tr["v_lead"])
+        compare(f"{model} python_platoon v_lead(t)", py["v_lead_t"], tr["v_lead"])
+        plats = batch_platoons(exp, n_batch)
+        ref = simulate.run_batch(plats, a_lead, exp.numerics)
+        nb = baselines.numpy_platoons(*stack(plats), a_lead, DT)
+        compare(f"{model} numpy_platoons batch final H", nb["H"], ref["final_headway"])
+        compare(f"{model} numpy_platoons batch final v", nb["v"], ref["final_speed"])
+    return worst
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Timing helpers
+
+
+def _median_seconds(fn, repeats: int, min_time: float = 0.0, warmup: bool = False) -> float:
+    """Median wall seconds of one call of fn over `repeats` timings; short calls are looped within a timing."""
+    inner = 1
+    if warmup or min_time > 0.0:
+        t0 = time.perf_counter()
+        fn()
+        first = time.perf_counter() - t0
+        if min_time > 0.0:
+            inner = max(1, math.ceil(min_time / max(first, 1e-9)))
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        times.append((time.perf_counter() - t0) / inner)
+    return statistics.median(times)
+
+
+@contextmanager
+def _threads(n: int):
+    import numba
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(n)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _ratio(a, b):
+    return None if a is None or b is None or b == 0 else a / b
+
+
+def _console_script() -> list[str]:
+    script = Path(sys.executable).parent / "accplat"
+    if script.is_file():
+        return [str(script)]
+    return [sys.executable, "-c", "import sys; from accplat.cli import app; sys.argv[0] = 'accplat'; app()"]
+
+
+def _run_child(args: list[str], env: dict | None = None, timeout: float = SUBPROCESS_TIMEOUT_S) -> dict:
+    """Run a child to completion: wall seconds, exit code, its own peak RSS (os.wait4) and the tail of stderr."""
+    with tempfile.TemporaryFile() as err:
+        start = time.perf_counter()
+        proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, env=env)
+        killer = threading.Timer(timeout, proc.kill)
+        killer.start()
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        finally:
+            killer.cancel()
+        wall = time.perf_counter() - start
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        tail = err.read().decode(errors="replace").strip().splitlines()[-3:]
+    # ru_maxrss is in kilobytes on Linux, bytes on macOS.
+    rss_mb = usage.ru_maxrss / (1024 * 1024 if sys.platform == "darwin" else 1024)
+    return dict(wall_s=wall, rc=proc.returncode, peak_rss_mb=rss_mb, stderr=" | ".join(tail))
+
+
+def _env(**extra) -> dict:
+    env = dict(os.environ)
+    env.update(extra)
+    return env
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The measurements
+
+
+def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
+    import numba
+
+    exp = experiment(model)
+    v_lead0, a_full = square_wave(FULL_STEPS)
+    num = exp.numerics
+    one = [simulate.platoon(exp)]
+    batch = batch_platoons(exp, sizes["batch"])
+    a_batch = a_full[: sizes["batch_steps"]]
+    all_threads = int(numba.config.NUMBA_NUM_THREADS)
+    out = {}
+    with _threads(1):
+        secs = _median_seconds(lambda: simulate.run_batch(one, a_full, num), repeats, sizes["min_time"])
+        out["one_platoon"] = VEHICLES * FULL_STEPS / secs
+        secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats)
+        out["batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
+    with _threads(all_threads):
+        secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats, warmup=True)
+        out["batch_all_cores"] = len(batch) * VEHICLES * a_batch.size / secs
+    return out
+
+
+def _baselines(sizes: dict, repeats: int, notes: list) -> dict:
+    exp = experiment("simple")
+    v_lead0, a_full = square_wave(FULL_STEPS)
+    p = simulate.platoon(exp)
+    one_args = tuple(np.asarray(x)[None] for x in (p.params, p.delay_steps, p.H0, p.v0, p.a0, p.v_lead0))
+    batch_args = stack(batch_platoons(exp, sizes["batch"]))
+    out = {}
+
+    steps = sizes["numpy_one_steps"]
+    a = a_full[:steps]
+    secs = _median_seconds(lambda: baselines.numpy_platoons(*one_args, a, DT), repeats)
+    out["numpy_one_platoon"] = VEHICLES * steps / secs
+
+    steps_b = sizes["numpy_batch_steps"]
+    a = a_full[:steps_b]
+    secs = _median_seconds(lambda: baselines.numpy_platoons(*batch_args, a, DT), repeats)
+    out["numpy_batch"] = sizes["batch"] * VEHICLES * steps_b / secs
+
+    steps_p = sizes["python_steps"]
+    a = list(a_full[:steps_p])
+    secs = _median_seconds(lambda: baselines.python_platoon(p.params, p.delay_steps, p.H0, p.v0, p.a0, p.v_lead0,
+                                                            a, DT), repeats)
+    out["python_one_platoon"] = VEHICLES * steps_p / secs
+    notes.append(f"baselines (simple model, 10 followers): numpy one platoon timed on {steps} steps, numpy batch "
+                 f"of {sizes['batch']} on {steps_b} steps, pure Python on {steps_p} steps of the same leader; "
+                 f"throughput scaled to vehicle-steps/s")
+
+    sumo, note = sumo_one_platoon(sizes["sumo_steps"], repeats)
+    out["sumo_one_platoon"] = sumo
+    notes.append(note)
+    return out
+
+
+def _sumo_files(folder: Path, v_lead0: float, road_m: float = 20000.0) -> tuple[Path, Path]:
+    """A straight one-lane road and a leader + 10 ACC followers at the kernel's equilibrium spacing."""
+    net = folder / "road.net.xml"
+    net.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
+<net version="1.9" junctionCornerDetail="5" limitTurnSpeed="5.50">
+    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,{road_m:.2f},0.00" origBoundary="0.00,0.00,{road_m:.2f},0.00" projParameter="!"/>
+    <edge id="road" from="start" to="end" priority="-1">
+        <lane id="road_0" index="0" speed="40.00" length="{road_m:.2f}" shape="0.00,-1.60 {road_m:.2f},-1.60"/>
+    </edge>
+    <junction id="start" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes="" shape="0.00,0.00 0.00,-3.20"/>
+    <junction id="end" type="dead_end" x="{road_m:.2f}" y="0.00" incLanes="road_0" intLanes="" shape="{road_m:.2f},-3.20 {road_m:.2f},0.00"/>
+</net>
+""")
+    length, gap = 5.0, 1.0 * v_lead0  # D = 5 m; equilibrium headway h v = 16 m
+    front = VEHICLES * (length + gap) + 10.0
+    vehicles = [f'    <vehicle id="leader" type="leader" route="r" depart="0" departLane="0" '
+                f'departPos="{front:.2f}" departSpeed="{v_lead0:.2f}" insertionChecks="none"/>']
+    for n in range(1, VEHICLES + 1):
+        vehicles.append(f'    <vehicle id="f{n}" type="acc" route="r" depart="0" departLane="0" '
+                        f'departPos="{front - n * (length + gap):.2f}" departSpeed="{v_lead0:.2f}" '
+                        f'insertionChecks="none"/>')
+    routes = folder / "platoon.rou.xml"
+    routes.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
+<routes>
+    <vType id="leader" accel="5" decel="5" emergencyDecel="9" sigma="0" length="{length}" minGap="0" maxSpeed="40" speedDev="0"/>
+    <vType id="acc" carFollowModel="ACC" accel="{A_MAX}" decel="{A_MAX}" emergencyDecel="9" sigma="0" tau="1.0" length="{length}" minGap="0" maxSpeed="32" speedDev="0"/>
+    <route id="r" edges="road"/>
+{chr(10).join(vehicles)}
+</routes>
+""")
+    return net, routes
+
+
+def sumo_one_platoon(steps: int, repeats: int) -> tuple[float | None, str]:
+    """Vehicle-steps/s of SUMO's ACC model for 10 followers behind the square-wave leader at 0.01 s, or None."""
+    try:
+        import libsumo
+    except ImportError:
+        return None, "SUMO row skipped: libsumo not installed (optional extra `bench`: eclipse-sumo, libsumo)"
+    v_lead0, a_lead = square_wave(steps)
+    # The leader's speed after each step, as the kernel integrates it (speed floor at 0).
+    v_target = np.maximum(v_lead0 + np.cumsum(a_lead) * DT, 0.0).tolist()
+    times = []
+    try:
+        with tempfile.TemporaryDirectory(prefix="accplat-sumo-") as tmp:
+            net, routes = _sumo_files(Path(tmp), v_lead0)
+            cmd = ["sumo", "-n", str(net), "-r", str(routes), "--step-length", f"{DT}", "--begin", "0",
+                   "--no-step-log", "true", "--no-warnings", "true", "--collision.action", "none",
+                   "--time-to-teleport", "-1", "--seed", "1"]
+            for _ in range(max(1, repeats)):
+                libsumo.start(cmd)
+                try:
+                    libsumo.simulationStep()  # inserts the platoon at t = 0
+                    count = libsumo.vehicle.getIDCount()
+                    if count != VEHICLES + 1:
+                        raise RuntimeError(f"{count} of {VEHICLES + 1} vehicles inserted")
+                    libsumo.vehicle.setSpeedMode("leader", 0)  # follow setSpeed exactly, no safety checks
+                    set_speed, step = libsumo.vehicle.setSpeed, libsumo.simulationStep
+                    t0 = time.perf_counter()
+                    for s in range(steps):
+                        set_speed("leader", v_target[s])
+                        step()
+                    times.append(time.perf_counter() - t0)
+                finally:
+                    libsumo.close()
+    except Exception as e:  # noqa: BLE001 - an optional speed reference must not sink the benchmark
+        return None, f"SUMO row skipped: libsumo failed ({type(e).__name__}: {e})"
+    version = getattr(libsumo, "__version__", None) or "?"
+    return (VEHICLES * steps / statistics.median(times),
+            f"SUMO (libsumo {version}, ACC car-following model, 10 followers, step 0.01 s, {steps} steps): "
+            f"{SUMO_LABEL}")
+
+
+def _jit(repeats: int, notes: list) -> dict:
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="accplat-numba-") as cache:
+        probe = [sys.executable, "-c", _JIT_PROBE]
+        cold = _run_child(probe, _env(NUMBA_CACHE_DIR=cache))
+        warm = [_run_child(probe, _env(NUMBA_CACHE_DIR=cache)) for _ in range(max(1, repeats))]
+    bad = [r for r in [cold, *warm] if r["rc"] != 0]
+    if bad:
+        raise RuntimeError(f"the compile probe failed (exit {bad[0]['rc']}): {bad[0]['stderr']}")
+    warm_s = statistics.median(r["wall_s"] for r in warm)
+    out["cold_compile_s"] = cold["wall_s"] - warm_s
+    notes.append(f"cold_compile_s: a fresh interpreter importing accplat.simulate and running one tiny batch and "
+                 f"one trajectory took {cold['wall_s']:.2f} s with an empty NUMBA_CACHE_DIR and {warm_s:.2f} s "
+                 f"with that cache filled; the difference is reported")
+
+    script = _console_script()
+    runs = [_run_child([*script, "--help"]) for _ in range(max(1, repeats))]
+    if any(r["rc"] != 0 for r in runs):
+        raise RuntimeError(f"accplat --help failed: {runs[0]['stderr']}")
+    out["help_s"] = statistics.median(r["wall_s"] for r in runs)
+
+    sim = [*script, "simulate", "--vehicles", str(VEHICLES), "--duration", "300", "--json"]
+    first = _run_child(sim)  # fills the default numba cache if it is empty
+    if first["rc"] != 0:
+        raise RuntimeError(f"accplat simulate failed: {first['stderr']}")
+    out["simulate_warm_s"] = statistics.median(_run_child(sim)["wall_s"] for _ in range(max(1, repeats)))
+    return out
+
+
+def _reproduce(notes: list) -> dict:
+    """`accplat reproduce` into empty results folders: cold (empty numba cache), then warm (that cache, filled)."""
+    script = _console_script()
+    with tempfile.TemporaryDirectory(prefix="accplat-bench-") as tmp:
+        tmp = Path(tmp)
+        cache = tmp / "numba-cache"
+        cache.mkdir()
+        env = _env(NUMBA_CACHE_DIR=str(cache))
+        runs = {}
+        for name in ("cold", "warm"):
+            results = tmp / f"results-{name}"
+            results.mkdir()
+            runs[name] = _run_child([*script, "--results-dir", str(results), "reproduce"], env)
+    failed = {k: r for k, r in runs.items() if r["rc"] != 0}
+    if failed:
+        for name, r in failed.items():
+            notes.append(f"reproduce ({name}) exited with code {r['rc']} after {r['wall_s']:.1f} s: {r['stderr']}")
+        return dict(warm_s=None, cold_s=None, peak_rss_mb=None)
+    notes.append("reproduce: `accplat --results-dir <empty folder> reproduce`, cold = empty NUMBA_CACHE_DIR "
+                 "(compile included), warm = the same cache filled; peak_rss_mb is the larger of the two "
+                 f"(cold {runs['cold']['peak_rss_mb']:.0f} MB, warm {runs['warm']['peak_rss_mb']:.0f} MB)")
+    return dict(warm_s=runs["warm"]["wall_s"], cold_s=runs["cold"]["wall_s"],
+                peak_rss_mb=max(r["peak_rss_mb"] for r in runs.values()))
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _machine() -> dict:
+    import numba
+
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    try:
+        layer = numba.threading_layer()
+    except ValueError:
+        layer = None
+    return dict(cpu_count=os.cpu_count(), usable_cpus=usable, cpu_model=_cpu_model(), platform=platform.platform(),
+                python=platform.python_version(), numpy=np.__version__, numba=numba.__version__,
+                numba_threads=int(numba.config.NUMBA_NUM_THREADS), threading_layer=layer)
+
+
+def _write_atomic(path: Path, payload: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh, indent=2, sort_keys=False, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _finite(x):
+    """NaN / inf -> None, recursively, so the JSON is strict."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = None, *,
+              sizes: dict | None = None) -> dict:
+    """Run every measurement (see the module docstring); write and return the result.
+
+    quick: shorter batches and baselines, and no `accplat reproduce` (its fields are null).
+    sizes: overrides of SIZES entries (batch, batch_steps, numpy_*_steps, python_steps, sumo_steps,
+    check_steps, check_batch, min_time), e.g. a small batch for the test suite.
+    """
+    import numba
+
+    started = time.perf_counter()
+    size = dict(SIZES["quick" if quick else "full"], **(sizes or {}))
+    notes: list[str] = [f"mode: {'quick' if quick else 'full'}; medians of {repeats} repeats; vehicle-steps = "
+                        "followers x update steps; dt = 0.01 s, 10 followers, square-wave leader "
+                        "(16 m/s, +-1 m/s^2, T_p = 20 s)"]
+
+    # First calls: compile, or load numba's on-disk cache.
+    v_lead0, a_full = square_wave(FULL_STEPS)
+    exp = experiment("simple", 10)
+    t0 = time.perf_counter()
+    simulate.run_batch([simulate.platoon(exp)], a_full[:10], exp.numerics)
+    t1 = time.perf_counter()
+    simulate.run_trajectory(simulate.platoon(exp), a_full[:10], exp.numerics)
+    t2 = time.perf_counter()
+    notes.append(f"first call in this process (compile or numba cache load, excluded from throughput): "
+                 f"run_batch {t1 - t0:.2f} s, run_trajectory {t2 - t1:.2f} s")
+
+    worst = check_baselines(size["check_steps"], size["check_batch"])
+    notes.append(f"equality check passed before timing: numpy and python baselines vs the kernel, simple and "
+                 f"general models, {size['check_steps']} steps, max |diff| = {worst:.3g} (rtol 1e-9)")
+
+    kernel_rows = {model: _kernel(model, size, repeats, notes) for model in MODELS}
+    notes.append(f"kernel: one platoon = 300 s ({FULL_STEPS} steps); batch = {size['batch']} platoons "
+                 f"(vehicle 1 offset dx in [0, 1] m) over {size['batch_steps']} steps; one core = "
+                 f"numba.set_num_threads(1), all cores = {numba.config.NUMBA_NUM_THREADS} threads; timed through "
+                 "simulate.run_batch (argument packing included)")
+    base = _baselines(size, repeats, notes)
+    jit = _jit(repeats, notes)
+    if quick:
+        rep = dict(warm_s=None, cold_s=None, peak_rss_mb=None)
+        notes.append("reproduce skipped in quick mode")
+    else:
+        rep = _reproduce(notes)
+
+    ks = kernel_rows["simple"]
+    ratios = dict(
+        kernel_vs_numpy_one_platoon=_ratio(ks["one_platoon"], base["numpy_one_platoon"]),
+        kernel_batch_vs_numpy_batch=_ratio(ks["batch_one_core"], base["numpy_batch"]),
+        kernel_batch_all_cores_vs_numpy_batch=_ratio(ks["batch_all_cores"], base["numpy_batch"]),
+        kernel_vs_python_one_platoon=_ratio(ks["one_platoon"], base["python_one_platoon"]),
+        kernel_vs_sumo_one_platoon=_ratio(ks["one_platoon"], base["sumo_one_platoon"]),
+        parallel_speedup_simple=_ratio(ks["batch_all_cores"], ks["batch_one_core"]),
+        parallel_speedup_general=_ratio(kernel_rows["general"]["batch_all_cores"],
+                                        kernel_rows["general"]["batch_one_core"]),
+        general_vs_simple_one_platoon=_ratio(kernel_rows["general"]["one_platoon"], ks["one_platoon"]),
+    )
+    notes.append("ratios use the simple model; kernel_batch_vs_numpy_batch compares one core with NumPy's one "
+                 "core, kernel_batch_all_cores_vs_numpy_batch uses every core for the kernel")
+    notes.append(f"bench wall time {time.perf_counter() - started:.1f} s")
+    result = _finite(dict(kernel=kernel_rows, baselines=base, ratios=ratios, jit=jit, reproduce=rep,
+                          machine=_machine(), notes=notes))
+    _write_atomic(Path("results") / "bench.json" if results_dir is None else Path(results_dir) / "bench.json",
+                  result)
+    return result
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The table
+
+
+def _num(x, unit: str = "") -> str:
+    if x is None:
+        return "n/a"
+    return f"{x:.3g}{unit}"
+
+
+def targets(result: dict) -> list[tuple[str, str, bool | None]]:
+    """(what, measured, met) for each target; met is None where the measurement is missing."""
+    k, r, j = result["kernel"], result["ratios"], result["jit"]
+
+    def check(value, target):
+        return None if value is None else value >= target
+
+    rows = []
+    for model, key in (("simple", "simple_per_core"), ("general", "general_per_core")):
+        vals = [k[model]["one_platoon"], k[model]["batch_one_core"]]
+        low = None if None in vals else min(vals)
+        rows.append((f"kernel {model} >= {TARGETS[key]:.0e} vehicle-steps/s per core (one platoon and batch)",
+                     f"{_num(vals[0])} / {_num(vals[1])}", check(low, TARGETS[key])))
+    for model in MODELS:
+        s = r[f"parallel_speedup_{model}"]
+        rows.append((f"batch speed-up on 2 cores >= {TARGETS['parallel_2_cores']}x ({model})",
+                     _num(s, "x"), check(s, TARGETS["parallel_2_cores"])))
+    rows.append((f"kernel vs numpy, one platoon >= {TARGETS['numpy_one_platoon']:.0f}x",
+                 _num(r["kernel_vs_numpy_one_platoon"], "x"),
+                 check(r["kernel_vs_numpy_one_platoon"], TARGETS["numpy_one_platoon"])))
+    rows.append((f"kernel vs numpy, batch of 1000 >= {TARGETS['numpy_batch']:.0f}x (1 core each; all cores)",
+                 f"{_num(r['kernel_batch_vs_numpy_batch'], 'x')}; {_num(r['kernel_batch_all_cores_vs_numpy_batch'], 'x')}",
+                 check(r["kernel_batch_vs_numpy_batch"], TARGETS["numpy_batch"])))
+    help_s = j["help_s"]
+    rows.append((f"accplat --help <= {TARGETS['help_s']:.0f} s", _num(help_s, " s"),
+                 None if help_s is None else help_s <= TARGETS["help_s"]))
+    return rows
+
+
+def format_table(result: dict) -> str:
+    k, b, r, j, rep, m = (result[key] for key in ("kernel", "baselines", "ratios", "jit", "reproduce", "machine"))
+    w = 44
+    lines = [f"accplat benchmark: {m.get('cpu_model')}, {m.get('cpu_count')} CPUs, python {m.get('python')}, "
+             f"numpy {m.get('numpy')}, numba {m.get('numba')}",
+             "",
+             "headline (simple model, kernel / baseline)",
+             f"  {'kernel vs numpy, one platoon':{w}} {_num(r['kernel_vs_numpy_one_platoon'], 'x'):>12}",
+             f"  {'kernel vs numpy, batch (1 core each)':{w}} {_num(r['kernel_batch_vs_numpy_batch'], 'x'):>12}",
+             f"  {'kernel vs numpy, batch (kernel on all cores)':{w}} "
+             f"{_num(r['kernel_batch_all_cores_vs_numpy_batch'], 'x'):>12}",
+             f"  {'kernel vs pure Python, one platoon':{w}} {_num(r['kernel_vs_python_one_platoon'], 'x'):>12}",
+             f"  {'kernel vs SUMO ACC, one platoon (*)':{w}} {_num(r['kernel_vs_sumo_one_platoon'], 'x'):>12}",
+             "",
+             f"throughput, vehicle-steps/s {'':{w - 28}} {'simple':>12} {'general':>12}"]
+    for key, label in (("one_platoon", "kernel, one platoon, 1 core"), ("batch_one_core", "kernel, batch, 1 core"),
+                       ("batch_all_cores", f"kernel, batch, {m.get('numba_threads')} cores")):
+        lines.append(f"  {label:{w}} {_num(k['simple'][key]):>12} {_num(k['general'][key]):>12}")
+    lines.append(f"  {'parallel speed-up':{w}} {_num(r['parallel_speedup_simple'], 'x'):>12} "
+                 f"{_num(r['parallel_speedup_general'], 'x'):>12}")
+    for key, label in (("numpy_one_platoon", "numpy, one platoon"), ("numpy_batch", "numpy, batch"),
+                       ("python_one_platoon", "pure Python, one platoon"),
+                       ("sumo_one_platoon", "SUMO ACC, one platoon (*)")):
+        lines.append(f"  {label:{w}} {_num(b[key]):>12}")
+    lines.append(f"  (*) {SUMO_LABEL}" + ("" if b["sumo_one_platoon"] is not None else "; libsumo not available"))
+    lines += ["",
+              "start-up and end to end",
+              f"  {'numba cold compile':{w}} {_num(j['cold_compile_s'], ' s'):>12}",
+              f"  {'accplat --help':{w}} {_num(j['help_s'], ' s'):>12}",
+              f"  {'accplat simulate (300 s, warm cache)':{w}} {_num(j['simulate_warm_s'], ' s'):>12}",
+              f"  {'accplat reproduce, warm cache':{w}} {_num(rep['warm_s'], ' s'):>12}",
+              f"  {'accplat reproduce, cold cache':{w}} {_num(rep['cold_s'], ' s'):>12}",
+              f"  {'accplat reproduce, peak RSS':{w}} {_num(rep['peak_rss_mb'], ' MB'):>12}",
+              "",
+              "targets"]
+    for what, measured, met in targets(result):
+        mark = "n/a   " if met is None else ("met   " if met else "MISSED")
+        lines.append(f"  [{mark}] {what}: {measured}")
+    lines += ["", "notes"] + [f"  - {n}" for n in result["notes"]]
+    return "\n".join(lines)

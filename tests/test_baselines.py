@@ -1,0 +1,119 @@
+"""The hand-written NumPy and pure-Python platoons (accplat.baselines) against the kernel, and the benchmark's output."""
+
+import json
+
+import numpy as np
+import pytest
+
+from accplat import baselines, bench, config, simulate
+from accplat.config import Perturbation
+
+MODELS = {
+    "simple": dict(model="simple", alpha=2.0, k=1.0),
+    "simple-weak": dict(model="simple", alpha=0.8, k=0.4),  # string unstable: collides, speed floor in play
+    "general": dict(model="general", alpha=2.0, k=1.0, tau=0.3, td=0.3, xi=0.75),
+    "general-delay-only": dict(model="general", alpha=2.0, k=1.0, tau=0.0, td=0.2, xi=0.5),
+    "general-lag-only": dict(model="general", alpha=2.0, k=1.0, tau=0.5, td=0.0, xi=0.25),
+    "general-xi-only": dict(model="general", alpha=3.0, k=0.2, xi=0.5),
+}
+LEADERS = [dict(profile="square-wave", v0=16.0), dict(profile="brake-to-stop", v0=12.0)]
+
+
+def experiment(model, leader, order="explicit", duration=8.0, vehicles=5):
+    raw = dict(kind="single", model=dict(MODELS[model], vehicles=vehicles), leader=leader,
+               numerics=dict(duration=duration, update_order=order), perturbation=dict(dx=1.0, dv=0.5))
+    return config.resolve(raw, "t")
+
+
+def kernel_trajectory(exp):
+    _, a_lead = simulate.leader(exp)
+    p = simulate.platoon(exp)
+    return p, a_lead, simulate.run_trajectory(p, a_lead, exp.numerics)
+
+
+def close(got, want):
+    np.testing.assert_allclose(np.asarray(got, dtype=float), want, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("leader", LEADERS, ids=lambda d: d["profile"])
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("order", ["explicit", "semi_implicit"])
+def test_trajectories_match_kernel(model, leader, order):
+    exp = experiment(model, leader, order)
+    p, a_lead, tr = kernel_trajectory(exp)
+    semi = order == "semi_implicit"
+    args = (p.params, p.delay_steps, p.H0, p.v0, p.a0, p.v_lead0)
+    nb = baselines.numpy_platoons(*(np.asarray(x)[None] for x in args), a_lead, exp.numerics.dt, record=True,
+                                  semi_implicit=semi)
+    py = baselines.python_platoon(*args, a_lead, exp.numerics.dt, record=True, semi_implicit=semi)
+    for key in ("H", "v", "a"):
+        close(nb[f"{key}_t"][:, 0], tr[key])
+        close(py[f"{key}_t"], tr[key])
+    close(nb["v_lead_t"][:, 0], tr["v_lead"])
+    close(py["v_lead_t"], tr["v_lead"])
+    # Final states: the recorded last row's H and v (the kinematics of the last step are the same).
+    close(nb["H"][0], tr["H"][-1])
+    close(py["v"], tr["v"][-1])
+
+
+@pytest.mark.parametrize("leader", LEADERS, ids=lambda d: d["profile"])
+def test_numpy_batch_matches_run_batch_mixed_models(leader):
+    """One batch mixing every model branch (and so different delay lengths): final H, v as run_batch's."""
+    exps = [experiment(m, leader) for m in MODELS]
+    _, a_lead = simulate.leader(exps[0])
+    plats = [simulate.platoon(e, perturbation=Perturbation(dx=dx)) for e in exps for dx in (0.0, 0.7)]
+    ref = simulate.run_batch(plats, a_lead, exps[0].numerics)
+    nb = baselines.numpy_platoons(*bench.stack(plats), a_lead, exps[0].numerics.dt)
+    close(nb["H"], ref["final_headway"])
+    close(nb["v"], ref["final_speed"])
+
+
+@pytest.mark.parametrize("model", ["simple", "general"])
+def test_python_final_state_matches_run_batch(model):
+    exp = experiment(model, LEADERS[0], vehicles=10)
+    _, a_lead = simulate.leader(exp)
+    p = simulate.platoon(exp)
+    ref = simulate.run_batch([p], a_lead, exp.numerics)
+    py = baselines.python_platoon(p.params, p.delay_steps, p.H0, p.v0, p.a0, p.v_lead0, a_lead, exp.numerics.dt)
+    close(py["H"], ref["final_headway"][0])
+    close(py["v"], ref["final_speed"][0])
+
+
+def test_check_baselines_passes_and_detects_a_mismatch(monkeypatch):
+    assert bench.check_baselines(steps=300, n_batch=2) < 1e-9
+    real = baselines.python_platoon
+
+    def off_by_a_bit(*args, **kwargs):
+        out = real(*args, **kwargs)
+        out["v_t"][-1][0] += 1e-6
+        return out
+
+    monkeypatch.setattr(baselines, "python_platoon", off_by_a_bit)
+    with pytest.raises(RuntimeError, match="baseline mismatch"):
+        bench.check_baselines(steps=300, n_batch=2)
+
+
+def test_run_bench_quick_writes_json(tmp_path):
+    small = dict(batch=32, batch_steps=300, numpy_one_steps=300, numpy_batch_steps=100, python_steps=100,
+                 sumo_steps=100, check_steps=200, check_batch=2, min_time=0.0)
+    result = bench.run_bench(quick=True, repeats=1, results_dir=tmp_path, sizes=small)
+    on_disk = json.loads((tmp_path / "bench.json").read_text())
+    assert on_disk == result
+    assert set(result) == {"kernel", "baselines", "ratios", "jit", "reproduce", "machine", "notes"}
+    for model in ("simple", "general"):
+        assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_all_cores"}
+        assert all(v > 0 for v in result["kernel"][model].values())
+    assert set(result["baselines"]) == {"numpy_one_platoon", "numpy_batch", "python_one_platoon", "sumo_one_platoon"}
+    assert all(result["baselines"][key] > 0 for key in ("numpy_one_platoon", "numpy_batch", "python_one_platoon"))
+    assert {"kernel_vs_numpy_one_platoon", "kernel_batch_vs_numpy_batch", "kernel_vs_python_one_platoon"} \
+        <= set(result["ratios"])
+    assert set(result["jit"]) == {"cold_compile_s", "help_s", "simulate_warm_s"}
+    assert result["jit"]["help_s"] > 0 and result["jit"]["simulate_warm_s"] > 0
+    assert result["reproduce"] == {"warm_s": None, "cold_s": None, "peak_rss_mb": None}
+    assert {"cpu_count", "platform", "python", "numpy", "numba", "cpu_model"} <= set(result["machine"])
+    assert isinstance(result["notes"], list) and all(isinstance(n, str) for n in result["notes"])
+    if result["baselines"]["sumo_one_platoon"] is None:
+        assert any("libsumo" in n for n in result["notes"])
+    table = bench.format_table(result)
+    assert "targets" in table and "kernel vs numpy, one platoon" in table
+    assert not list(tmp_path.glob(".bench.json.*"))  # no temp file left behind
