@@ -78,6 +78,8 @@ def _report(name: str, result) -> None:
     else:
         runs = f", {result.kernel_runs} kernel runs" if result.kernel_runs else ""
         typer.echo(f"{name}: computed in {result.wall_s:.1f} s{runs} -> {result.path}")
+    if result.recording:
+        typer.echo(f"{name}: recording -> {result.recording}")
 
 
 SetOption = Annotated[Optional[list[str]], typer.Option(
@@ -131,12 +133,46 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
     from .figures import FIGURES
 
     start = time.perf_counter()
+    entries = []
     for name in experiments.available():
         exp, result = _run_one(name, [], force)
         _report(name, result)
-        if exp.kind in FIGURES:
-            typer.echo(f"{name}: figure -> {experiments.plot(exp, STATE['results'])}")
-    typer.echo(f"reproduce: done in {time.perf_counter() - start:.1f} s")
+        figure = experiments.plot(exp, STATE["results"]) if exp.kind in FIGURES else None
+        if figure:
+            typer.echo(f"{name}: figure -> {figure}")
+        entries.append(experiments.manifest_entry(exp, result, figure))
+    path = experiments.write_manifest(STATE["results"], entries)
+    typer.echo(f"reproduce: done in {time.perf_counter() - start:.1f} s; manifest -> {path}")
+
+
+@app.command()
+@user_errors
+def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to an .rrd file.")],
+         set_: SetOption = None):
+    """Open an experiment's Rerun recording (results/NAME/<hash>.rrd) in the Rerun viewer.
+
+    Where no viewer can start (no display), prints the command to run on a machine that has one.
+    """
+    import shutil
+    import subprocess
+
+    from . import experiments, store
+
+    path = Path(name)
+    if path.suffix != ".rrd":
+        exp = experiments.load_experiment(name, set_ or [])
+        path = experiments.recording_path(store.table_path(STATE["results"], exp.name, experiments.key(exp)))
+        if not path.is_file():
+            fail(f"no recording for {name} with this config; run `accplat run {name}` first")
+    elif not path.is_file():
+        fail(f"{path}: no such file")
+    viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(viewer).exists() or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+                                         or sys.platform in ("darwin", "win32")):
+        typer.echo(f"no viewer can start here; open it with: rerun {path}")
+        return
+    subprocess.Popen([viewer, str(path)])
+    typer.echo(f"opened {path} in the Rerun viewer")
 
 
 @app.command()
@@ -215,11 +251,14 @@ def simulate(
         speed_floor: Annotated[bool, typer.Option(help="Stop a vehicle whose speed would go negative.")] = True,
         collision_threshold: Annotated[float, typer.Option(help="Collision when H <= this [m].")] = 0.0,
         delay_history: Annotated[str, typer.Option(help="Delayed command before t=0: zero or initial.")] = "zero",
-        as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False):
+        as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+        rrd: Annotated[Optional[Path], typer.Option("--rrd", help="Also write the run's time series as a Rerun "
+                                                    "recording (.rrd) to this path (open with `rerun PATH`).")] = None,
+        rrd_every: Annotated[int, typer.Option(help="Record every n-th step in --rrd.")] = 10):
     """Run one platoon with every model parameter as an option and print what happened.
 
     Reports whether and when a collision (H <= threshold, Eq. 3.1) first occurs and in which vehicle, and per
-    vehicle the minimum headway, peak |a| and the speed range. Nothing is stored.
+    vehicle the minimum headway, peak |a| and the speed range. Nothing is stored unless --rrd is given.
     """
     from . import config, sweep
 
@@ -230,15 +269,28 @@ def simulate(
                              collision_threshold=collision_threshold, delay_history=delay_history),
                perturbation=dict(vehicle=perturb_vehicle, dx=perturb_dx, dv=perturb_dv))
     exp = config.resolve(raw, "simulate", base_dir=Path.cwd())
+    if rrd is not None and (rrd.suffix != ".rrd" or rrd_every < 1):
+        fail(f"--rrd {rrd}: must end in .rrd (and --rrd-every >= 1)")
     table, info = sweep.single(exp)
+    if rrd is not None:
+        from . import recording, store
+
+        [(label, traj)], _ = sweep.recorded_trajectories(exp, table, every=rrd_every)
+        h = config.config_hash(exp, store.code_version())
+        recording.write_recording(rrd, [recording.Run(label, traj)], name="simulate", config=exp.to_dict(),
+                                  config_hash=h)
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
                collision_vehicle=info["collision_vehicle"], min_headway=float(table["min_headway"].min()),
                **{name: table[col].tolist() for name, col in (
                    ("min_headway_per_vehicle", "min_headway"), ("peak_abs_acceleration", "peak_abs_a"),
                    ("min_speed", "min_speed"), ("max_speed", "max_speed"))})
+    if rrd is not None:
+        out["recording"] = str(rrd)
     if as_json:
         typer.echo(json.dumps(out))
         return
+    if rrd is not None:
+        typer.echo(f"recording -> {rrd}")
     if info["diverged"]:
         verdict = "NUMERICAL FAILURE (non-finite state): reduce dt or the gains"
     elif info["collided"]:

@@ -144,12 +144,41 @@ class MapSweep:
 
 
 @dataclass(frozen=True)
+class PerturbationSweep:
+    """Sec. 6: one perturbed platoon's time series, and the critical speed of vehicle 1 by bisection."""
+
+    style: str = _s("panels", choices=("panels", "offset"), doc="panels: v and a per vehicle; offset: v stacked")
+    plot_vehicles: tuple = _fl((1.0, 2.0, 3.0), ge=1.0, le=100000.0, doc="vehicles drawn (1 = first follower)")
+    offset: float = _f(10.0, ge=0.0, le=1000.0, doc="vertical offset between stacked curves [m/s]")
+    every: int = _i(5, ge=1, le=100000, doc="store every n-th step of the time series")
+    critical_dv_max: float = _f(20.0, gt=0.0, le=1000.0, doc="search |dv| of vehicle 1 up to this [m/s]")
+    critical_resolution: float = _f(0.01, gt=0.0, le=10.0, doc="bisection resolution of the critical dv [m/s]")
+
+
+@dataclass(frozen=True)
+class RegionSweep:
+    """Fig. 11: the region of (dx, dv) of vehicle 1 with no collision and a recovered platoon, per variant,
+    by bisection along rays from the origin in the plane scaled by (x_scale, v_scale)."""
+
+    rays: int = _i(72, ge=4, le=10000)
+    x_scale: float = _f(20.0, gt=0.0, le=1e4, doc="dx [m] that counts as one unit along a ray")
+    v_scale: float = _f(10.0, gt=0.0, le=1e4, doc="dv [m/s] that counts as one unit along a ray")
+    r_max: float = _f(3.0, gt=0.0, le=100.0, doc="largest radius searched (scaled units)")
+    scan_points: int = _i(12, ge=2, le=1000, doc="coarse scan points per ray before bisection")
+    resolution: float = _f(0.005, gt=0.0, le=10.0, doc="bisection resolution of the radius (scaled units)")
+    recover_tol: float = _f(0.01, gt=0.0, le=100.0, doc="stable motion: final |v - v0| below this [m/s]")
+    variant_tau: tuple = _fl((0.0, 0.3), ge=0.0, le=100.0)
+    variant_td: tuple = _fl((0.0, 0.3), ge=0.0, le=100.0)
+    variant_xi: tuple = _fl((0.0, 0.75), ge=-0.99, le=100.0)
+
+
+@dataclass(frozen=True)
 class Single:
     """One platoon, no sweep: the table is its per-vehicle summary."""
 
 
 SWEEPS = {"collision_boundary": BoundarySweep, "brake_closed_form": ClosedFormSweep, "stability_map": MapSweep,
-          "single": Single}
+          "perturbation": PerturbationSweep, "perturbation_region": RegionSweep, "single": Single}
 SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation}
 
 
@@ -324,6 +353,13 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
                     raise ConfigError(f"sweep.{ax}: tau values and steps must be 0 or >= numerics.dt = {num.dt}")
                 if p == "td":
                     check_timing(0.0, v, num.dt, num.delay_rounding)
+    if isinstance(sweep, PerturbationSweep) and max(sweep.plot_vehicles) > model.vehicles:
+        raise ConfigError(f"sweep.plot_vehicles: allowed 1..model.vehicles = {model.vehicles}")
+    if isinstance(sweep, RegionSweep):
+        if not len(sweep.variant_tau) == len(sweep.variant_td) == len(sweep.variant_xi):
+            raise ConfigError("sweep.variant_tau, variant_td, variant_xi: must have the same length")
+        for tau, td in zip(sweep.variant_tau, sweep.variant_td):
+            check_timing(tau, td, num.dt, num.delay_rounding)
     trace_sha = ""
     if leader.profile == "csv":
         if not leader.trace:

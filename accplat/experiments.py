@@ -49,20 +49,41 @@ class RunResult:
     cache_hit: bool
     wall_s: float
     kernel_runs: int | None
+    recording: Path | None = None
+
+
+def recording_path(table: Path) -> Path:
+    return table.with_suffix(".rrd")
+
+
+def write_recording(exp: Experiment, table_path: Path, h: str) -> Path:
+    """The Rerun recording beside a table: the runs that matter for this figure, and its map."""
+    from . import recording, sweep
+
+    table, _ = store.read_table(table_path)
+    trajectories, pts = sweep.recorded_trajectories(exp, table)
+    runs = [recording.Run(label, traj) for label, traj in trajectories]
+    return recording.write_recording(recording_path(table_path), runs, name=exp.name, config=exp.to_dict(),
+                                     config_hash=h, map_points=pts)
 
 
 def key(exp: Experiment) -> str:
     return config_hash(exp, store.code_version())
 
 
-def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None) -> RunResult:
+def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, record: bool = True) -> RunResult:
+    """Compute (or reuse) the table of this config; write its Rerun recording beside it if `record`."""
     from .sweep import RUNNERS  # numba compiles on first use: keep it out of `accplat --help`
 
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
     if not force and store.cached(path, h):
         meta = store.read_meta(path)
-        return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"))
+        rrd = recording_path(path)
+        if record and not rrd.is_file():
+            write_recording(exp, path, h)
+        return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"),
+                         rrd if rrd.is_file() else None)
     start = time.perf_counter()
     table, info = RUNNERS[exp.kind](exp, **({"progress": progress} if progress else {}))
     wall = time.perf_counter() - start
@@ -70,7 +91,30 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None) 
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
                 **info)
     store.write_table(path, table, meta)
-    return RunResult(path, h, False, wall, info.get("kernel_runs"))
+    rrd = write_recording(exp, path, h) if record else None
+    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd)
+
+
+def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> dict:
+    import hashlib
+
+    from .claims import verdict
+
+    table, meta = store.read_table(result.path)
+    return dict(name=exp.name, title=exp.title, kind=exp.kind, hash=result.hash, table=str(result.path),
+                table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(),
+                recording=str(result.recording) if result.recording else None,
+                figure=str(figure) if figure else None, wall_s=meta["timings"]["wall_s"],
+                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, table, meta))
+
+
+def write_manifest(results_dir: Path, entries: list[dict]) -> Path:
+    import json
+
+    path = results_dir / "manifest.json"
+    text = json.dumps({"experiments": entries}, indent=2, sort_keys=True)
+    store.atomic_write_bytes(path, lambda tmp: tmp.write_text(text))
+    return path
 
 
 def figure_path(results_dir: Path, name: str) -> Path:

@@ -173,3 +173,71 @@ def stability_map(table: pd.DataFrame, meta: dict, out: Path) -> None:
 
 
 FIGURES["stability_map"] = stability_map
+
+
+def perturbation(table: pd.DataFrame, meta: dict, out: Path) -> None:
+    """Figs. 9-10: velocity (and acceleration) against time of the chosen vehicles."""
+    cfg = meta["config"]
+    sw = cfg["sweep"]
+    vehicles = [int(v) for v in sw["plot_vehicles"]]
+    a_max = cfg["model"]["a_max"]
+    summary = table.groupby("vehicle").first()
+    if sw["style"] == "panels":
+        fig, axes = plt.subplots(len(vehicles), 1, figsize=(7.2, 2.3 * len(vehicles) + 1.6), sharex=True)
+        axes = np.atleast_1d(axes)
+        fig.subplots_adjust(bottom=0.2, top=0.93, left=0.1, right=0.9, hspace=0.25)
+        for ax, n in zip(axes, vehicles):
+            sub = table[table["vehicle"] == n]
+            ax.plot(sub["t"], sub["v"], color="tab:blue")
+            ax.set_ylabel("v [m/s]", color="tab:blue")
+            ax2 = ax.twinx()
+            ax2.plot(sub["t"], sub["a"], color="tab:red")
+            ax2.axhline(a_max, color="tab:red", lw=0.5, ls=":")
+            ax2.axhline(-a_max, color="tab:red", lw=0.5, ls=":")
+            ax2.set_ylabel(r"a [m/s$^2$]", color="tab:red")
+            reach = "reaches" if summary.loc[n, "reaches_a_max"] else "stays below"
+            ax.set_title(f"vehicle {n}: peak |a| = {summary.loc[n, 'peak_abs_a']:.6f} m/s² ({reach} a_max)", fontsize=8)
+        axes[-1].set_xlabel("t [s]")
+        ax = axes[0]
+    else:
+        fig, ax = _new(6.0)
+        for i, n in enumerate(vehicles):
+            sub = table[table["vehicle"] == n]
+            ax.plot(sub["t"], sub["v"] + i * sw["offset"], label=f"vehicle {n} (+{i * sw['offset']:g} m/s), "
+                    f"max |v - v0| = {summary.loc[n, 'max_abs_dv']:.2f} m/s")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("v [m/s], offset")
+        ax.legend(fontsize=7)
+    above, below = meta.get("critical_v1_above"), meta.get("critical_v1_below")
+    crit = (f"Critical v_1 (first collision, bisected to {meta.get('critical_resolution', 0):g} m/s): "
+            f"{above:.2f} m/s above, {below:.2f} m/s below." if above and below else "")
+    fig.suptitle(cfg.get("title", ""), fontsize=10)
+    caption = cfg.get("caption", "") + " " + crit
+    fig.text(0.01, 0.01, "\n".join(textwrap.wrap(caption, 120)) + f"\nconfig hash {meta['hash']}",
+             fontsize=6.5, va="bottom", ha="left", color="0.25")
+    atomic_write_bytes(out, lambda tmp: fig.savefig(tmp, dpi=130, format="png"))
+    plt.close(fig)
+
+
+def perturbation_region(table: pd.DataFrame, meta: dict, out: Path) -> None:
+    """Fig. 11: the (dx, dv) boundary of recoverable, collision-free perturbations, one curve per variant."""
+    fig, ax = _new(6.0)
+    colours = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
+    for v, sub in table.groupby("variant"):
+        sub = sub.sort_values("angle")
+        first = sub.iloc[0]
+        label = (f"tau = {first['tau']:g} s, t_d = {first['td']:g} s, xi = {first['xi']:g}"
+                 + (" (instantaneous)" if first["tau"] == first["td"] == 0 else ""))
+        ax.plot(np.r_[sub["dx"], sub["dx"].iloc[:1]], np.r_[sub["dv"], sub["dv"].iloc[:1]], "-o", ms=2,
+                color=colours[int(v) % len(colours)], label=label)
+    ax.axhline(0, color="k", lw=0.4)
+    ax.axvline(0, color="k", lw=0.4)
+    ax.set_xlabel(r"$\Delta x$ of vehicle 1 [m] (> 0: moved forward, towards the leader)")
+    ax.set_ylabel(r"$\Delta v$ of vehicle 1 [m/s]")
+    ax.legend(fontsize=7)
+    note = f"Radius bisected to {meta.get('resolution', 0):g} (scaled units); {meta.get('kernel_runs', '?')} kernel runs."
+    _finish(fig, ax, meta, out, note)
+
+
+FIGURES["perturbation"] = perturbation
+FIGURES["perturbation_region"] = perturbation_region

@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 
 from . import simulate, stability
-from .config import BoundarySweep, ClosedFormSweep, Experiment, MapSweep
+from .config import (BoundarySweep, ClosedFormSweep, Experiment, MapSweep, Perturbation, PerturbationSweep,
+                     RegionSweep)
 
 Progress = Callable[[int, int], None]  # (runs done, runs planned)
 
@@ -223,6 +224,120 @@ def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataF
     return table, info
 
 
+def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float) -> tuple[float, int]:
+    """Smallest |dv| of vehicle 1 (in direction `sign`) with a collision: scan, then bisect. NaN if none."""
+    _, a_lead = simulate.leader(exp)
+    limit = dv_max if sign > 0 else min(dv_max, exp.leader.v0)  # v1 = v0 + dv >= 0
+
+    def collides(dvs):
+        ps = [simulate.platoon(exp, perturbation=dataclasses.replace(exp.perturbation, vehicle=1, dv=sign * float(d)))
+              for d in dvs]
+        res = simulate.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)
+        return res["collided"] | res["diverged"]
+
+    scan = np.linspace(0.0, limit, 21)
+    bad = collides(scan)
+    runs = scan.size
+    if not bad.any():
+        return float("nan"), runs
+    j = int(np.argmax(bad))
+    if j == 0:
+        return 0.0, runs
+    lo, hi = scan[j - 1], scan[j]
+    while hi - lo > resolution:
+        mid = (lo + hi) / 2
+        runs += 1
+        if collides([mid])[0]:
+            hi = mid
+        else:
+            lo = mid
+    return float(hi), runs
+
+
+def perturbation(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
+    """Sec. 6 (Figs. 9-10): the time series of one perturbed platoon (every `every`-th step, long format),
+    per-vehicle peak |a| (from every step), and the critical dv of vehicle 1 above and below v0."""
+    sw: PerturbationSweep = exp.sweep
+    m = exp.model
+    _, a_lead = simulate.leader(exp)
+    p = simulate.platoon(exp)
+    tr = simulate.run_trajectory(p, a_lead, exp.numerics, every=sw.every, D=m.D)
+    full = simulate.run_batch([p], a_lead, exp.numerics)
+    progress(1, 3)
+    T, N = tr["v"].shape
+    v0 = exp.leader.v0
+    peak = full["peak_abs_a"][0]
+    table = pd.DataFrame({
+        "t": np.repeat(tr["t"], N), "vehicle": np.tile(np.arange(1, N + 1), T),
+        "v": tr["v"].ravel(), "a": tr["a"].ravel(), "H": tr["H"].ravel(),
+        "peak_abs_a": np.tile(peak, T),
+        "reaches_a_max": np.tile(peak >= m.a_max * (1 - 1e-9), T),
+        "max_abs_dv": np.tile(np.abs(np.concatenate([tr["v"], full["min_speed"], full["max_speed"]]) - v0).max(axis=0), T),
+    })
+    up, runs_up = _critical_dv(exp, +1.0, sw.critical_dv_max, sw.critical_resolution)
+    progress(2, 3)
+    down, runs_down = _critical_dv(exp, -1.0, sw.critical_dv_max, sw.critical_resolution)
+    progress(3, 3)
+    info = dict(kernel_runs=2 + runs_up + runs_down, collided=bool(full["collided"][0]),
+                critical_v1_above=v0 + up if up == up else None, critical_v1_below=v0 - down if down == down else None,
+                critical_resolution=sw.critical_resolution)
+    return table, info
+
+
+def _variants(exp: Experiment, sw: RegionSweep) -> list:
+    return [dataclasses.replace(exp.model, model="general", tau=float(t), td=float(d), xi=float(x))
+            for t, d, x in zip(sw.variant_tau, sw.variant_td, sw.variant_xi)]
+
+
+def perturbation_region(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
+    """Fig. 11: per variant and ray, the largest perturbation (dx, dv) of vehicle 1 from which the platoon
+    recovers (final speeds within recover_tol of v0) without a collision. Scan, then bisect the radius."""
+    sw: RegionSweep = exp.sweep
+    v0 = exp.leader.v0
+    _, a_lead = simulate.leader(exp)
+    angles = 2 * np.pi * np.arange(sw.rays) / sw.rays
+    ux, uv = np.cos(angles) * sw.x_scale, np.sin(angles) * sw.v_scale
+    # a ray may not start vehicle 1 below speed 0
+    r_lim = np.where(uv < 0, np.minimum(sw.r_max, v0 / np.maximum(-uv, 1e-300)), sw.r_max)
+    models = _variants(exp, sw)
+    V, A = np.meshgrid(np.arange(len(models)), np.arange(sw.rays), indexing="ij")
+    V, A = V.ravel(), A.ravel()
+
+    def bad(variant, ray, r) -> np.ndarray:
+        ps = [simulate.platoon(exp, models[v], Perturbation(vehicle=1, dx=float(rr * ux[a]), dv=float(rr * uv[a])))
+              for v, a, rr in zip(variant, ray, r)]
+        res = simulate.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)
+        unrecovered = np.abs(res["final_speed"] - v0).max(axis=1) > sw.recover_tol
+        return res["collided"] | res["diverged"] | unrecovered
+
+    frac = np.linspace(0, 1, sw.scan_points + 1)[1:]
+    radii = r_lim[A][:, None] * frac[None, :]
+    scan = bad(np.repeat(V, frac.size), np.repeat(A, frac.size), radii.ravel()).reshape(radii.shape)
+    runs = scan.size
+    progress(1, 2)
+    has = scan.any(axis=1)
+    j = np.where(has, np.argmax(scan, axis=1), frac.size - 1)
+    monotone = np.array([bool(scan[i, j[i]:].all()) for i in range(scan.shape[0])])
+    lo = np.where(j > 0, radii[np.arange(radii.shape[0]), np.maximum(j - 1, 0)], 0.0)
+    hi = np.where(has, radii[np.arange(radii.shape[0]), j], np.nan)
+    active = np.flatnonzero(has)
+    while active.size and np.max(hi[active] - lo[active]) > sw.resolution:
+        mid = (lo[active] + hi[active]) / 2
+        b = bad(V[active], A[active], mid)
+        runs += active.size
+        hi[active] = np.where(b, mid, hi[active])
+        lo[active] = np.where(b, lo[active], mid)
+        active = active[(hi[active] - lo[active]) > sw.resolution]
+    progress(2, 2)
+    r = np.where(has, (lo + hi) / 2, lo)
+    table = pd.DataFrame({
+        "variant": V, "tau": [models[v].tau for v in V], "td": [models[v].td for v in V], "xi": [models[v].xi for v in V],
+        "angle": angles[A], "r_safe": lo, "r_unsafe": hi, "status": np.where(has, "boundary", "beyond_search"),
+        "monotone": monotone, "dx": r * ux[A], "dv": r * uv[A],
+    })
+    return table, dict(kernel_runs=int(runs), resolution=sw.resolution)
+
+
 def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
     """One platoon: per-vehicle summary (vehicle 1 first)."""
     _, a_lead = simulate.leader(exp)
@@ -236,4 +351,105 @@ def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, d
     return table, info
 
 
-RUNNERS = {"single": single, "stability_map": stability_map, "collision_boundary": collision_boundary, "brake_closed_form": brake_closed_form}
+# --- What each kind records (Rerun): the runs that matter, and the map behind the figure -----------------
+
+RecordSpec = tuple[list[tuple[str, object, object]], dict | None]  # [(label, model, perturbation)], map points
+
+
+def _spread(n: int, k: int = 3) -> list[int]:
+    return sorted(set(np.linspace(0, n - 1, min(k, n)).round().astype(int).tolist())) if n else []
+
+
+def _record_collision_boundary(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
+    sw: BoundarySweep = exp.sweep
+    ok = table[table["status"] == "boundary"].reset_index(drop=True)
+    runs = []
+    for i in _spread(len(ok)):
+        row = ok.iloc[i]
+        for side, col in (("collision", f"{sw.row}_collision"), ("safe", f"{sw.row}_safe")):
+            values = {sw.column: float(row[sw.column]), sw.row: float(row[col])}
+            label = ",".join(f"{k}={v:.4f}" for k, v in values.items()) + f" ({side})"
+            runs.append((label, dataclasses.replace(exp.model, **values), None))
+    pts = dict(x=np.r_[ok[sw.column], ok[sw.column]], y=np.r_[ok[f"{sw.row}_collision"], ok[f"{sw.row}_safe"]],
+               verdict=np.r_[np.ones(len(ok), bool), np.zeros(len(ok), bool)], x_label=sw.column, y_label=sw.row)
+    return runs, pts
+
+
+def _record_brake_closed_form(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
+    runs = []
+    for target in (0.5, 1.0, 2.0):
+        row = table.iloc[int(np.argmin(np.abs(table["alpha"] - target)))]
+        runs.append((f"alpha={row['alpha']:.3f},k=k_min={row['k_min']:.4f}",
+                     dataclasses.replace(exp.model, alpha=float(row["alpha"]), k=float(row["k_min"])), None))
+    return runs, None
+
+
+def _record_stability_map(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
+    sw: MapSweep = exp.sweep
+    pname = sw.panel or "panel"
+    first = table[np.isclose(table[pname], sw.panel_values[0])]
+    cols = first.groupby(sw.x).first().reset_index()
+    ok = cols[cols["boundary_status"] == "boundary"].reset_index(drop=True)
+    runs = []
+    for i in _spread(len(ok)):
+        row = ok.iloc[i]
+        for side, col in (("safe", "boundary_safe"), ("collision", "boundary_collision")):
+            values = {sw.x: float(row[sw.x]), sw.y: float(row[col])}
+            if sw.panel:
+                values[sw.panel] = float(sw.panel_values[0])
+            runs.append((",".join(f"{k}={v:.4f}" for k, v in values.items()) + f" ({side})",
+                         dataclasses.replace(exp.model, **values), None))
+    pts = dict(x=first[sw.x].to_numpy(), y=first[sw.y].to_numpy(), verdict=first["collided"].to_numpy(),
+               x_label=sw.x, y_label=sw.y)
+    return runs, pts
+
+
+def _record_perturbation(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
+    p = exp.perturbation
+    return [(f"vehicle {p.vehicle}: dx={p.dx:g} m, dv={p.dv:g} m/s", exp.model, p)], None
+
+
+def _record_perturbation_region(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
+    sw: RegionSweep = exp.sweep
+    models = _variants(exp, sw)
+    runs = []
+    for v, sub in table.groupby("variant"):
+        for target in (0.0, np.pi / 2):
+            row = sub.iloc[int(np.argmin(np.abs(sub["angle"] - target)))]
+            if row["status"] != "boundary":
+                continue
+            scale = np.array([np.cos(row["angle"]) * sw.x_scale, np.sin(row["angle"]) * sw.v_scale])
+            for side, r in (("inside", row["r_safe"]), ("outside", row["r_unsafe"])):
+                dx, dv = r * scale
+                m = models[int(v)]
+                runs.append((f"tau={m.tau:g},td={m.td:g},xi={m.xi:g}: dx={dx:.3f},dv={dv:.3f} ({side})", m,
+                             Perturbation(vehicle=1, dx=float(dx), dv=float(dv))))
+    pts = dict(x=table["dx"].to_numpy(), y=table["dv"].to_numpy(), verdict=(table["variant"] > 0).to_numpy(),
+               x_label="dx", y_label="dv")
+    return runs, pts
+
+
+def _record_single(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
+    return [("run", exp.model, exp.perturbation)], None
+
+
+RECORDS = {"collision_boundary": _record_collision_boundary, "brake_closed_form": _record_brake_closed_form,
+           "stability_map": _record_stability_map, "perturbation": _record_perturbation,
+           "perturbation_region": _record_perturbation_region, "single": _record_single}
+
+
+def recorded_trajectories(exp: Experiment, table: pd.DataFrame, every: int = 10) -> tuple[list, dict | None]:
+    """Full trajectories (every `every`-th step) of the runs a kind records, with their labels."""
+    spec, pts = RECORDS[exp.kind](exp, table)
+    if not spec:  # no boundary to straddle: record the experiment's base parameters
+        spec = [("base parameters", exp.model, exp.perturbation)]
+    _, a_lead = simulate.leader(exp)
+    if isinstance(exp.sweep, PerturbationSweep):
+        every = exp.sweep.every
+    out = [(label, simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
+                                           D=exp.model.D)) for label, model, pert in spec]
+    return out, pts
+
+
+RUNNERS = {"single": single, "stability_map": stability_map, "perturbation": perturbation,
+           "perturbation_region": perturbation_region, "collision_boundary": collision_boundary, "brake_closed_form": brake_closed_form}

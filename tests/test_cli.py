@@ -2,6 +2,8 @@
 
 import json
 
+import numpy as np
+
 import pytest
 from typer.testing import CliRunner
 
@@ -164,3 +166,39 @@ def test_help_reads_like_documentation():
         assert cmd in r.output
     r = CliRunner().invoke(app, ["simulate", "--help"])
     assert "--alpha" in r.output and "--perturb-dx" in r.output
+
+
+def test_run_writes_a_recording_and_reproduce_a_manifest(env):
+    invoke, results, _ = env
+    r = invoke("reproduce")
+    assert r.exit_code == 0, r.output
+    rrd = list((results / "tiny").glob("*.rrd"))
+    assert len(rrd) == 1 and rrd[0].stat().st_size > 0
+    manifest = json.loads((results / "manifest.json").read_text())
+    [entry] = manifest["experiments"]
+    import hashlib
+
+    assert entry["name"] == "tiny" and entry["table_sha256"] == hashlib.sha256(open(entry["table"], "rb").read()).hexdigest()
+    assert entry["figure"].endswith("tiny.png") and entry["recording"] == str(rrd[0])
+    rrd[0].unlink()  # a missing recording is rebuilt from the cached table, without a rerun
+    r = invoke("run", "tiny")
+    assert "cache hit" in r.output and rrd[0].is_file()
+    r = invoke("view", "tiny")
+    assert r.exit_code == 0 and str(rrd[0]) in r.output
+
+
+def test_simulate_rrd_round_trip(tmp_path):
+    from accplat import recording
+
+    path = tmp_path / "one.rrd"
+    r = CliRunner().invoke(app, ["simulate", "--json", "--vehicles", "3", "--duration", "20", "--rrd", str(path),
+                                 "--rrd-every", "1"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    t, v = recording.read_series(path, "runs/run/velocity")
+    assert v.shape == (2001, 3)
+    np.testing.assert_allclose(v.min(axis=0), out["min_speed"])
+    np.testing.assert_allclose(v.max(axis=0), out["max_speed"])
+    assert recording.read_properties(path)["config"]["model"]["vehicles"] == 3
+    r = CliRunner().invoke(app, ["simulate", "--rrd", str(tmp_path / "x.txt")])
+    assert r.exit_code == 2
