@@ -181,6 +181,32 @@ def _threads(n: int):
         numba.set_num_threads(previous)
 
 
+def _cpu_busy_s() -> float | None:
+    """Busy CPU-seconds of the whole machine since boot (Linux /proc/stat), or None."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+    return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")  # user .. steal; guest is inside user
+
+
+@contextmanager
+def _cpu_probe():
+    """On exit, the dict holds the average CPUs this process used (ours) and the rest of the machine (others)."""
+    result = dict(ours=0.0, others=None)
+    wall0, cpu0, busy0 = time.perf_counter(), time.process_time(), _cpu_busy_s()
+    try:
+        yield result
+    finally:
+        wall = max(time.perf_counter() - wall0, 1e-9)
+        ours = time.process_time() - cpu0
+        result["ours"] = ours / wall
+        busy1 = _cpu_busy_s()
+        if busy0 is not None and busy1 is not None:
+            result["others"] = max(0.0, (busy1 - busy0 - ours) / wall)
+
+
 def _ratio(a, b):
     return None if a is None or b is None or b == 0 else a / b
 
@@ -238,9 +264,14 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
         out["one_platoon"] = VEHICLES * FULL_STEPS / secs
         secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats)
         out["batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
-    with _threads(all_threads):
+    with _threads(all_threads), _cpu_probe() as load:
         secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats, warmup=True)
         out["batch_all_cores"] = len(batch) * VEHICLES * a_batch.size / secs
+    if load["ours"] < 0.9 * all_threads:
+        others = "" if load["others"] is None else f", other processes {load['others']:.2f} CPUs"
+        notes.append(f"kernel {model}, batch on {all_threads} threads: this process got only {load['ours']:.2f} "
+                     f"CPUs on average{others}; its all-cores number and the speed-up are understated "
+                     "(rerun on an idle machine)")
     return out
 
 
@@ -414,7 +445,7 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def _machine() -> dict:
+def _machine(load_at_start: list | None = None) -> dict:
     import numba
 
     try:
@@ -427,7 +458,8 @@ def _machine() -> dict:
         layer = None
     return dict(cpu_count=os.cpu_count(), usable_cpus=usable, cpu_model=_cpu_model(), platform=platform.platform(),
                 python=platform.python_version(), numpy=np.__version__, numba=numba.__version__,
-                numba_threads=int(numba.config.NUMBA_NUM_THREADS), threading_layer=layer)
+                numba_threads=int(numba.config.NUMBA_NUM_THREADS), threading_layer=layer,
+                load_average_at_start=load_at_start)
 
 
 def _write_atomic(path: Path, payload: dict) -> None:
@@ -467,6 +499,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
     import numba
 
     started = time.perf_counter()
+    load_at_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     size = dict(SIZES["quick" if quick else "full"], **(sizes or {}))
     notes: list[str] = [f"mode: {'quick' if quick else 'full'}; medians of {repeats} repeats; vehicle-steps = "
                         "followers x update steps; dt = 0.01 s, 10 followers, square-wave leader "
@@ -487,12 +520,16 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
     notes.append(f"equality check passed before timing: numpy and python baselines vs the kernel, simple and "
                  f"general models, {size['check_steps']} steps, max |diff| = {worst:.3g} (rtol 1e-9)")
 
-    kernel_rows = {model: _kernel(model, size, repeats, notes) for model in MODELS}
     notes.append(f"kernel: one platoon = 300 s ({FULL_STEPS} steps); batch = {size['batch']} platoons "
                  f"(vehicle 1 offset dx in [0, 1] m) over {size['batch_steps']} steps; one core = "
                  f"numba.set_num_threads(1), all cores = {numba.config.NUMBA_NUM_THREADS} threads; timed through "
                  "simulate.run_batch (argument packing included)")
-    base = _baselines(size, repeats, notes)
+    with _cpu_probe() as load:
+        kernel_rows = {model: _kernel(model, size, repeats, notes) for model in MODELS}
+        base = _baselines(size, repeats, notes)
+    if load["others"] is not None and load["others"] > 0.25:
+        notes.append(f"other processes used {load['others']:.2f} CPUs on average while this process timed the "
+                     "kernel and the baselines: the numbers may be low; rerun on an idle machine")
     jit = _jit(repeats, notes)
     if quick:
         rep = dict(warm_s=None, cold_s=None, peak_rss_mb=None)
@@ -516,7 +553,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
                  "core, kernel_batch_all_cores_vs_numpy_batch uses every core for the kernel")
     notes.append(f"bench wall time {time.perf_counter() - started:.1f} s")
     result = _finite(dict(kernel=kernel_rows, baselines=base, ratios=ratios, jit=jit, reproduce=rep,
-                          machine=_machine(), notes=notes))
+                          machine=_machine(load_at_start), notes=notes))
     _write_atomic(Path("results") / "bench.json" if results_dir is None else Path(results_dir) / "bench.json",
                   result)
     return result

@@ -52,6 +52,18 @@ def main(results_dir: Annotated[Path, typer.Option(
     STATE["results"] = results_dir
 
 
+def _confined(path: Path, suffix: str) -> Path:
+    """A user-given output path, kept inside the results directory: relative paths are taken relative to
+    it, and anything that resolves outside it is refused."""
+    root = STATE["results"].resolve()
+    target = (path if path.is_absolute() else root / path).resolve()
+    if target.suffix != suffix:
+        fail(f"{path}: must end in {suffix}")
+    if root != target and root not in target.parents:
+        fail(f"{path}: outside the results directory {root}; give a path inside it (or set --results-dir)")
+    return target
+
+
 def _progress():
     """A rich progress bar on stderr for a sweep; yields the callback the runners call."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -61,18 +73,20 @@ def _progress():
     return progress
 
 
-def _run_one(name: str, overrides: list[str], force: bool) -> tuple:
+def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False) -> tuple:
     from . import experiments
 
     exp = experiments.load_experiment(name, overrides)
     with _progress() as progress:
         task = progress.add_task(name, total=None)
-        result = experiments.run(exp, STATE["results"], force=force,
+        result = experiments.run(exp, STATE["results"], force=force, yes=yes,
                                  progress=lambda done, total: progress.update(task, completed=done, total=total))
     return exp, result
 
 
 def _report(name: str, result) -> None:
+    if result.note:
+        typer.echo(f"{name}: {result.note}", err=True)
     if result.cache_hit:
         typer.echo(f"{name}: cache hit, reused {result.path} (hash {result.hash}); nothing was run")
     else:
@@ -103,13 +117,14 @@ def list_cmd():
 @user_errors
 def run(name: Annotated[str, typer.Argument(help="Experiment name, e.g. fig02 (see `accplat list`).")],
         set_: SetOption = None,
-        force: Annotated[bool, typer.Option("--force", help="Recompute even if a table for this config exists.")] = False):
+        force: Annotated[bool, typer.Option("--force", help="Recompute even if a table for this config exists.")] = False,
+        yes: Annotated[bool, typer.Option("--yes", help="Allow a sweep above the work limit (2e10 vehicle-steps).")] = False):
     """Run an experiment and store its table as results/NAME/<hash>.parquet.
 
     The hash covers the resolved config (defaults filled in) and the source of the numeric modules, so the same
     config again is a cache hit that runs nothing; any change of value or code is a miss.
     """
-    _, result = _run_one(name, set_ or [], force)
+    _, result = _run_one(name, set_ or [], force, yes)
     _report(name, result)
 
 
@@ -253,8 +268,10 @@ def simulate(
         delay_history: Annotated[str, typer.Option(help="Delayed command before t=0: zero or initial.")] = "zero",
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
         rrd: Annotated[Optional[Path], typer.Option("--rrd", help="Also write the run's time series as a Rerun "
-                                                    "recording (.rrd) to this path (open with `rerun PATH`).")] = None,
-        rrd_every: Annotated[int, typer.Option(help="Record every n-th step in --rrd.")] = 10):
+                                                    "recording (.rrd) to this path, inside the results directory "
+                                                    "(relative paths are taken from it); open with `rerun PATH`.")] = None,
+        rrd_every: Annotated[int, typer.Option(help="Record every n-th step in --rrd.")] = 10,
+        yes: Annotated[bool, typer.Option("--yes", help="Allow a run above 2e10 vehicle-steps.")] = False):
     """Run one platoon with every model parameter as an option and print what happened.
 
     Reports whether and when a collision (H <= threshold, Eq. 3.1) first occurs and in which vehicle, and per
@@ -269,8 +286,13 @@ def simulate(
                              collision_threshold=collision_threshold, delay_history=delay_history),
                perturbation=dict(vehicle=perturb_vehicle, dx=perturb_dx, dv=perturb_dv))
     exp = config.resolve(raw, "simulate", base_dir=Path.cwd())
-    if rrd is not None and (rrd.suffix != ".rrd" or rrd_every < 1):
-        fail(f"--rrd {rrd}: must end in .rrd (and --rrd-every >= 1)")
+    if rrd is not None:
+        rrd = _confined(rrd, ".rrd")
+        if rrd_every < 1:
+            fail(f"--rrd-every = {rrd_every}: allowed >= 1")
+    steps = exp.model.vehicles * round(exp.numerics.duration / exp.numerics.dt)
+    if steps > 2e10 and not yes:
+        fail(f"--vehicles x --duration/--dt = {steps:.2g} vehicle-steps: allowed <= 2e10 without --yes")
     table, info = sweep.single(exp)
     if rrd is not None:
         from . import recording, store

@@ -329,6 +329,10 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     if num.duration < num.dt:
         raise ConfigError(f"numerics.duration = {num.duration!r} is out of range: allowed >= numerics.dt = {num.dt!r}")
     check_timing(model.tau, model.td, num.dt, num.delay_rounding)
+    fastest = min(model.h, 1.0 / (model.alpha + abs(model.k)))
+    if num.dt >= fastest:
+        raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s, the fastest time "
+                          "constant of the control law, min(h, 1/(alpha + |k|))")
     if sections["perturbation"].vehicle > model.vehicles:
         raise ConfigError(f"perturbation.vehicle = {sections['perturbation'].vehicle}: allowed 1..model.vehicles")
     if isinstance(sweep, BoundarySweep):

@@ -6,6 +6,7 @@ drawing function (accplat.figures.FIGURES).
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import dataclass
@@ -50,6 +51,7 @@ class RunResult:
     wall_s: float
     kernel_runs: int | None
     recording: Path | None = None
+    note: str | None = None  # why a stored table was not reused, when one was there
 
 
 def recording_path(table: Path) -> Path:
@@ -71,19 +73,39 @@ def key(exp: Experiment) -> str:
     return config_hash(exp, store.code_version())
 
 
-def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, record: bool = True) -> RunResult:
-    """Compute (or reuse) the table of this config; write its Rerun recording beside it if `record`."""
+# Work above this many vehicle-steps (several minutes on a 2-core machine) needs an explicit --yes.
+WORK_LIMIT = 2e10
+
+
+def check_work(exp: Experiment, yes: bool) -> None:
+    from .sweep import planned_runs, planned_vehicle_steps
+
+    work = planned_vehicle_steps(exp)
+    if work > WORK_LIMIT and not yes:
+        raise ConfigError(f"{exp.name}: about {planned_runs(exp)} kernel runs ({work:.2g} vehicle-steps) exceeds the "
+                          f"limit of {WORK_LIMIT:.0e} without --yes (at ~2e8 vehicle-steps/s: "
+                          f"~{work / 2e8 / 60:.0f} min)")
+
+
+def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, record: bool = True,
+        yes: bool = False) -> RunResult:
+    """Compute (or reuse) the table of this config; write its Rerun recording beside it if `record`.
+    Refuses (ConfigError) a sweep larger than WORK_LIMIT unless `yes`."""
     from .sweep import RUNNERS  # numba compiles on first use: keep it out of `accplat --help`
 
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
-    if not force and store.cached(path, h):
+    config = json.loads(json.dumps(exp.to_dict()))
+    problem = store.check_cached(path, h, config)
+    note = None if problem in (None, "missing") else f"stored table {path.name} {problem}: recomputing"
+    if not force and problem is None:
         meta = store.read_meta(path)
         rrd = recording_path(path)
         if record and not rrd.is_file():
             write_recording(exp, path, h)
         return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"),
                          rrd if rrd.is_file() else None)
+    check_work(exp, yes)
     start = time.perf_counter()
     table, info = RUNNERS[exp.kind](exp, **({"progress": progress} if progress else {}))
     wall = time.perf_counter() - start
@@ -92,7 +114,7 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
                 **info)
     store.write_table(path, table, meta)
     rrd = write_recording(exp, path, h) if record else None
-    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd)
+    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note)
 
 
 def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> dict:
@@ -102,7 +124,7 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
 
     table, meta = store.read_table(result.path)
     return dict(name=exp.name, title=exp.title, kind=exp.kind, hash=result.hash, table=str(result.path),
-                table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(),
+                table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(), data_sha256=meta["data_sha256"],
                 recording=str(result.recording) if result.recording else None,
                 figure=str(figure) if figure else None, wall_s=meta["timings"]["wall_s"],
                 kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, table, meta))
@@ -127,7 +149,7 @@ def plot(exp: Experiment, results_dir: Path) -> Path:
 
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
-    if not store.cached(path, h):
+    if not store.cached(path, h, json.loads(json.dumps(exp.to_dict()))):
         raise ConfigError(f"no stored table for {exp.name} with this config (hash {h}); "
                           f"run `accplat run {exp.name}` first")
     table, meta = store.read_table(path)

@@ -69,7 +69,7 @@ def _options(num: Numerics) -> tuple[bool, bool, bool]:
 
 
 def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
-              stop_at_collision: bool = False) -> dict[str, np.ndarray]:
+              stop_at_collision: bool = False, chunk: int = 512) -> dict[str, np.ndarray]:
     """Run many platoons (same size, same leader acceleration) in parallel; return summary arrays.
 
     Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
@@ -89,9 +89,14 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     event_vehicle = np.empty(R, dtype=np.int64)
     out = {name: np.empty((R, N)) for name in BATCH_FIELDS}
     semi, floor, hist = _options(num)
-    kernel._run_batch(params, nd, H0, v0, a0, v_lead0, np.ascontiguousarray(a_lead, dtype=np.float64),
-                      float(num.dt), semi, floor, float(num.collision_threshold), hist, bool(stop_at_collision),
-                      status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
+    a_lead = np.ascontiguousarray(a_lead, dtype=np.float64)
+    # Chunks of runs: the kernel holds the GIL-free loop for a chunk at a time, so Ctrl-C and progress are
+    # seen between chunks rather than after the whole batch. Runs are independent: chunking changes nothing.
+    for lo in range(0, R, chunk):
+        sl = slice(lo, min(R, lo + chunk))
+        kernel._run_batch(params[sl], nd[sl], H0[sl], v0[sl], a0[sl], v_lead0[sl], a_lead, float(num.dt), semi, floor,
+                          float(num.collision_threshold), hist, bool(stop_at_collision), status[sl], event_time[sl],
+                          event_vehicle[sl], *(out[name][sl] for name in BATCH_FIELDS))
     out.update(status=status, collided=status == kernel.STATUS_COLLIDED, diverged=status == kernel.STATUS_DIVERGED,
                collision_time=np.where(status == kernel.STATUS_COLLIDED, event_time, np.nan),
                collision_vehicle=np.where(status == kernel.STATUS_COLLIDED, event_vehicle + 1, 0))

@@ -351,6 +351,30 @@ def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, d
     return table, info
 
 
+def planned_runs(exp: Experiment) -> int:
+    """An upper estimate of the kernel runs an experiment takes (before it starts)."""
+    sw = exp.sweep
+    if isinstance(sw, BoundarySweep):
+        return sw.column_num * (scan_rows(sw).size + bisection_steps(sw) + 1)
+    if isinstance(sw, ClosedFormSweep):
+        return 2 * sw.alpha_num
+    if isinstance(sw, MapSweep):
+        panels = len(sw.panel_values) + len(sw.outline)
+        steps = max(1, math.ceil(math.log2(max((sw.y_stop - sw.y_start) / (sw.y_num - 1), 1e-12)
+                                           / sw.boundary_resolution)))
+        return panels * sw.x_num * (sw.y_num + steps)
+    if isinstance(sw, PerturbationSweep):
+        return 2 + 2 * (21 + math.ceil(math.log2(sw.critical_dv_max / 20 / sw.critical_resolution) + 1))
+    if isinstance(sw, RegionSweep):
+        steps = math.ceil(math.log2(sw.r_max / sw.scan_points / sw.resolution) + 1)
+        return len(sw.variant_tau) * sw.rays * (sw.scan_points + steps)
+    return 1
+
+
+def planned_vehicle_steps(exp: Experiment) -> int:
+    return planned_runs(exp) * exp.model.vehicles * round(exp.numerics.duration / exp.numerics.dt)
+
+
 # --- What each kind records (Rerun): the runs that matter, and the map behind the figure -----------------
 
 RecordSpec = tuple[list[tuple[str, object, object]], dict | None]  # [(label, model, perturbation)], map points

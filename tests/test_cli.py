@@ -191,8 +191,8 @@ def test_simulate_rrd_round_trip(tmp_path):
     from accplat import recording
 
     path = tmp_path / "one.rrd"
-    r = CliRunner().invoke(app, ["simulate", "--json", "--vehicles", "3", "--duration", "20", "--rrd", str(path),
-                                 "--rrd-every", "1"])
+    r = CliRunner().invoke(app, ["--results-dir", str(tmp_path), "simulate", "--json", "--vehicles", "3",
+                                 "--duration", "20", "--rrd", "one.rrd", "--rrd-every", "1"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.output)
     t, v = recording.read_series(path, "runs/run/velocity")
@@ -200,5 +200,15 @@ def test_simulate_rrd_round_trip(tmp_path):
     np.testing.assert_allclose(v.min(axis=0), out["min_speed"])
     np.testing.assert_allclose(v.max(axis=0), out["max_speed"])
     assert recording.read_properties(path)["config"]["model"]["vehicles"] == 3
-    r = CliRunner().invoke(app, ["simulate", "--rrd", str(tmp_path / "x.txt")])
-    assert r.exit_code == 2
+    for bad in (str(tmp_path / "x.txt"), "../escape.rrd", "/tmp/elsewhere.rrd"):
+        r = CliRunner().invoke(app, ["--results-dir", str(tmp_path / "res"), "simulate", "--rrd", bad])
+        assert r.exit_code == 2 and r.output.startswith("error:"), bad
+    assert not (tmp_path / "escape.rrd").exists()
+
+
+def test_work_limit_needs_yes(env):
+    invoke, results, _ = env
+    r = invoke("run", "tiny", "--set", "model.vehicles=100000", "--set", "numerics.duration=1000.0")
+    assert r.exit_code == 2 and "--yes" in r.output and files(results) == []
+    r = CliRunner().invoke(app, ["simulate", "--vehicles", "100000", "--duration", "100000"])
+    assert r.exit_code == 2 and "--yes" in r.output

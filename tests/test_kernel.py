@@ -149,11 +149,14 @@ def test_collision_is_first_step_with_nonpositive_headway_and_early_stop_agrees(
 
 
 def test_non_finite_state_is_a_numerical_failure_not_a_collision():
-    exp = experiment(model=dict(alpha=500.0, k=0.0), leader=dict(profile="steady", v0=20.0),
+    exp = experiment(model=dict(alpha=5.0, k=0.0), leader=dict(profile="steady", v0=20.0),
                      numerics=dict(duration=20.0, speed_floor=False), perturbation=dict(dv=1.0))
     p = simulate.platoon(exp)
     p = dataclasses.replace(p, params=p.params.copy())
-    p.params[3] = np.inf  # no acceleration limit: Euler at alpha dt = 5 blows up
+    # Past what the config accepts (dt < 1/(alpha + |k|)): alpha dt = 5 and no acceleration limit, so
+    # explicit Euler blows up.
+    p.params[0] = 500.0
+    p.params[3] = np.inf
     res = simulate.run_batch([p], simulate.leader(exp)[1], exp.numerics)
     assert res["diverged"][0] and not res["collided"][0]
 

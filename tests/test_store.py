@@ -13,8 +13,11 @@ def test_metadata_round_trip(tmp_path):
     store.write_table(path, table, meta)
     back, meta_back = store.read_table(path)
     pd.testing.assert_frame_equal(back, table)
-    assert meta_back == meta
+    assert {k: v for k, v in meta_back.items() if k != "data_sha256"} == meta
+    assert meta_back["data_sha256"] == store.data_sha256(table)
     assert store.cached(path, "abc") and not store.cached(path, "other")
+    assert store.cached(path, "abc", meta["config"])
+    assert store.check_cached(path, "abc", {"model": {"alpha": 2.0}}) == "stored config does not match its hash"
 
 
 def test_failed_write_leaves_nothing(tmp_path):
@@ -40,3 +43,31 @@ def test_truncated_table_is_not_a_cache_hit(tmp_path):
 def test_code_version_covers_the_kernel_source():
     v = store.code_version()
     assert "kernel.py" in store.NUMERIC_MODULES and v.startswith("0.")
+
+
+def test_stale_temp_from_a_dead_writer_is_removed_but_a_live_one_is_kept(tmp_path):
+    import fcntl
+
+    stale = tmp_path / ".t.parquet.abc.tmp"
+    stale.write_bytes(b"half")
+    live = tmp_path / ".t.parquet.def.tmp"
+    live.write_bytes(b"busy")
+    fd = os.open(live, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        removed = store.clean_stale_temps(tmp_path)
+    finally:
+        os.close(fd)
+    assert removed == [stale] and live.exists() and not stale.exists()
+
+
+def test_tampered_data_is_not_a_cache_hit(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = tmp_path / "abc.parquet"
+    store.write_table(path, pd.DataFrame({"a": [1.0, 2.0]}), {"hash": "abc"})
+    arrow = pq.read_table(path)
+    forged = pa.table({"a": [1.0, 3.0]}).replace_schema_metadata(arrow.schema.metadata)
+    pq.write_table(forged, path)
+    assert store.check_cached(path, "abc") == "data does not match its stored checksum"
