@@ -4,11 +4,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: reproduce test figures clean clean-results help
+.PHONY: reproduce test bench clean clean-results help
 
 help:
 	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables"
 	@echo "make test        run the test suite"
+	@echo "make bench       measure the kernel against the baselines (writes results/bench.json)"
 	@echo "make clean       remove the virtual environment and generated results"
 
 $(STAMP): pyproject.toml
@@ -23,6 +24,9 @@ reproduce: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/accplat bench
 
 clean-results:
 	find results -mindepth 1 ! -name README.md -exec rm -rf {} +

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import baselines, config, leaders, simulate
+from . import baselines, config, leaders, simulate, store
 from .config import Perturbation
 
 DT = 0.01
@@ -252,7 +252,7 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
     import numba
 
     exp = experiment(model)
-    v_lead0, a_full = square_wave(FULL_STEPS)
+    _, a_full = square_wave(FULL_STEPS)
     num = exp.numerics
     one = [simulate.platoon(exp)]
     batch = batch_platoons(exp, sizes["batch"])
@@ -277,7 +277,7 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
 
 def _baselines(sizes: dict, repeats: int, notes: list) -> dict:
     exp = experiment("simple")
-    v_lead0, a_full = square_wave(FULL_STEPS)
+    _, a_full = square_wave(FULL_STEPS)
     p = simulate.platoon(exp)
     one_args = tuple(np.asarray(x)[None] for x in (p.params, p.delay_steps, p.H0, p.v0, p.a0, p.v_lead0))
     batch_args = stack(batch_platoons(exp, sizes["batch"]))
@@ -463,16 +463,8 @@ def _machine(load_at_start: list | None = None) -> dict:
 
 
 def _write_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2, sort_keys=False, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    text = json.dumps(payload, indent=2, sort_keys=False, allow_nan=False) + "\n"
+    store.atomic_write_bytes(path, lambda tmp: tmp.write_text(text))
 
 
 def _finite(x):
@@ -506,7 +498,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
                         "(16 m/s, +-1 m/s^2, T_p = 20 s)"]
 
     # First calls: compile, or load numba's on-disk cache.
-    v_lead0, a_full = square_wave(FULL_STEPS)
+    _, a_full = square_wave(FULL_STEPS)
     exp = experiment("simple", 10)
     t0 = time.perf_counter()
     simulate.run_batch([simulate.platoon(exp)], a_full[:10], exp.numerics)
@@ -590,7 +582,8 @@ def targets(result: dict) -> list[tuple[str, str, bool | None]]:
                  _num(r["kernel_vs_numpy_one_platoon"], "x"),
                  check(r["kernel_vs_numpy_one_platoon"], TARGETS["numpy_one_platoon"])))
     rows.append((f"kernel vs numpy, batch of 1000 >= {TARGETS['numpy_batch']:.0f}x (1 core each; all cores)",
-                 f"{_num(r['kernel_batch_vs_numpy_batch'], 'x')}; {_num(r['kernel_batch_all_cores_vs_numpy_batch'], 'x')}",
+                 f"{_num(r['kernel_batch_vs_numpy_batch'], 'x')}; "
+                 f"{_num(r['kernel_batch_all_cores_vs_numpy_batch'], 'x')}",
                  check(r["kernel_batch_vs_numpy_batch"], TARGETS["numpy_batch"])))
     help_s = j["help_s"]
     rows.append((f"accplat --help <= {TARGETS['help_s']:.0f} s", _num(help_s, " s"),

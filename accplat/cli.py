@@ -73,13 +73,13 @@ def _progress():
     return progress
 
 
-def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False) -> tuple:
+def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, scheduler: str | None = None) -> tuple:
     from . import experiments
 
     exp = experiments.load_experiment(name, overrides)
     with _progress() as progress:
         task = progress.add_task(name, total=None)
-        result = experiments.run(exp, STATE["results"], force=force, yes=yes,
+        result = experiments.run(exp, STATE["results"], force=force, yes=yes, scheduler=scheduler,
                                  progress=lambda done, total: progress.update(task, completed=done, total=total))
     return exp, result
 
@@ -118,13 +118,17 @@ def list_cmd():
 def run(name: Annotated[str, typer.Argument(help="Experiment name, e.g. fig02 (see `accplat list`).")],
         set_: SetOption = None,
         force: Annotated[bool, typer.Option("--force", help="Recompute even if a table for this config exists.")] = False,
-        yes: Annotated[bool, typer.Option("--yes", help="Allow a sweep above the work limit (2e10 vehicle-steps).")] = False):
+        yes: Annotated[bool, typer.Option("--yes", help="Allow a sweep above the work limit (2e10 vehicle-steps).")] = False,
+        scheduler: Annotated[Optional[str], typer.Option(
+            "--scheduler", envvar="ACCPLAT_SCHEDULER",
+            help="Run the sweep's kernel batches on a dask.distributed cluster at this address "
+                 "(tcp://host:8786), or 'local' to start a LocalCluster here. Same table, same hash.")] = None):
     """Run an experiment and store its table as results/NAME/<hash>.parquet.
 
     The hash covers the resolved config (defaults filled in) and the source of the numeric modules, so the same
     config again is a cache hit that runs nothing; any change of value or code is a miss.
     """
-    _, result = _run_one(name, set_ or [], force, yes)
+    _, result = _run_one(name, set_ or [], force, yes, scheduler)
     _report(name, result)
 
 
@@ -324,6 +328,23 @@ def simulate(
     for r in table.itertuples():
         typer.echo(f"{r.vehicle:7d} {r.min_headway:11.4g} {r.min_headway_time:9.2f} {r.peak_abs_a:8.4f} "
                    f"{r.min_speed:8.3f} {r.max_speed:8.3f}")
+
+
+@app.command()
+@user_errors
+def bench(quick: Annotated[bool, typer.Option("--quick", help="Kernel and baseline rows only, in well under a "
+                                              "minute (the `reproduce` fields are null).")] = False,
+          repeats: Annotated[int, typer.Option(help="Repeats per measurement; the table shows medians.")] = 3):
+    """Measure kernel throughput (vehicle-steps per second) beside the NumPy and pure-Python baselines (and SUMO
+    where the `bench` extra is installed), JIT and start-up times, and `make reproduce` wall time and memory.
+
+    Prints a table with the ratios and the targets, and writes results/bench.json.
+    """
+    from .bench import format_table, run_bench
+
+    if repeats < 1:
+        fail(f"--repeats = {repeats}: allowed >= 1")
+    typer.echo(format_table(run_bench(quick=quick, repeats=repeats, results_dir=STATE["results"])))
 
 
 @app.command()

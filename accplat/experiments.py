@@ -88,9 +88,11 @@ def check_work(exp: Experiment, yes: bool) -> None:
 
 
 def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, record: bool = True,
-        yes: bool = False) -> RunResult:
+        yes: bool = False, scheduler: str | None = None) -> RunResult:
     """Compute (or reuse) the table of this config; write its Rerun recording beside it if `record`.
-    Refuses (ConfigError) a sweep larger than WORK_LIMIT unless `yes`."""
+    Refuses (ConfigError) a sweep larger than WORK_LIMIT unless `yes`. With `scheduler` (a dask.distributed
+    address, or 'local' for a LocalCluster here) the kernel batches run on that cluster; the table is the
+    same, bit for bit."""
     from .sweep import RUNNERS  # numba compiles on first use: keep it out of `accplat --help`
 
     h = key(exp)
@@ -107,7 +109,15 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
                          rrd if rrd.is_file() else None)
     check_work(exp, yes)
     start = time.perf_counter()
-    table, info = RUNNERS[exp.kind](exp, **({"progress": progress} if progress else {}))
+    kwargs = {"progress": progress} if progress else {}
+    if scheduler:
+        from .executors import DaskExecutor, dask_cluster, use
+
+        with dask_cluster(scheduler) as client, use(DaskExecutor(client)):
+            table, info = RUNNERS[exp.kind](exp, **kwargs)
+        info = dict(info, scheduler=scheduler)
+    else:
+        table, info = RUNNERS[exp.kind](exp, **kwargs)
     wall = time.perf_counter() - start
     meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(),
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),

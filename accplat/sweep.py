@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from . import simulate, stability
+from . import executors, simulate, stability
 from .config import (BoundarySweep, ClosedFormSweep, Experiment, MapSweep, Perturbation, PerturbationSweep,
                      RegionSweep)
 
@@ -41,7 +41,7 @@ def _verdicts(exp: Experiment, sw: BoundarySweep, cols: np.ndarray, rows: np.nda
     """Run one batch: run i has column value cols[i] and row value rows[i]."""
     platoons = [simulate.platoon(exp, dataclasses.replace(exp.model, **{sw.column: float(c), sw.row: float(r)}))
                 for c, r in zip(cols, rows)]
-    return simulate.run_batch(platoons, a_lead, exp.numerics, stop_at_collision=stop_at_collision)
+    return executors.run_batch(platoons, a_lead, exp.numerics, stop_at_collision=stop_at_collision)
 
 
 def bisection_steps(sw: BoundarySweep) -> int:
@@ -119,10 +119,10 @@ def brake_closed_form(exp: Experiment, progress: Progress = _noop) -> tuple[pd.D
     # Up to t0 exactly: the kernel's state after t0/dt steps is H(t0), v(t0).
     short = dataclasses.replace(exp.numerics, duration=t0)
     _, a_to_t0 = simulate.leader(dataclasses.replace(exp, numerics=short))
-    at_t0 = simulate.run_batch(platoons, a_to_t0, short)
+    at_t0 = executors.run_batch(platoons, a_to_t0, short)
     progress(1, 2)
     _, a_lead = simulate.leader(exp)
-    full = simulate.run_batch(platoons, a_lead, exp.numerics)
+    full = executors.run_batch(platoons, a_lead, exp.numerics)
     progress(2, 2)
     table = pd.DataFrame({
         "alpha": alphas, "k_min": kmin, "t0": cf["t0"],
@@ -163,7 +163,7 @@ def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataF
     def batch(values: dict[str, np.ndarray], stop: bool) -> dict:
         models = [dataclasses.replace(m, **{name: float(values[name][i]) for name in values})
                   for i in range(next(iter(values.values())).size)]
-        return simulate.run_batch([simulate.platoon(exp, mm) for mm in models], a_lead, exp.numerics,
+        return executors.run_batch([simulate.platoon(exp, mm) for mm in models], a_lead, exp.numerics,
                                   stop_at_collision=stop)
 
     n_bisect = max(0, math.ceil(math.log2((ys[1] - ys[0]) / max(sw.boundary_resolution, dt if sw.y == "td" else 0))
@@ -232,7 +232,7 @@ def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float)
     def collides(dvs):
         ps = [simulate.platoon(exp, perturbation=dataclasses.replace(exp.perturbation, vehicle=1, dv=sign * float(d)))
               for d in dvs]
-        res = simulate.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)
+        res = executors.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)
         return res["collided"] | res["diverged"]
 
     scan = np.linspace(0.0, limit, 21)
@@ -262,7 +262,7 @@ def perturbation(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFr
     _, a_lead = simulate.leader(exp)
     p = simulate.platoon(exp)
     tr = simulate.run_trajectory(p, a_lead, exp.numerics, every=sw.every, D=m.D)
-    full = simulate.run_batch([p], a_lead, exp.numerics)
+    full = executors.run_batch([p], a_lead, exp.numerics)
     progress(1, 3)
     T, N = tr["v"].shape
     v0 = exp.leader.v0
@@ -306,7 +306,7 @@ def perturbation_region(exp: Experiment, progress: Progress = _noop) -> tuple[pd
     def bad(variant, ray, r) -> np.ndarray:
         ps = [simulate.platoon(exp, models[v], Perturbation(vehicle=1, dx=float(rr * ux[a]), dv=float(rr * uv[a])))
               for v, a, rr in zip(variant, ray, r)]
-        res = simulate.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)
+        res = executors.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)
         unrecovered = np.abs(res["final_speed"] - v0).max(axis=1) > sw.recover_tol
         return res["collided"] | res["diverged"] | unrecovered
 
@@ -341,7 +341,7 @@ def perturbation_region(exp: Experiment, progress: Progress = _noop) -> tuple[pd
 def single(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
     """One platoon: per-vehicle summary (vehicle 1 first)."""
     _, a_lead = simulate.leader(exp)
-    res = simulate.run_batch([simulate.platoon(exp)], a_lead, exp.numerics)
+    res = executors.run_batch([simulate.platoon(exp)], a_lead, exp.numerics)
     progress(1, 1)
     table = pd.DataFrame({"vehicle": np.arange(1, exp.model.vehicles + 1),
                           **{name: res[name][0] for name in simulate.BATCH_FIELDS}})

@@ -1,4 +1,4 @@
-"""The hand-written NumPy and pure-Python platoons (accplat.baselines) against the kernel, and the benchmark's output."""
+"""The hand-written NumPy and pure-Python platoons (accplat.baselines) against the kernel; the benchmark's output."""
 
 import json
 
