@@ -76,7 +76,7 @@ def _omega_end(alpha, k, h, tau, td, xi):
 
 def _grid(w_end: np.ndarray, n_lin: int) -> np.ndarray:
     """Per-row frequency grid: geometric from 1e-4 rad/s (where |G| -> 1) plus uniform up to omega_end."""
-    geo = np.geomspace(1e-4, 10.0, 1500)
+    geo = np.geomspace(1e-4, 10.0, 600)
     lin = np.linspace(0.0, 1.0, n_lin)[1:]
     w = np.concatenate([np.broadcast_to(geo, (w_end.size, geo.size)), w_end[:, None] * lin[None, :]], axis=1)
     w = np.sort(w, axis=1)
@@ -97,15 +97,15 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) 
     args = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1) for v in (alpha, k, h, tau, td, xi)]
     a, kk, hh, ta, d, x = args
     w_end = _omega_end(a, kk, hh, ta, d, x)
-    # Grid points a cell needs: >= 16 per turn of e^{-i omega t_d}, >= 20 per rad/s, >= 4000 in all.
-    need = np.maximum(4000, np.maximum(w_end * d * 16 / (2 * np.pi), w_end * 20)).astype(np.int64) + 1
+    # Grid points a cell needs: >= 16 per turn of e^{-i omega t_d}, >= 20 per rad/s, >= 1500 in all.
+    need = np.maximum(1500, np.maximum(w_end * d * 16 / (2 * np.pi), w_end * 20)).astype(np.int64) + 1
     need = np.minimum(need, 2_000_000)
     out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega", "resonant_peak")}
     order = np.argsort(need)  # chunks of similar size, so no cell pays for the largest grid
     lo = 0
     while lo < a.size:
         n_lin = int(need[order[min(a.size - 1, lo + max(1, chunk_elems // int(need[order[lo]]) ) - 1)]])
-        rows = max(1, chunk_elems // (n_lin + 1500))
+        rows = max(1, chunk_elems // (n_lin + 600))
         idx = order[lo:lo + rows]
         n_lin = int(need[idx].max())
         sub = {name: np.empty(idx.size) for name in out}

@@ -169,8 +169,10 @@ def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataF
     n_bisect = max(0, math.ceil(math.log2((ys[1] - ys[0]) / max(sw.boundary_resolution, dt if sw.y == "td" else 0))
                                 - 1e-12))
     total = P.size + P.shape[0] * P.shape[1] * (n_bisect + 0)
-    # Cells run to the end, so their minimum headway gives the verdict for any other threshold too.
-    cells = batch({name: v.ravel() for name, v in base.items()}, stop=False)
+    # A cell stops at its first collision. With a threshold <= 0, a cell that never reaches it runs to the
+    # end, so its minimum headway also gives the verdict for any threshold between it and 0 (the figure's
+    # H <= 0 contour); for a collided cell `min_headway` is the minimum up to the collision.
+    cells = batch({name: v.ravel() for name, v in base.items()}, stop=exp.numerics.collision_threshold <= 0)
     done = P.size
     progress(done, total)
     collided = (cells["collided"] | cells["diverged"]).reshape(P.shape)
