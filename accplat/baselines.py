@@ -3,7 +3,7 @@
 What a researcher would write without numba: the same model and the same numerics as `accplat.kernel`
 (forward Euler at a fixed update time, headways integrated as dH_n/dt = v_{n-1} - v_n, speeds floored at 0,
 a delay ring buffer of t_d/dt steps holding zeros before t = 0), with the operations in the kernel's order
-(`_commands`, then `_kinematics`), so the results agree with the kernel to round-off:
+(commands from the state at t, then the kinematics; see `kernel._run_one`), so the results agree with the kernel to round-off:
 
     simple model (tau = t_d = 0):  a_n = clip(A_n / (1 + xi), -a_max, a_max)           (Eq. 2.1, xi = 0)
     general model:                 a_dn(t) = clip(A_n(t) - xi a_n(t), -a_max, a_max)   (Eq. 5.2)
@@ -55,7 +55,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
     alpha, k, h = col(PARAM_ALPHA), col(PARAM_K), col(PARAM_H)
     a_max, v_max, tau, xi = col(PARAM_A_MAX), col(PARAM_V_MAX), col(PARAM_TAU), col(PARAM_XI)
     neg_a_max, one_plus_xi = -a_max, 1.0 + xi
-    # Per-run branch of `_commands`, as masks (R, 1): instantaneous (simple / xi only), pure delay, lag.
+    # Per-run branch of the command step, as masks (R, 1): instantaneous (simple / xi only), pure delay, lag.
     inst = (tau == 0.0) & (nd[:, None] == 0)
     pure_delay = (tau == 0.0) & ~inst
     lag = tau != 0.0
@@ -75,7 +75,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
         v_lead_t = np.empty((S + 1, R))
 
     for step in range(S + 1 if record else S):
-        # ---- kernel._commands: everything from the state at `step`, before any update ----
+        # ---- commands: everything from the state at `step`, before any update ----
         front[:, 0] = v_lead
         front[:, 1:] = v[:, :-1]
         v_op = np.minimum(np.maximum(H / h, 0.0), v_max)  # Eq. 2.3
@@ -111,7 +111,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
             H_t[step], v_t[step], a_t[step], v_lead_t[step] = H, v, a, v_lead
         if step == S:
             break
-        # ---- kernel._kinematics ----
+        # ---- kinematics ----
         if semi_implicit:
             v_lead = v_lead + a_lead[step] * dt
             if speed_floor:
@@ -165,7 +165,7 @@ def python_platoon(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
     H_t, v_t, a_t, v_lead_t = [], [], [], []
 
     for step in range(S + 1 if record else S):
-        # kernel._commands
+        # commands
         write = step % n_ring
         read = (step + 1) % n_ring
         ring_w, ring_r = ring[write], ring[read]
@@ -191,7 +191,7 @@ def python_platoon(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
             v_lead_t.append(v_lead)
         if step == S:
             break
-        # kernel._kinematics
+        # kinematics
         if semi_implicit:
             new_lead = v_lead + a_lead[step] * dt
             if speed_floor and new_lead < 0.0:
