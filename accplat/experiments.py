@@ -28,8 +28,17 @@ def experiments_dir() -> Path:
 
 
 def available(directory: Path | None = None) -> list[str]:
+    """The experiment names in `directory`. A file whose name is not a valid experiment name, or two that
+    differ only in case, is an error rather than something silently skipped."""
     directory = directory or experiments_dir()
-    return sorted(p.stem for p in directory.glob("*.toml") if NAME_RE.match(p.stem))
+    names = sorted(p.stem for p in directory.glob("*.toml"))
+    for name in names:
+        if not NAME_RE.match(name):
+            raise ConfigError(f"{directory / (name + '.toml')}: experiment names must match [a-z0-9_-]+")
+    lowered = [n.lower() for n in names]
+    if len(set(lowered)) != len(lowered):
+        raise ConfigError(f"{directory}: two experiment files differ only in case")
+    return names
 
 
 def load_experiment(name: str, overrides: list[str] = (), directory: Path | None = None) -> Experiment:

@@ -74,16 +74,16 @@ def _omega_end(alpha, k, h, tau, td, xi):
     return np.where(neutral, np.ceil(end / period) * period, end)
 
 
-def _grid(w_end: np.ndarray, n_lin: int) -> np.ndarray:
+def _grid(w_end: np.ndarray, n_lin: int, n_geo: int = 600) -> np.ndarray:
     """Per-row frequency grid: geometric from 1e-4 rad/s (where |G| -> 1) plus uniform up to omega_end."""
-    geo = np.geomspace(1e-4, 10.0, 600)
+    geo = np.geomspace(1e-4, 10.0, n_geo)
     lin = np.linspace(0.0, 1.0, n_lin)[1:]
     w = np.concatenate([np.broadcast_to(geo, (w_end.size, geo.size)), w_end[:, None] * lin[None, :]], axis=1)
     w = np.sort(w, axis=1)
     return np.where(w <= w_end[:, None], w, w_end[:, None])  # the grid ends exactly at omega_end
 
 
-def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) -> dict:
+def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000, density: float = 1.0) -> dict:
     """Internal stability, peak gain and string stability for every parameter set (broadcast, flattened
     and restored). Returns arrays: internally_stable, unstable_roots, peak_gain, peak_omega,
     low_frequency_stable, string_stable.
@@ -91,25 +91,27 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000) 
     Internal stability by the argument principle on the imaginary axis: with n = 3 (tau > 0) or 2
     (tau = 0) the number of roots of D in Re s > 0 is n/2 - Delta arg D(i omega)|_{0}^{inf} / pi. The
     winding is followed on a grid fine enough to resolve e^{-i omega t_d} (>= 16 points per turn) up to
-    omega_end, and the rest of the way analytically (P = tau s^3 + s^2 dominates there).
+    omega_end, and the rest of the way analytically (P = tau s^3 + s^2 dominates there). `density` scales
+    the number of grid points (tests check that refining the grid changes no verdict).
     """
     shape = np.broadcast(*(np.asarray(v) for v in (alpha, k, h, tau, td, xi))).shape
     args = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1) for v in (alpha, k, h, tau, td, xi)]
     a, kk, hh, ta, d, x = args
     w_end = _omega_end(a, kk, hh, ta, d, x)
     # Grid points a cell needs: >= 16 per turn of e^{-i omega t_d}, >= 20 per rad/s, >= 1500 in all.
-    need = np.maximum(1500, np.maximum(w_end * d * 16 / (2 * np.pi), w_end * 20)).astype(np.int64) + 1
+    need = (density * np.maximum(1500, np.maximum(w_end * d * 16 / (2 * np.pi), w_end * 20))).astype(np.int64) + 1
+    n_geo = int(600 * density)
     need = np.minimum(need, 2_000_000)
     out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega", "resonant_peak")}
     order = np.argsort(need)  # chunks of similar size, so no cell pays for the largest grid
     lo = 0
     while lo < a.size:
         n_lin = int(need[order[min(a.size - 1, lo + max(1, chunk_elems // int(need[order[lo]]) ) - 1)]])
-        rows = max(1, chunk_elems // (n_lin + 600))
+        rows = max(1, chunk_elems // (n_lin + n_geo))
         idx = order[lo:lo + rows]
         n_lin = int(need[idx].max())
         sub = {name: np.empty(idx.size) for name in out}
-        _analyse_chunk(_grid(w_end[idx], n_lin), *(v[idx] for v in args), sub, slice(None))
+        _analyse_chunk(_grid(w_end[idx], n_lin, n_geo), *(v[idx] for v in args), sub, slice(None))
         for name in out:
             out[name][idx] = sub[name]
         lo += idx.size

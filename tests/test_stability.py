@@ -109,3 +109,29 @@ def test_brake_closed_form_is_continuous_through_omega_zero():
         assert vals[2][key] == pytest.approx(vals[1][key], abs=1e-5)
     # Sec. 4: H(t0) -> (h a_max/alpha)(h(alpha + k) - 1) once the transient has decayed
     assert vals[1]["H_t0"] == pytest.approx((alpha + k0 - 1) / alpha, rel=1e-6)
+
+
+def test_refining_the_frequency_grid_changes_no_verdict_of_a_map():
+    """The Fig. 5 map (t_d = 0.3 s) and a tau-t_d map: four times the grid points, the same cells."""
+    tau, xi = np.meshgrid(np.linspace(0.0, 0.8, 21), np.linspace(0.0, 1.2, 21))
+    tau2, td2 = np.meshgrid(np.linspace(0.0, 0.8, 21), np.linspace(0.0, 0.4, 21))
+    for args in ((2.0, 1.0, 1.0, tau, 0.3, xi), (2.0, 1.0, 1.0, tau2, td2, 0.5)):
+        base, fine = st.analyse(*args), st.analyse(*args, density=4.0)
+        for key in ("string_stable", "internally_stable", "oscillatory"):
+            np.testing.assert_array_equal(base[key], fine[key])
+        np.testing.assert_allclose(base["peak_gain"], fine["peak_gain"], rtol=1e-6)
+
+
+@pytest.mark.parametrize("xi,stable", [(0.5, False), (0.55, False), (0.8, True), (0.9, True)])
+def test_string_stability_verdict_matches_a_long_linear_platoon(xi, stable):
+    """tau = t_d = 0.3 s: a small speed pulse of vehicle 1 grows down 60 vehicles iff G says string unstable
+    (no clip reached: a_max is large and the pulse small)."""
+    r = st.analyse(2.0, 1.0, 1.0, 0.3, 0.3, xi)
+    assert bool(r["string_stable"]) == stable
+    exp = config.resolve({"kind": "single", "model": dict(model="general", alpha=2.0, k=1.0, tau=0.3, td=0.3, xi=xi,
+                          vehicles=60, a_max=100.0, v_max=1000.0), "leader": dict(profile="steady", v0=20.0),
+                          "numerics": dict(duration=120.0), "perturbation": dict(dv=0.01)}, "t")
+    res = simulate.run_batch([simulate.platoon(exp)], simulate.leader(exp)[1], exp.numerics)
+    dev = np.maximum(res["max_speed"][0] - 20.0, 20.0 - res["min_speed"][0])
+    grows = dev[59] > dev[9]
+    assert grows == (not stable), dev[[9, 59]]
