@@ -83,7 +83,7 @@ def _grid(w_end: np.ndarray, n_lin: int, n_geo: int = 600) -> np.ndarray:
     return np.where(w <= w_end[:, None], w, w_end[:, None])  # the grid ends exactly at omega_end
 
 
-def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 4_000_000, density: float = 1.0) -> dict:
+def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000, density: float = 1.0) -> dict:
     """Internal stability, peak gain and string stability for every parameter set (broadcast, flattened
     and restored). Returns arrays: internally_stable, unstable_roots, peak_gain, peak_omega,
     low_frequency_stable, string_stable.
