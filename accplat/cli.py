@@ -49,6 +49,8 @@ def user_errors(fn):
 @app.callback()
 def main(results_dir: Annotated[Path, typer.Option(
         "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"]):
+    if results_dir.exists() and not results_dir.is_dir():
+        fail(f"--results-dir {results_dir}: exists and is not a directory")
     STATE["results"] = results_dir
 
 

@@ -333,8 +333,12 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     if num.dt >= fastest:
         raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s, the fastest time "
                           "constant of the control law, min(h, 1/(alpha + |k|))")
-    if sections["perturbation"].vehicle > model.vehicles:
-        raise ConfigError(f"perturbation.vehicle = {sections['perturbation'].vehicle}: allowed 1..model.vehicles")
+    pert = sections["perturbation"]
+    if pert.vehicle > model.vehicles:
+        raise ConfigError(f"perturbation.vehicle = {pert.vehicle}: allowed 1..model.vehicles")
+    if leader.profile != "csv" and leader.v0 + pert.dv < 0:
+        raise ConfigError(f"perturbation.dv = {pert.dv!r} is out of range: allowed >= -leader.v0 = {-leader.v0!r} "
+                          "(no vehicle starts with a negative speed)")
     if isinstance(sweep, BoundarySweep):
         if sweep.row_max <= sweep.row_min:
             raise ConfigError(f"sweep.row_max = {sweep.row_max!r}: allowed > sweep.row_min = {sweep.row_min!r}")
@@ -349,21 +353,11 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
             raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
         if model.model != "general":
             raise ConfigError("model.model: a stability_map needs model = 'general'")
-        for ax in ("x", "y"):
-            p, lo, hi = getattr(sweep, ax), getattr(sweep, f"{ax}_start"), getattr(sweep, f"{ax}_stop")
-            step = (hi - lo) / (getattr(sweep, f"{ax}_num") - 1)
-            for v in (lo, hi, step):
-                if p == "tau" and 0 < v < num.dt:
-                    raise ConfigError(f"sweep.{ax}: tau values and steps must be 0 or >= numerics.dt = {num.dt}")
-                if p == "td":
-                    check_timing(0.0, v, num.dt, num.delay_rounding)
+    _check_swept(model, num, sweep)
     if isinstance(sweep, PerturbationSweep) and max(sweep.plot_vehicles) > model.vehicles:
         raise ConfigError(f"sweep.plot_vehicles: allowed 1..model.vehicles = {model.vehicles}")
-    if isinstance(sweep, RegionSweep):
-        if not len(sweep.variant_tau) == len(sweep.variant_td) == len(sweep.variant_xi):
-            raise ConfigError("sweep.variant_tau, variant_td, variant_xi: must have the same length")
-        for tau, td in zip(sweep.variant_tau, sweep.variant_td):
-            check_timing(tau, td, num.dt, num.delay_rounding)
+    if isinstance(sweep, RegionSweep) and not len(sweep.variant_tau) == len(sweep.variant_td) == len(sweep.variant_xi):
+        raise ConfigError("sweep.variant_tau, variant_td, variant_xi: must have the same length")
     trace_sha = ""
     if leader.profile == "csv":
         if not leader.trace:
@@ -374,10 +368,70 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
         if not path.is_file():
             raise ConfigError(f"leader.trace = {leader.trace!r}: file not found")
         trace_sha = hashlib.sha256(path.read_bytes()).hexdigest()
-        leader = dataclasses.replace(leader, trace=str(path.resolve()))
+        # The trace sets the leader's (and so the platoon's equilibrium) initial speed: speed at t = 0.
+        rows = read_trace(path)
+        if rows[0][0] > 0:
+            raise ConfigError(f"leader.trace: the first time is {rows[0][0]!r} s; it must start at t <= 0")
+        v_start = _speed_at(rows, 0.0)
+        if v_start > model.v_max:
+            raise ConfigError(f"leader.trace: initial speed {v_start!r} is out of range: allowed <= model.v_max")
+        leader = dataclasses.replace(leader, trace=str(path.resolve()), v0=float(v_start))
     return Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num,
                       perturbation=sections["perturbation"], sweep=sweep, title=raw.get("title", ""),
                       caption=raw.get("caption", ""), trace_sha256=trace_sha)
+
+
+def legal_value(param: str, value: float, dt: float) -> float:
+    """A swept value as the kernel can take it: a delay on the dt grid, a lag of 0 or at least dt."""
+    if param == "td":
+        return round(value / dt) * dt
+    if param == "tau" and 0.0 < value < dt:
+        return dt
+    return value
+
+
+def _swept_ranges(sweep) -> list[dict[str, float]]:
+    """The parameter sets at the corners of what a sweep reaches (axes, bisection ranges, panels)."""
+    import itertools
+
+    if isinstance(sweep, BoundarySweep):
+        ranges = {sweep.column: (sweep.column_start, sweep.column_stop), sweep.row: (sweep.row_min, sweep.row_max)}
+    elif isinstance(sweep, MapSweep):
+        ranges = {sweep.x: (sweep.x_start, sweep.x_stop), sweep.y: (sweep.y_start, sweep.y_stop)}
+        if sweep.panel:
+            values = sweep.panel_values + sweep.outline
+            ranges[sweep.panel] = (min(values), max(values))
+    elif isinstance(sweep, RegionSweep):
+        return [dict(tau=t, td=d, xi=x) for t, d, x in zip(sweep.variant_tau, sweep.variant_td, sweep.variant_xi)]
+    elif isinstance(sweep, ClosedFormSweep):
+        return [dict(alpha=sweep.alpha_start), dict(alpha=sweep.alpha_stop)]
+    else:
+        return []
+    names = list(ranges)
+    return [dict(zip(names, combo)) for combo in itertools.product(*(ranges[n] for n in names))]
+
+
+def _check_swept(model: Model, num: Numerics, sweep) -> None:
+    """Every value a sweep reaches must be a valid model: ranges, timing, dt against the time constants.
+    Checked at the corners of the swept ranges (the checks are monotone in each parameter)."""
+    for corner in _swept_ranges(sweep):
+        values = {p: legal_value(p, v, num.dt) for p, v in corner.items()}
+        if isinstance(sweep, RegionSweep):
+            values["model"] = "general"
+        if isinstance(sweep, ClosedFormSweep):
+            values["k"] = max(1 / model.h - values["alpha"] / 2, 2 * math.sqrt(values["alpha"] / model.h) - values["alpha"])
+        where = ", ".join(f"{p} = {v:g}" for p, v in corner.items())
+        try:
+            m = build_section(Model, "model", {**dataclasses.asdict(model), **values})
+            if m.model == "simple" and (m.tau, m.td, m.xi) != (0.0, 0.0, 0.0):
+                raise ConfigError("model.model = 'simple' needs tau = td = xi = 0")
+            check_timing(m.tau, m.td, num.dt, "round")
+            fastest = min(m.h, 1.0 / (m.alpha + abs(m.k)))
+            if num.dt >= fastest:
+                raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s "
+                                  "= min(h, 1/(alpha + |k|))")
+        except ConfigError as e:
+            raise ConfigError(f"sweep reaches {where}: {e}") from None
 
 
 def check_timing(tau: float, td: float, dt: float, delay_rounding: str = "reject") -> int:
@@ -396,11 +450,53 @@ def check_timing(tau: float, td: float, dt: float, delay_rounding: str = "reject
     return int(nearest)
 
 
+def read_trace(path: Path) -> list[tuple[float, float]]:
+    """A leader trace: CSV rows of time [s], speed [m/s] (a header line and # comments allowed); checked for
+    finite numbers, strictly increasing time and speeds >= 0."""
+    import csv
+
+    rows = []
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            for i, row in enumerate(csv.reader(fh)):
+                if not row or row[0].lstrip().startswith("#"):
+                    continue
+                try:
+                    rows.append((float(row[0]), float(row[1])))
+                except (ValueError, IndexError):
+                    if i == 0:
+                        continue  # a header line
+                    raise ConfigError(f"leader.trace line {i + 1}: expected 'time,speed' numbers") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"leader.trace = {str(path)!r}: not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(f"leader.trace = {str(path)!r}: cannot read: {e.strerror}") from None
+    if len(rows) < 2:
+        raise ConfigError("leader.trace: needs at least two rows of time,speed")
+    if not all(math.isfinite(t) and math.isfinite(v) for t, v in rows):
+        raise ConfigError("leader.trace: time and speed must be finite numbers")
+    if any(b[0] <= a[0] for a, b in zip(rows, rows[1:])):
+        raise ConfigError("leader.trace: time must be strictly increasing")
+    if any(v < 0 for _, v in rows):
+        raise ConfigError("leader.trace: speed must be >= 0")
+    return rows
+
+
+def _speed_at(rows: list[tuple[float, float]], t: float) -> float:
+    """Linear interpolation of a trace (as leaders.csv_trace does) at time t within it."""
+    for (ta, va), (tb, vb) in zip(rows, rows[1:]):
+        if ta <= t <= tb:
+            return va + (vb - va) * (t - ta) / (tb - ta)
+    return rows[-1][1]
+
+
 def load(path: Path, name: str | None = None, overrides: list[str] = ()) -> Experiment:
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path.name}: malformed TOML: {e}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path.name}: not UTF-8 text") from None
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
     raw = apply_overrides(raw, list(overrides))

@@ -87,7 +87,7 @@ def dask_cluster(address: str, **kwargs):
             client = Client(cluster)
         else:
             client = Client(address, timeout=kwargs.pop("timeout", 10))
-    except OSError as e:
+    except (OSError, ValueError, TypeError) as e:
         raise ConfigError(f"--scheduler {address!r}: cannot connect ({e})") from None
     try:
         yield client

@@ -166,6 +166,8 @@ def plot(exp: Experiment, results_dir: Path) -> Path:
     """Draw the figure from the stored table of this exact config; never runs a simulation."""
     from .figures import FIGURES
 
+    if exp.kind not in FIGURES:
+        raise ConfigError(f"{exp.name}: experiments of kind {exp.kind!r} have no figure (their table is the result)")
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
     if not store.cached(path, h, json.loads(json.dumps(exp.to_dict()))):

@@ -166,7 +166,8 @@ def stability_map(table: pd.DataFrame, meta: dict, out: Path) -> None:
                bbox_to_anchor=(0.5, 0.965))
     caption = cfg.get("caption", "") + (f" Grid {len(xs)} x {len(ys)} per panel; boundary resolution "
                                         f"{sw['boundary_resolution']:g}; {meta.get('kernel_runs', '?')} kernel runs.")
-    fig.text(0.01, 0.005, "\n".join(textwrap.wrap(caption, 150)) + f"\nconfig hash {meta['hash']}",
+    width = int(17 * fig.get_size_inches()[0])  # characters per caption line that fit the figure
+    fig.text(0.01, 0.005, "\n".join(textwrap.wrap(caption, width)) + f"\nconfig hash {meta['hash']}",
              fontsize=6.5, va="bottom", ha="left", color="0.25")
     atomic_write_bytes(out, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     plt.close(fig)

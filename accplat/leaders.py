@@ -6,12 +6,11 @@ time and speed. Each returns (v_lead at t = 0, acceleration per step).
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, Leader
+from .config import ConfigError, Leader, read_trace
 
 
 def n_steps(duration: float, dt: float) -> int:
@@ -44,29 +43,9 @@ def steady(v0: float, steps: int) -> tuple[float, np.ndarray]:
 
 
 def csv_trace(path: str, dt: float, steps: int) -> tuple[float, np.ndarray]:
-    """A recorded leader: columns time [s], speed [m/s]; linearly interpolated onto the update grid."""
-    rows = []
-    with open(path, newline="") as fh:
-        for i, row in enumerate(csv.reader(fh)):
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            try:
-                rows.append((float(row[0]), float(row[1])))
-            except (ValueError, IndexError):
-                if i == 0:
-                    continue  # a header line
-                raise ConfigError(f"leader.trace line {i + 1}: expected 'time,speed' numbers") from None
-    if len(rows) < 2:
-        raise ConfigError("leader.trace: needs at least two rows of time,speed")
-    t, v = np.array(rows).T
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
-        raise ConfigError("leader.trace: time and speed must be finite numbers")
-    if np.any(np.diff(t) <= 0):
-        raise ConfigError("leader.trace: time must be strictly increasing")
-    if np.any(v < 0):
-        raise ConfigError("leader.trace: speed must be >= 0")
-    grid = np.arange(steps + 1) * dt
-    speed = np.interp(grid, t, v)
+    """A recorded leader (config.read_trace): linearly interpolated onto the update grid."""
+    t, v = np.array(read_trace(Path(path))).T
+    speed = np.interp(np.arange(steps + 1) * dt, t, v)
     return float(speed[0]), np.diff(speed) / dt
 
 

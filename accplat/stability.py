@@ -19,6 +19,13 @@ import numpy as np
 _TAIL = 0.5
 # A gain within this of 1 counts as <= 1: G(0) = 1 exactly, and round-off near omega -> 0 is ~1e-15.
 GAIN_TOL = 1e-9
+# "Unacceptable acceleration oscillations" (ref. [22], which we do not have): a resonant peak of |G(i omega)|
+# at omega > 0 at least this high (NOTES.md candidate A with its suggested 0.9). Without a threshold the class
+# is ill-posed with a delay: |D(i omega)| then wiggles at every frequency, so |G| is never monotone.
+RESONANCE_THRESHOLD = 0.9
+# Beyond omega_end, |numerator| <= this * |P|, so |G| <= _NUM_TAIL / (1 - _TAIL) = 0.4 < RESONANCE_THRESHOLD:
+# no peak that counts can hide past the grid.
+_NUM_TAIL = 0.2
 
 
 def transfer(omega, alpha, k, h, tau=0.0, td=0.0, xi=0.0):
@@ -61,7 +68,8 @@ def _omega_end(alpha, k, h, tau, td, xi):
     # |P| >= omega^2 (1 - |xi|), and the delayed part is (alpha + k) s + alpha/h.
     q = np.abs(np.where(ta > 0, -x * w**2, 0.0) + 1j * (a + kk) * w + a / hh)
     p = np.where(ta > 0, w**2 * np.sqrt(1 + (ta * w) ** 2), w**2 * np.abs(1 - np.abs(x)))
-    ok = q <= _TAIL * p
+    num = np.abs(1j * kk * w + a / hh)
+    ok = (q <= _TAIL * p) & (num <= _NUM_TAIL * p)
     # the first index after which every point dominates
     last_bad = np.where(~ok, np.arange(w.shape[1]), -1).max(axis=1)
     idx = np.minimum(last_bad + 1, w.shape[1] - 1)
@@ -120,15 +128,15 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000, 
     internal = roots == 0
     lowf = low_frequency_stable(a, kk, hh, x)
     string = internal & lowf & (out["peak_gain"] <= 1 + GAIN_TOL)
-    resonant = out["resonant_peak"] > 0
+    resonant = out["resonant_peak"] >= RESONANCE_THRESHOLD
     res = dict(internally_stable=internal, unstable_roots=roots, peak_gain=out["peak_gain"],
                peak_omega=out["peak_omega"], low_frequency_stable=lowf, string_stable=string,
                resonant=resonant, resonant_peak=out["resonant_peak"],
                oscillatory=string & resonant)
     # `oscillatory`: our definition of the paper's "string stable but with unacceptable acceleration
-    # oscillations" (ref. [22], which we do not have): string stable, and |G(i omega)| is not monotonically
-    # non-increasing in omega, i.e. it has a resonant peak at some omega > 0 (NOTES.md candidate A, with no
-    # threshold on the peak's height). `resonant_peak` is that peak's height (0 where |G| is monotone).
+    # oscillations" (ref. [22], which we do not have): string stable, and |G(i omega)| has a resonant peak at
+    # some omega > 0 (it rises somewhere, then peaks) of height >= RESONANCE_THRESHOLD. `resonant_peak` is the
+    # largest |G| after the first rise (0 where |G| is monotone on the grid).
     return {name: v.reshape(shape) for name, v in res.items()}
 
 

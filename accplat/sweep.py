@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from . import executors, simulate, stability
+from .config import legal_value
 from .config import (BoundarySweep, ClosedFormSweep, Experiment, MapSweep, Perturbation, PerturbationSweep,
                      RegionSweep)
 
@@ -51,8 +52,9 @@ def bisection_steps(sw: BoundarySweep) -> int:
 def collision_boundary(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
     """Per column: the highest row value with a collision and the lowest one above it without."""
     sw: BoundarySweep = exp.sweep
-    cols = axis(sw.column_start, sw.column_stop, sw.column_num)
-    rows = scan_rows(sw)
+    dt = exp.numerics.dt
+    cols = _snap(sw.column, axis(sw.column_start, sw.column_stop, sw.column_num), dt)
+    rows = _snap(sw.row, scan_rows(sw), dt)
     _, a_lead = simulate.leader(exp)
     n_bisect = bisection_steps(sw)
     total = cols.size * rows.size + cols.size * (n_bisect + 1)
@@ -72,7 +74,7 @@ def collision_boundary(exp: Experiment, progress: Progress = _noop) -> tuple[pd.
     active = np.flatnonzero(bracketed)
     for _ in range(n_bisect):
         if active.size:
-            mid = (lo[active] + hi[active]) / 2
+            mid = _snap(sw.row, (lo[active] + hi[active]) / 2, dt)
             res = _verdicts(exp, sw, cols[active], mid, a_lead)
             bad = res["collided"] | res["diverged"]
             lo[active] = np.where(bad, mid, lo[active])
@@ -138,9 +140,9 @@ def brake_closed_form(exp: Experiment, progress: Progress = _noop) -> tuple[pd.D
     return table, dict(kernel_runs=2 * alphas.size)
 
 
-def _snap(param: str, values: np.ndarray, dt: float) -> np.ndarray:
-    """A delay must sit on the dt grid (the kernel counts it in steps); other parameters are free."""
-    return np.round(values / dt) * dt if param == "td" else values
+def _snap(param: str, values, dt: float) -> np.ndarray:
+    """Swept values as the kernel takes them (config.legal_value): a delay on the dt grid, a lag 0 or >= dt."""
+    return np.array([legal_value(param, float(v), dt) for v in np.atleast_1d(values)])
 
 
 def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataFrame, dict]:
@@ -151,7 +153,8 @@ def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataF
     m, dt = exp.model, exp.numerics.dt
     xs = _snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt)
     ys = _snap(sw.y, axis(sw.y_start, sw.y_stop, sw.y_num), dt)
-    panels = np.array(sw.panel_values + sw.outline, dtype=float)
+    panels = _snap(sw.panel, np.array(sw.panel_values + sw.outline, dtype=float), dt) if sw.panel else \
+        np.array(sw.panel_values + sw.outline, dtype=float)
     P, X, Y = np.meshgrid(panels, xs, ys, indexing="ij")  # (panels, x, y)
     base = {name: np.full(P.shape, float(getattr(m, name))) for name in ("alpha", "k", "tau", "td", "xi")}
     base[sw.x], base[sw.y] = X, Y
@@ -320,7 +323,8 @@ def perturbation_region(exp: Experiment, progress: Progress = _noop) -> tuple[pd
     has = scan.any(axis=1)
     j = np.where(has, np.argmax(scan, axis=1), frac.size - 1)
     monotone = np.array([bool(scan[i, j[i]:].all()) for i in range(scan.shape[0])])
-    lo = np.where(j > 0, radii[np.arange(radii.shape[0]), np.maximum(j - 1, 0)], 0.0)
+    rows_ = np.arange(radii.shape[0])
+    lo = np.where(has, np.where(j > 0, radii[rows_, np.maximum(j - 1, 0)], 0.0), radii[:, -1])
     hi = np.where(has, radii[np.arange(radii.shape[0]), j], np.nan)
     active = np.flatnonzero(has)
     while active.size and np.max(hi[active] - lo[active]) > sw.resolution:

@@ -60,3 +60,16 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
                 v = [max(0.0, s) for s in v]
         a = a_new
     return out_H, out_v, out_a
+
+
+def leader_positions(v_lead0, a_lead, dt, semi_implicit=False, speed_floor=True):
+    """x_lead at every step (x_lead(0) = 0), Euler as in `simulate`: explicit uses the speed at t."""
+    xs, x, v = [0.0], 0.0, v_lead0
+    for a in a_lead:
+        new_v = v + a * dt
+        if speed_floor:
+            new_v = max(new_v, 0.0)
+        x += (new_v if semi_implicit else v) * dt
+        v = new_v
+        xs.append(x)
+    return xs

@@ -112,3 +112,38 @@ def test_csv_trace_enters_the_hash(tmp_path):
     assert config.config_hash(config.resolve(raw, "t"), "v") != h1
     with pytest.raises(ConfigError, match="leader.trace"):
         config.resolve({"kind": "single", "leader": dict(profile="csv", trace=str(tmp_path / "missing.csv"))}, "t")
+
+
+@pytest.mark.parametrize("sweep,match", [
+    (dict(x="td", x_start=-0.2, x_stop=0.4, y="xi"), "model.td"),
+    (dict(x="tau", x_start=-0.2, x_stop=0.4, y="xi"), "model.tau"),
+    (dict(x="tau", y="xi", y_stop=150.0), "model.xi"),
+])
+def test_every_value_a_map_sweep_reaches_is_validated(sweep, match):
+    with pytest.raises(ConfigError, match=match) as e:
+        config.resolve({"kind": "stability_map", "model": {"model": "general"}, "sweep": sweep}, "t")
+    assert str(e.value).startswith("sweep reaches")
+
+
+def test_a_boundary_sweep_into_too_coarse_dt_is_refused_before_running():
+    with pytest.raises(ConfigError, match="too coarse"):
+        config.load(REPO / "experiments" / "fig04.toml",
+                    overrides=["sweep.column_start=90", "sweep.column_stop=150"])
+
+
+def test_swept_delays_and_lags_are_snapped_to_what_the_kernel_takes():
+    assert config.legal_value("td", 0.3049, 0.01) == pytest.approx(0.3)
+    assert config.legal_value("tau", 0.004, 0.01) == 0.01 and config.legal_value("tau", 0.0, 0.01) == 0.0
+    exp = config.resolve({"kind": "collision_boundary", "model": {"model": "general", "vehicles": 2},
+                          "sweep": {"column": "alpha", "column_start": 1.0, "column_stop": 2.0, "column_num": 2,
+                                    "row": "tau", "row_min": 0.0, "row_max": 0.3, "scan_step": 0.1,
+                                    "resolution": 0.005}, "numerics": {"duration": 5.0}}, "t")
+    from accplat import sweep
+
+    table, _ = sweep.collision_boundary(exp)  # bisection midpoints below dt are taken as dt, not an error
+    assert len(table) == 2
+
+
+def test_negative_initial_speed_is_refused():
+    with pytest.raises(ConfigError, match="perturbation.dv"):
+        resolve(leader=dict(profile="steady", v0=20.0), perturbation=dict(dv=-30.0))

@@ -47,7 +47,9 @@ def test_kernel_matches_naive_platoon(case, order):
     np.testing.assert_allclose(tr["H"], H, atol=1e-8)
     np.testing.assert_allclose(tr["v"], v, atol=1e-9)
     np.testing.assert_allclose(tr["a"], a, atol=1e-9)
-    np.testing.assert_allclose(tr["x"][:, 0], np.array(H)[:, 0] * 0 + tr["x_lead"] - np.array(H)[:, 0] - m.D)
+    x_lead = naive.leader_positions(p.v_lead0, list(a_lead), num.dt, semi_implicit=order == "semi_implicit")
+    np.testing.assert_allclose(tr["x_lead"], x_lead, atol=1e-9)
+    np.testing.assert_allclose(tr["x"], np.array(x_lead)[:, None] - np.cumsum(np.array(H) + m.D, axis=1), atol=1e-8)
 
 
 def random_leader(rng, steps, dt, v0, a_max):
@@ -191,3 +193,16 @@ def test_eq_4_17_as_printed_misses_the_kernel_where_the_transient_survives_to_t0
     cf = stability.brake_closed_form(0.5, 1.2)
     _, v, _ = brake_state_at_t0(0.5, 1.2, 0.005)
     assert abs(v - cf["v_t0"]) * 10 < abs(v - cf["v_t0_eq417"])
+
+
+def test_delay_history_initial_holds_the_initial_command_before_t0():
+    """With a perturbed start, 'zero' history leaves vehicle 1 coasting for t_d; 'initial' applies the
+    command of the initial state from t = 0 (both settle to the same equilibrium)."""
+    raw = dict(model=dict(model="general", tau=0.0, td=0.2, xi=0.0, vehicles=2), leader=dict(profile="steady", v0=20.0),
+               perturbation=dict(dv=2.0), numerics=dict(duration=60.0))
+    zero = trajectory(experiment(**raw))
+    init = trajectory(config.resolve({"kind": "single", **raw, "numerics": dict(duration=60.0, delay_history="initial")},
+                                     "t"))
+    assert np.all(zero["a"][:20, 0] == 0.0)  # nothing commanded before t_d = 0.2 s
+    assert np.all(init["a"][:20, 0] < 0.0)  # the initial (braking) command acts from t = 0
+    assert abs(zero["v"][-1, 0] - 20.0) < 1e-3 and abs(init["v"][-1, 0] - 20.0) < 1e-3

@@ -33,3 +33,24 @@ def test_csv_trace(tmp_path):
     p.write_text("time,speed\n0,10\nx,y\n")
     with pytest.raises(ConfigError, match="line 3"):
         leaders.csv_trace(str(p), 0.01, 10)
+
+
+def test_a_csv_trace_sets_the_initial_speed_of_leader_and_platoon(tmp_path):
+    from accplat import config, simulate
+
+    p = tmp_path / "down.csv"
+    p.write_text("time,speed\n0,25\n25,0\n100,0\n")
+    exp = config.resolve({"kind": "single", "model": {"vehicles": 2}, "leader": {"profile": "csv", "trace": str(p)},
+                          "numerics": {"duration": 30.0}}, "t")
+    assert exp.leader.v0 == 25.0
+    tr = simulate.run_trajectory(simulate.platoon(exp), simulate.leader(exp)[1], exp.numerics, every=500)
+    np.testing.assert_allclose(tr["v_lead"][:6], [25, 20, 15, 10, 5, 0], atol=1e-9)
+    np.testing.assert_allclose(tr["v"][0], 25.0)
+    np.testing.assert_allclose(tr["H"][0], 25.0 * exp.model.h)
+
+
+def test_a_binary_trace_is_a_clean_error(tmp_path):
+    p = tmp_path / "bin.csv"
+    p.write_bytes(b"\xff\xfe\x00\x81garbage")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        leaders.csv_trace(str(p), 0.01, 10)

@@ -142,7 +142,8 @@ KEYS = {"model": ["model", "alpha", "k", "h", "a_max", "v_max", "tau", "td", "xi
         "sweep": ["column", "column_start", "column_stop", "column_num", "row", "row_min", "row_max", "scan_step",
                   "resolution", "x", "panel_values"]}
 VALUES = st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
-                   st.text(max_size=12), st.sampled_from(["simple", "general", "steady", "csv", "alpha", "k", "round"]),
+                   st.text(max_size=12), st.sampled_from(["simple", "general", "steady", "csv", "alpha", "k", "tau", "td",
+                                                          "xi", "round"]),
                    st.lists(st.floats(-5, 5), max_size=3))
 
 
@@ -183,7 +184,8 @@ def toml_literal(v):
 # Overrides that stay cheap to run when valid (the work limit guards the rest).
 CHEAP = {"model": ["alpha", "k", "h", "a_max", "tau", "td", "xi", "bogus"],
          "numerics": ["update_order", "speed_floor", "collision_threshold", "dt", "bogus"],
-         "leader": ["profile", "v0", "period"], "sweep": ["column", "row", "row_max", "resolution", "scan_step"],
+         "leader": ["profile", "v0", "period"],
+         "sweep": ["column", "row", "row_min", "row_max", "column_start", "column_stop", "resolution", "scan_step"],
          "bogus": ["x"]}
 
 

@@ -135,3 +135,19 @@ def test_string_stability_verdict_matches_a_long_linear_platoon(xi, stable):
     dev = np.maximum(res["max_speed"][0] - 20.0, 20.0 - res["min_speed"][0])
     grows = dev[59] > dev[9]
     assert grows == (not stable), dev[[9, 59]]
+
+
+@pytest.mark.parametrize("tau,td,xi,oscillatory", [(0.1, 0.3, 0.25, True), (0.3, 0.3, 0.65, True),
+                                                   (0.1, 0.3, 0.75, False), (0.3, 0.3, 0.75, False),
+                                                   (0.3, 0.0, 0.5, False)])
+def test_oscillatory_class_is_a_resonant_peak_above_the_threshold(tau, td, xi, oscillatory):
+    """Resonant peaks of |G| found independently on a dense grid: 0.996 at (0.1, 0.3, 0.25), 0.93 at
+    (0.3, 0.3, 0.65); 0.49 at (0.1, 0.3, 0.75) is below the threshold; none at (0.3, 0.3, 0.75)."""
+    r = st.analyse(2.0, 1.0, 1.0, tau, td, xi)
+    assert bool(r["string_stable"])
+    assert bool(r["oscillatory"]) == oscillatory
+    w = np.linspace(1e-3, 60, 600_000)
+    g = np.abs(st.transfer(w, 2.0, 1.0, 1.0, tau, td, xi))
+    local_max = (g[1:-1] > g[:-2]) & (g[1:-1] >= g[2:])
+    dense_peak = g[1:-1][local_max].max() if local_max.any() else 0.0
+    assert (dense_peak >= st.RESONANCE_THRESHOLD) == oscillatory

@@ -41,3 +41,15 @@ def test_fig11_instantaneous_region_is_larger_and_both_contain_the_origin(figure
     # dx >= h v0 puts vehicle 1 on top of the leader at t = 0: no region can reach past it
     safe_dx = table["r_safe"] * np.cos(table["angle"]) * meta["config"]["sweep"]["x_scale"]
     assert safe_dx.max() < 20.0
+
+
+def test_region_rays_with_no_failure_report_the_last_safe_radius():
+    from accplat import config, sweep
+
+    exp = config.resolve({"kind": "perturbation_region", "model": {"model": "general", "vehicles": 3},
+                          "leader": {"profile": "steady", "v0": 20.0}, "numerics": {"duration": 30.0},
+                          "sweep": {"rays": 4, "r_max": 0.2, "scan_points": 4, "recover_tol": 0.1,
+                                    "variant_tau": [0.0], "variant_td": [0.0], "variant_xi": [0.0]}}, "t")
+    table, _ = sweep.perturbation_region(exp)
+    assert (table["status"] == "beyond_search").all()
+    np.testing.assert_allclose(table["r_safe"], 0.2)
