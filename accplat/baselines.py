@@ -192,30 +192,20 @@ def python_platoon(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
         if step == S:
             break
         # kinematics
-        if semi_implicit:
-            new_lead = v_lead + a_lead[step] * dt
-            if speed_floor and new_lead < 0.0:
-                new_lead = 0.0
-            for i in range(n):
-                v_i = v[i] + a[i] * dt
-                if speed_floor and v_i < 0.0:
-                    v_i = 0.0
-                v[i] = v_i
-            H[0] += (new_lead - v[0]) * dt
-            for i in range(1, n):
-                H[i] += (v[i - 1] - v[i]) * dt
-        else:
-            H[0] += (v_lead - v[0]) * dt
-            for i in range(1, n):
-                H[i] += (v[i - 1] - v[i]) * dt
-            new_lead = v_lead + a_lead[step] * dt
-            if speed_floor and new_lead < 0.0:
-                new_lead = 0.0
-            for i in range(n):
-                v_i = v[i] + a[i] * dt
-                if speed_floor and v_i < 0.0:
-                    v_i = 0.0
-                v[i] = v_i
+        new_lead = v_lead + a_lead[step] * dt
+        if speed_floor and new_lead < 0.0:
+            new_lead = 0.0
+        old_v = list(v)
+        for i in range(n):
+            v_i = v[i] + a[i] * dt
+            if speed_floor and v_i < 0.0:
+                v_i = 0.0
+            v[i] = v_i
+        # explicit: headways advance with the speeds at t; semi-implicit: with the new speeds
+        front = [new_lead] + v[:-1] if semi_implicit else [v_lead] + old_v[:-1]
+        own = v if semi_implicit else old_v
+        for i in range(n):
+            H[i] += (front[i] - own[i]) * dt
         v_lead = new_lead
         a, a_next = a_next, a
 
