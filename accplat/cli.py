@@ -296,9 +296,11 @@ def simulate(
         rrd = _confined(rrd, ".rrd")
         if rrd_every < 1:
             fail(f"--rrd-every = {rrd_every}: allowed >= 1")
+    from .experiments import WORK_LIMIT
+
     steps = exp.model.vehicles * round(exp.numerics.duration / exp.numerics.dt)
-    if steps > 2e10 and not yes:
-        fail(f"--vehicles x --duration/--dt = {steps:.2g} vehicle-steps: allowed <= 2e10 without --yes")
+    if steps > WORK_LIMIT and not yes:
+        fail(f"--vehicles x --duration/--dt = {steps:.2g} vehicle-steps: allowed <= {WORK_LIMIT:.0e} without --yes")
     table, info = sweep.single(exp)
     if rrd is not None:
         from . import recording, store

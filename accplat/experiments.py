@@ -78,6 +78,11 @@ def write_recording(exp: Experiment, table_path: Path, h: str) -> Path:
                                      config_hash=h, map_points=pts)
 
 
+def _config_json(exp: Experiment) -> dict:
+    """The resolved config as it reads back from a table's metadata (JSON types: lists, not tuples)."""
+    return json.loads(json.dumps(exp.to_dict()))
+
+
 def key(exp: Experiment) -> str:
     return config_hash(exp, store.code_version())
 
@@ -106,8 +111,7 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
 
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
-    config = json.loads(json.dumps(exp.to_dict()))
-    problem = store.check_cached(path, h, config)
+    problem = store.check_cached(path, h, _config_json(exp))
     note = None if problem in (None, "missing") else f"stored table {path.name} {problem}: recomputing"
     if not force and problem is None:
         meta = store.read_meta(path)
@@ -170,7 +174,7 @@ def plot(exp: Experiment, results_dir: Path) -> Path:
         raise ConfigError(f"{exp.name}: experiments of kind {exp.kind!r} have no figure (their table is the result)")
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
-    if not store.cached(path, h, json.loads(json.dumps(exp.to_dict()))):
+    if not store.cached(path, h, _config_json(exp)):
         raise ConfigError(f"no stored table for {exp.name} with this config (hash {h}); "
                           f"run `accplat run {exp.name}` first")
     table, meta = store.read_table(path)

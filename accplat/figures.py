@@ -75,7 +75,7 @@ def brake_closed_form(table: pd.DataFrame, meta: dict, out: Path) -> None:
     fig, ax = _new()
     a = table["alpha"]
     ax.plot(a, table["H_t0_closed"], color="tab:red", label=r"$H(t_0)$, Eq. 4.15")
-    ax.plot(a, table["v_t0_closed"], color="tab:green", label=r"$v(t_0)$, Eq. 4.17")
+    ax.plot(a, table["v_t0_closed"], color="tab:green", label=r"$v(t_0)$, Eq. 4.17 corrected (README)")
     ax.plot(a, table["v_bound_closed"], color="0.5", label=r"$\alpha H(t_0)/(h\gamma)$, Eq. 4.24")
     ax.plot(a, table["k_min"], color="tab:blue", label=r"$k_{min}(\alpha)$")
     ax.plot(a, table["H_t0_sim"], "o", mfc="none", color="tab:red", ms=4, label=r"$H(t_0)$, kernel")

@@ -114,15 +114,16 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000, 
     order = np.argsort(need)  # chunks of similar size, so no cell pays for the largest grid
     lo = 0
     while lo < a.size:
-        n_lin = int(need[order[min(a.size - 1, lo + max(1, chunk_elems // int(need[order[lo]]) ) - 1)]])
-        rows = max(1, chunk_elems // (n_lin + n_geo))
-        idx = order[lo:lo + rows]
-        n_lin = int(need[idx].max())
+        # sorted by need: grow the chunk while its largest grid still fits in chunk_elems
+        hi = lo + 1
+        while hi < a.size and (hi + 1 - lo) * (need[order[hi]] + n_geo) <= chunk_elems:
+            hi += 1
+        idx = order[lo:hi]
         sub = {name: np.empty(idx.size) for name in out}
-        _analyse_chunk(_grid(w_end[idx], n_lin, n_geo), *(v[idx] for v in args), sub, slice(None))
+        _analyse_chunk(_grid(w_end[idx], int(need[idx].max()), n_geo), *(v[idx] for v in args), sub, slice(None))
         for name in out:
             out[name][idx] = sub[name]
-        lo += idx.size
+        lo = hi
     neutral_bad = (ta == 0) & (d > 0) & (np.abs(x) >= 1)  # essential spectrum at Re s = ln|xi|/t_d >= 0
     roots = np.where(neutral_bad, np.maximum(out["unstable_roots"], 1), out["unstable_roots"])
     internal = roots == 0

@@ -17,9 +17,8 @@ import numpy as np
 import pandas as pd
 
 from . import executors, simulate, stability
-from .config import legal_value
 from .config import (BoundarySweep, ClosedFormSweep, Experiment, MapSweep, Perturbation, PerturbationSweep,
-                     RegionSweep)
+                     RegionSweep, legal_value)
 
 Progress = Callable[[int, int], None]  # (runs done, runs planned)
 
@@ -37,12 +36,18 @@ def scan_rows(sw: BoundarySweep) -> np.ndarray:
     return sw.row_min + sw.scan_step * np.arange(n)
 
 
+def _run_models(exp: Experiment, values: dict[str, np.ndarray], a_lead: np.ndarray, stop_at_collision: bool) -> dict:
+    """One batch: run i is the experiment's model with parameter p set to values[p][i]."""
+    n = len(next(iter(values.values())))
+    models = [dataclasses.replace(exp.model, **{p: float(v[i]) for p, v in values.items()}) for i in range(n)]
+    return executors.run_batch([simulate.platoon(exp, m) for m in models], a_lead, exp.numerics,
+                               stop_at_collision=stop_at_collision)
+
+
 def _verdicts(exp: Experiment, sw: BoundarySweep, cols: np.ndarray, rows: np.ndarray, a_lead: np.ndarray,
               stop_at_collision: bool = True) -> dict:
     """Run one batch: run i has column value cols[i] and row value rows[i]."""
-    platoons = [simulate.platoon(exp, dataclasses.replace(exp.model, **{sw.column: float(c), sw.row: float(r)}))
-                for c, r in zip(cols, rows)]
-    return executors.run_batch(platoons, a_lead, exp.numerics, stop_at_collision=stop_at_collision)
+    return _run_models(exp, {sw.column: cols, sw.row: rows}, a_lead, stop_at_collision)
 
 
 def bisection_steps(sw: BoundarySweep) -> int:
@@ -164,14 +169,11 @@ def stability_map(exp: Experiment, progress: Progress = _noop) -> tuple[pd.DataF
     _, a_lead = simulate.leader(exp)
 
     def batch(values: dict[str, np.ndarray], stop: bool) -> dict:
-        models = [dataclasses.replace(m, **{name: float(values[name][i]) for name in values})
-                  for i in range(next(iter(values.values())).size)]
-        return executors.run_batch([simulate.platoon(exp, mm) for mm in models], a_lead, exp.numerics,
-                                  stop_at_collision=stop)
+        return _run_models(exp, values, a_lead, stop)
 
     n_bisect = max(0, math.ceil(math.log2((ys[1] - ys[0]) / max(sw.boundary_resolution, dt if sw.y == "td" else 0))
                                 - 1e-12))
-    total = P.size + P.shape[0] * P.shape[1] * (n_bisect + 0)
+    total = P.size + P.shape[0] * P.shape[1] * n_bisect
     # A cell stops at its first collision. With a threshold <= 0, a cell that never reaches it runs to the
     # end, so its minimum headway also gives the verdict for any threshold between it and 0 (the figure's
     # H <= 0 contour); for a collided cell `min_headway` is the minimum up to the collision.

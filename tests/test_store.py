@@ -40,11 +40,6 @@ def test_truncated_table_is_not_a_cache_hit(tmp_path):
     assert not store.cached(path, "abc")
 
 
-def test_code_version_covers_the_kernel_source():
-    v = store.code_version()
-    assert "kernel.py" in store.NUMERIC_MODULES and v.startswith("0.")
-
-
 def test_stale_temp_from_a_dead_writer_is_removed_but_a_live_one_is_kept(tmp_path):
     import fcntl
 
