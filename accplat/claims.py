@@ -1,7 +1,10 @@
 """The paper's statement behind each figure, checked on the stored table: {claim, holds, evidence}.
 
 Keyed by the shipped experiment names; a user's own experiment gets no verdict (None). These read tables
-only (no simulation) and feed results/manifest.json and the README's reproduction table.
+only (no simulation) and feed results/manifest.json, the README's reproduction table and the per-figure smoke
+tests (tests/smoke), which assert that each claim holds, so a figure's assertion is written once, here.
+Each check gets the typed Experiment, the table and its metadata (for what the run reported: resolution,
+critical speeds).
 """
 
 from __future__ import annotations
@@ -10,14 +13,15 @@ import numpy as np
 import pandas as pd
 
 from . import stability
+from .config import Experiment
 
 
-def _fig02(t: pd.DataFrame, meta: dict) -> dict:
-    h = meta["config"]["model"]["h"]
+def _fig02(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    h = e.model.h
     practical = t["alpha"] >= 0.5
     above_line = bool((t["k_collision"][practical] > 1 / h - t["alpha"][practical] / 2).all())
     peak = t["last_vehicle_peak_abs_a_at_safe"]
-    below = int((peak < meta["config"]["model"]["a_max"] - 1e-9).sum())
+    below = int((peak < e.model.a_max - 1e-9).sum())
     return dict(claim="collisions occur above the string-stability line alpha + 2k = 2/h; above the boundary the "
                       "10th vehicle stays below a_max",
                 holds=above_line and below == len(t),
@@ -25,7 +29,7 @@ def _fig02(t: pd.DataFrame, meta: dict) -> dict:
                          f"just above the boundary in {below} of {len(t)} columns")
 
 
-def _fig03(t: pd.DataFrame, meta: dict) -> dict:
+def _fig03(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     above, below = t["alpha"] > 1 + 1e-9, t["alpha"] < 1 - 1e-9
     pred = bool(t["no_collision_predicted"][above].all() and not t["no_collision_predicted"][below].any())
     sim = bool(t["vehicle1_collided_sim"][below].all() and not t["vehicle1_collided_sim"][above].any())
@@ -35,8 +39,8 @@ def _fig03(t: pd.DataFrame, meta: dict) -> dict:
                          f"max |H_sim - Eq. 4.15| for alpha >= 1: {err:.2g} m")
 
 
-def _fig04(t: pd.DataFrame, meta: dict) -> dict:
-    h = meta["config"]["model"]["h"]
+def _fig04(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    h = e.model.h
     ok = (t["status"] == "boundary") & (t["alpha"] * h > 1)
     dev = float(np.abs(t["boundary"] - stability.k_min(t["alpha"], h))[ok].max())
     low = t[(t["alpha"] * h < 1) & (t["status"] == "boundary")]
@@ -47,27 +51,28 @@ def _fig04(t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _map_region(t: pd.DataFrame, value: float, pname: str = "xi") -> pd.Series:
+    """Per (tau, td) cell of one panel: string stable and collision-free."""
     sub = t[np.isclose(t[pname], value)].set_index(["tau", "td"])
     return sub["string_stable"] & ~sub["collided"]
 
 
-def _fig05(t: pd.DataFrame, meta: dict) -> dict:
+def _fig05(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     row = t[np.isclose(t["xi"], 0.75)].sort_values("tau")
     small = bool(row["collided"].iloc[0])
     some = bool((row["string_stable"] & ~row["collided"]).any())
     return dict(claim="xi = 0.75 collides for small tau (t_d = 0.3 s)", holds=small and some,
                 evidence=f"collides at tau = 0: {small}; stable and collision-free somewhere: {some}; "
-                         f"collision_threshold = {meta['config']['numerics']['collision_threshold']:g} m")
+                         f"collision_threshold = {e.numerics.collision_threshold:g} m")
 
 
-def _fig06(t: pd.DataFrame, meta: dict) -> dict:
+def _fig06(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     span = t[t["tau"] <= t["tau"][t["string_stable"]].max()]
     ok = (span["string_stable"] & ~span["collided"]).groupby(span["xi"]).all()
     return dict(claim="no single xi avoids collisions for all tau (t_d = 0)", holds=not ok.any(),
                 evidence=f"xi rows collision-free and stable over the whole tau range: {int(ok.sum())}")
 
 
-def _fig07(t: pd.DataFrame, meta: dict) -> dict:
+def _fig07(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     r75 = _map_region(t, 0.75)
     overlap0 = int((r75 & _map_region(t, 0.0)).sum())
     return dict(claim="the xi = 0.75 stable collision-free region is small and closed; no overlap with xi = 0",
@@ -75,13 +80,13 @@ def _fig07(t: pd.DataFrame, meta: dict) -> dict:
                 evidence=f"xi = 0.75 region: {int(r75.sum())} of {r75.size} cells; overlap with xi = 0: {overlap0}")
 
 
-def _fig08(t: pd.DataFrame, meta: dict) -> dict:
+def _fig08(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     sizes = {xi: int(_map_region(t, xi).sum()) for xi in (0.75, 0.5, 0.25, 0.0)}
     return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)", holds=None,
                 evidence=f"stable collision-free cells per xi: {sizes} (compare with Fig. 7 in the README)")
 
 
-def _fig09(t: pd.DataFrame, meta: dict) -> dict:
+def _fig09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     s = t.groupby("vehicle").first()
     ok = bool(s.loc[1, "reaches_a_max"] and s.loc[2, "reaches_a_max"] and not s.loc[3:, "reaches_a_max"].any())
     above = meta.get("critical_v1_above")
@@ -91,15 +96,16 @@ def _fig09(t: pd.DataFrame, meta: dict) -> dict:
                          f"{above} m/s above, {meta.get('critical_v1_below')} m/s below")
 
 
-def _fig10(t: pd.DataFrame, meta: dict) -> dict:
+def _fig10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     s = t.groupby("vehicle").first()["max_abs_dv"]
     tail = s.loc[2:]
     return dict(claim="the perturbation's size decreases as n grows", holds=bool((np.diff(tail) < 0).all()),
                 evidence=f"max |v - 20| at n = 1, 2, 5, 10, 25: {[round(float(s.loc[n]), 3) for n in (1, 2, 5, 10, 25)]}")
 
 
-def _fig11(t: pd.DataFrame, meta: dict) -> dict:
+def _fig11(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     def area(sub):
+        """The shoelace area of one variant's closed boundary."""
         sub = sub.sort_values("angle")
         x, y = sub["dx"].to_numpy(), sub["dv"].to_numpy()
         return 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
@@ -114,9 +120,9 @@ CLAIMS = {f"fig{n:02d}": f for n, f in zip(range(2, 12), (_fig02, _fig03, _fig04
                                                           _fig09, _fig10, _fig11))}
 
 
-def verdict(name: str, table: pd.DataFrame, meta: dict) -> dict | None:
-    check = CLAIMS.get(name)
-    if check is None:
+def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict) -> dict | None:
+    """The claim behind a shipped figure, checked on its table; None for an experiment that is not one."""
+    if name not in CLAIMS:
         return None
-    out = check(table, meta)
+    out = CLAIMS[name](exp, table, meta)
     return dict(out, holds=None if out["holds"] is None else bool(out["holds"]))

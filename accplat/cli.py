@@ -151,14 +151,13 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
     import time
 
     from . import experiments
-    from .figures import FIGURES
 
     start = time.perf_counter()
     entries = []
     for name in experiments.available():
         exp, result = _run_one(name, [], force)
         _report(name, result)
-        figure = experiments.plot(exp, STATE["results"]) if exp.kind in FIGURES else None
+        figure = experiments.plot(exp, STATE["results"]) if experiments.has_figure(exp) else None
         if figure:
             typer.echo(f"{name}: figure -> {figure}")
         entries.append(experiments.manifest_entry(exp, result, figure))
@@ -232,46 +231,48 @@ class LeaderName(str, Enum):
     csv = "csv"
 
 
-def _model_raw(model, alpha, k, h, a_max, v_max, tau, td, xi, vehicles) -> dict:
-    if model is None:
-        model = "general" if (tau or td or xi) else "simple"
-    else:
-        model = model.value
-    return dict(model=model, alpha=alpha, k=k, h=h, a_max=a_max, v_max=v_max, tau=tau, td=td, xi=xi,
-                vehicles=vehicles)
+def _doc(cls, name: str) -> str:
+    """An option's help: the config field's own doc, capitalised, so the CLI and the TOML fields agree."""
+    from .config import field_docs
 
+    text = field_docs(cls)[name]
+    return text[:1].upper() + text[1:] + "."
+
+
+from .config import Leader, Model, Numerics, Perturbation  # noqa: E402  (standard library only: cheap)
 
 Model_ = Annotated[Optional[ModelName], typer.Option(help="simple (Eqs. 2.1-2.3) or general (5.1-5.2); default: "
                                                            "general if tau, td or xi is set")]
-Alpha = Annotated[float, typer.Option(help="Sensitivity alpha [1/s].")]
-K = Annotated[float, typer.Option("--k", help="Relative-velocity gain k [1/s].")]
-Hh = Annotated[float, typer.Option("--h", help="Headway time h [s].")]
-Tau = Annotated[float, typer.Option(help="Mechanical lag tau [s] (0 or >= dt).")]
-Td = Annotated[float, typer.Option(help="Delay t_d [s] (a multiple of dt).")]
-Xi = Annotated[float, typer.Option(help="Acceleration-feedback gain xi.")]
+Alpha = Annotated[float, typer.Option(help=_doc(Model, "alpha"))]
+K = Annotated[float, typer.Option("--k", help=_doc(Model, "k"))]
+Hh = Annotated[float, typer.Option("--h", help=_doc(Model, "h"))]
+Tau = Annotated[float, typer.Option(help=_doc(Model, "tau") + " 0 or >= dt.")]
+Td = Annotated[float, typer.Option(help=_doc(Model, "td") + " A multiple of dt.")]
+Xi = Annotated[float, typer.Option(help=_doc(Model, "xi"))]
 
 
 @app.command()
 @user_errors
 def simulate(
-        model: Model_ = None, alpha: Alpha = 2.0, k: K = 1.0, h: Hh = 1.0,
-        a_max: Annotated[float, typer.Option(help="Acceleration limit a_max [m/s^2].")] = 1.0,
-        v_max: Annotated[float, typer.Option(help="Speed limit v_max [m/s].")] = 32.0,
-        tau: Tau = 0.0, td: Td = 0.0, xi: Xi = 0.0,
-        vehicles: Annotated[int, typer.Option(help="Followers behind the leader.")] = 10,
-        duration: Annotated[float, typer.Option(help="Simulated time [s].")] = 300.0,
-        dt: Annotated[float, typer.Option(help="Update time [s].")] = 0.01,
-        leader: Annotated[LeaderName, typer.Option(help="Leader profile.")] = LeaderName.square_wave,
-        v0: Annotated[float, typer.Option(help="Leader's (and the platoon's) initial speed [m/s].")] = 16.0,
-        period: Annotated[float, typer.Option(help="Square-wave period T_p [s].")] = 20.0,
-        trace: Annotated[str, typer.Option(help="CSV of time,speed for --leader csv.")] = "",
-        perturb_vehicle: Annotated[int, typer.Option(help="Which follower the perturbation moves.")] = 1,
-        perturb_dx: Annotated[float, typer.Option(help="Its position offset [m] (+ = forward, shorter headway).")] = 0.0,
-        perturb_dv: Annotated[float, typer.Option(help="Its speed offset [m/s].")] = 0.0,
-        update_order: Annotated[str, typer.Option(help="explicit or semi_implicit Euler.")] = "explicit",
-        speed_floor: Annotated[bool, typer.Option(help="Stop a vehicle whose speed would go negative.")] = True,
-        collision_threshold: Annotated[float, typer.Option(help="Collision when H <= this [m].")] = 0.0,
-        delay_history: Annotated[str, typer.Option(help="Delayed command before t=0: zero or initial.")] = "zero",
+        model: Model_ = None, alpha: Alpha = Model.alpha, k: K = Model.k, h: Hh = Model.h,
+        a_max: Annotated[float, typer.Option(help=_doc(Model, "a_max"))] = Model.a_max,
+        v_max: Annotated[float, typer.Option(help=_doc(Model, "v_max"))] = Model.v_max,
+        tau: Tau = Model.tau, td: Td = Model.td, xi: Xi = Model.xi,
+        vehicles: Annotated[int, typer.Option(help=_doc(Model, "vehicles"))] = Model.vehicles,
+        duration: Annotated[float, typer.Option(help=_doc(Numerics, "duration"))] = Numerics.duration,
+        dt: Annotated[float, typer.Option(help=_doc(Numerics, "dt"))] = Numerics.dt,
+        leader: Annotated[LeaderName, typer.Option(help=_doc(Leader, "profile"))] = LeaderName.square_wave,
+        v0: Annotated[float, typer.Option(help="Leader's (and the platoon's) initial speed [m/s].")] = Leader.v0,
+        period: Annotated[float, typer.Option(help=_doc(Leader, "period"))] = Leader.period,
+        trace: Annotated[str, typer.Option(help=_doc(Leader, "trace"))] = Leader.trace,
+        perturb_vehicle: Annotated[int, typer.Option(help=_doc(Perturbation, "vehicle"))] = Perturbation.vehicle,
+        perturb_dx: Annotated[float, typer.Option(help=_doc(Perturbation, "dx"))] = Perturbation.dx,
+        perturb_dv: Annotated[float, typer.Option(help=_doc(Perturbation, "dv"))] = Perturbation.dv,
+        update_order: Annotated[str, typer.Option(help=_doc(Numerics, "update_order"))] = Numerics.update_order,
+        speed_floor: Annotated[bool, typer.Option(help=_doc(Numerics, "speed_floor"))] = Numerics.speed_floor,
+        collision_threshold: Annotated[float, typer.Option(help=_doc(Numerics, "collision_threshold"))] =
+        Numerics.collision_threshold,
+        delay_history: Annotated[str, typer.Option(help=_doc(Numerics, "delay_history"))] = Numerics.delay_history,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
         rrd: Annotated[Optional[Path], typer.Option("--rrd", help="Also write the run's time series as a Rerun "
                                                     "recording (.rrd) to this path, inside the results directory "
@@ -280,13 +281,18 @@ def simulate(
         yes: Annotated[bool, typer.Option("--yes", help="Allow a run above 2e10 vehicle-steps.")] = False):
     """Run one platoon with every model parameter as an option and print what happened.
 
-    Reports whether and when a collision (H <= threshold, Eq. 3.1) first occurs and in which vehicle, and per
-    vehicle the minimum headway, peak |a| and the speed range. Nothing is stored unless --rrd is given.
+    The options build a `single` experiment (the same config, validation, work limit and hash as an experiment
+    file). Reports whether and when a collision (H <= threshold, Eq. 3.1) first occurs and in which vehicle, and
+    per vehicle the minimum headway, peak |a| and the speed range. Nothing is stored unless --rrd is given.
     """
-    from . import config, sweep
+    from . import config, experiments
+    from .kinds import KINDS
 
+    if model is None:
+        model = ModelName.general if (tau or td or xi) else ModelName.simple
     raw = dict(kind="single",
-               model=_model_raw(model, alpha, k, h, a_max, v_max, tau, td, xi, vehicles),
+               model=dict(model=model.value, alpha=alpha, k=k, h=h, a_max=a_max, v_max=v_max, tau=tau, td=td, xi=xi,
+                          vehicles=vehicles),
                leader=dict(profile=leader.value, v0=v0, period=period, trace=trace),
                numerics=dict(dt=dt, duration=duration, update_order=update_order, speed_floor=speed_floor,
                              collision_threshold=collision_threshold, delay_history=delay_history),
@@ -296,19 +302,10 @@ def simulate(
         rrd = _confined(rrd, ".rrd")
         if rrd_every < 1:
             fail(f"--rrd-every = {rrd_every}: allowed >= 1")
-    from .experiments import WORK_LIMIT
-
-    steps = exp.model.vehicles * round(exp.numerics.duration / exp.numerics.dt)
-    if steps > WORK_LIMIT and not yes:
-        fail(f"--vehicles x --duration/--dt = {steps:.2g} vehicle-steps: allowed <= {WORK_LIMIT:.0e} without --yes")
-    table, info = sweep.single(exp)
+    experiments.check_work(exp, yes)
+    table, info = KINDS["single"].run(exp)
     if rrd is not None:
-        from . import recording, store
-
-        [(label, traj)], _ = sweep.recorded_trajectories(exp, table, every=rrd_every)
-        h = config.config_hash(exp, store.code_version())
-        recording.write_recording(rrd, [recording.Run(label, traj)], name="simulate", config=exp.to_dict(),
-                                  config_hash=h)
+        experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every)
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
                collision_vehicle=info["collision_vehicle"], min_headway=float(table["min_headway"].min()),
                **{name: table[col].tolist() for name, col in (
@@ -360,10 +357,10 @@ def stability(alpha: Alpha = 2.0, k: K = 1.0, h: Hh = 1.0, tau: Tau = 0.0, td: T
     String stable = internally stable (no root of tau s^3 + s^2 + e^{-s td}(xi s^2 + (alpha+k) s + alpha/h) in
     Re s >= 0) and sup over omega of |G(i omega)| <= 1.
     """
-    from . import config as cfg
     from . import stability as st
+    from .config import build_section
 
-    cfg.build_section(cfg.Model, "model", dict(alpha=alpha, k=k, h=h, tau=tau, td=td, xi=xi))
+    build_section(Model, "model", dict(alpha=alpha, k=k, h=h, tau=tau, td=td, xi=xi))
     r = st.analyse(alpha, k, h, tau, td, xi)
     out = dict(string_stable=bool(r["string_stable"]), internally_stable=bool(r["internally_stable"]),
                peak_gain=float(r["peak_gain"]), peak_frequency=float(r["peak_omega"]),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 import math
 import re
@@ -16,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import params
+
 NAME_RE = re.compile(r"^[a-z0-9_-]+$")
 
 
@@ -23,162 +26,89 @@ class ConfigError(ValueError):
     """A user mistake in a config, an option or an override. Its message is one line."""
 
 
-def _f(default, *, gt=None, ge=None, le=None, lt=None, doc=""):
+def number(default, *, gt=None, ge=None, le=None, lt=None, doc=""):
+    """A float field with its allowed range (bounds are inclusive for ge/le, strict for gt/lt)."""
     return field(default=default, metadata=dict(kind="float", gt=gt, ge=ge, le=le, lt=lt, doc=doc))
 
 
-def _i(default, *, ge=None, le=None, doc=""):
+def integer(default, *, ge=None, le=None, doc=""):
+    """An int field with its allowed range."""
     return field(default=default, metadata=dict(kind="int", ge=ge, le=le, doc=doc))
 
 
-def _b(default, *, doc=""):
+def flag(default, *, doc=""):
+    """A bool field."""
     return field(default=default, metadata=dict(kind="bool", doc=doc))
 
 
-def _fl(default, *, ge=None, le=None, doc=""):
+def numbers(default, *, ge=None, le=None, doc=""):
+    """A non-empty tuple of floats, each in the range."""
     return field(default=default, metadata=dict(kind="floats", ge=ge, le=le, gt=None, lt=None, doc=doc))
 
 
-def _s(default, *, choices=None, doc=""):
+def choice(default, *, choices=None, doc=""):
+    """A string field, one of `choices` when given."""
     return field(default=default, metadata=dict(kind="str", choices=choices, doc=doc))
+
+
+def model_param(name: str):
+    """A Model field declared once in accplat.params (default, range, doc with unit)."""
+    p = params.BY_NAME[name]
+    return number(p.default, gt=p.gt, ge=p.ge, le=p.le, doc=f"{p.doc} [{p.unit}]" if p.unit else p.doc)
 
 
 @dataclass(frozen=True)
 class Model:
     """Control law and vehicle (Eqs. 2.1-2.3, 5.1-5.2). `simple` requires tau = t_d = xi = 0."""
 
-    model: str = _s("simple", choices=("simple", "general"), doc="simple: Eqs. 2.1-2.3; general: Eqs. 5.1-5.2")
-    alpha: float = _f(2.0, gt=0.0, le=1000.0, doc="sensitivity alpha [1/s]")
-    k: float = _f(1.0, ge=-100.0, le=100.0, doc="relative-velocity gain k [1/s]")
-    h: float = _f(1.0, gt=0.0, le=100.0, doc="headway time h [s]")
-    a_max: float = _f(1.0, gt=0.0, le=100.0, doc="acceleration limit a_max [m/s^2]")
-    v_max: float = _f(32.0, gt=0.0, le=1000.0, doc="speed limit v_max of V_op [m/s]")
-    tau: float = _f(0.0, ge=0.0, le=100.0, doc="mechanical lag tau [s]")
-    td: float = _f(0.0, ge=0.0, le=100.0, doc="explicit delay t_d [s]")
-    xi: float = _f(0.0, gt=-1.0, le=100.0, doc="acceleration-feedback gain xi")
-    vehicles: int = _i(10, ge=1, le=100000, doc="followers behind the leader")
-    D: float = _f(5.0, ge=0.0, le=1000.0, doc="vehicle length plus margin D [m]; shifts positions only")
+    model: str = choice("simple", choices=("simple", "general"), doc="simple: Eqs. 2.1-2.3; general: Eqs. 5.1-5.2")
+    alpha: float = model_param("alpha")
+    k: float = model_param("k")
+    h: float = model_param("h")
+    a_max: float = model_param("a_max")
+    v_max: float = model_param("v_max")
+    tau: float = model_param("tau")
+    td: float = model_param("td")
+    xi: float = model_param("xi")
+    vehicles: int = integer(10, ge=1, le=100000, doc="followers behind the leader")
+    D: float = number(5.0, ge=0.0, le=1000.0, doc="vehicle length plus margin D [m]; shifts positions only")
 
 
 @dataclass(frozen=True)
 class Leader:
-    profile: str = _s("square-wave", choices=("square-wave", "brake-to-stop", "steady", "csv"),
-                      doc="leader speed profile")
-    v0: float = _f(16.0, ge=0.0, le=1000.0, doc="leader's initial speed [m/s]")
-    period: float = _f(20.0, gt=0.0, le=1e6, doc="square-wave period T_p [s] (Eq. 3.2)")
-    trace: str = _s("", doc="CSV of time [s], speed [m/s] (profile = csv)")
+    profile: str = choice("square-wave", choices=("square-wave", "brake-to-stop", "steady", "csv"),
+                          doc="leader speed profile")
+    v0: float = number(16.0, ge=0.0, le=1000.0, doc="leader's initial speed [m/s]")
+    period: float = number(20.0, gt=0.0, le=1e6, doc="square-wave period T_p [s] (Eq. 3.2)")
+    trace: str = choice("", doc="CSV of time [s], speed [m/s] (profile = csv)")
 
 
 @dataclass(frozen=True)
 class Numerics:
-    """The choices the paper leaves open (see ../shared/paper/NOTES.md), each with the default we use."""
+    """The choices the paper leaves open (docs/modelling-choices.md), each with the default we use."""
 
-    dt: float = _f(0.01, gt=0.0, le=1.0, doc="update time [s]")
-    duration: float = _f(300.0, gt=0.0, le=1e6, doc="simulated time [s]")
-    update_order: str = _s("explicit", choices=("explicit", "semi_implicit"),
-                           doc="explicit: x, v advance with values at t; semi_implicit: v first")
-    speed_floor: bool = _b(True, doc="a speed that would go negative is set to 0")
-    collision_threshold: float = _f(0.0, ge=-100.0, le=100.0,
-                                    doc="collision when H <= this [m]; the paper (Eq. 3.1): 0")
-    delay_rounding: str = _s("reject", choices=("reject", "round"),
-                             doc="t_d not a multiple of dt: reject, or round to the nearest step")
-    delay_history: str = _s("zero", choices=("zero", "initial"),
-                            doc="delayed command before t = 0: zero (equilibrium) or the initial command")
+    dt: float = number(0.01, gt=0.0, le=1.0, doc="update time [s]")
+    duration: float = number(300.0, gt=0.0, le=1e6, doc="simulated time [s]")
+    update_order: str = choice("explicit", choices=("explicit", "semi_implicit"),
+                                doc="explicit: x, v advance with values at t; semi_implicit: v first")
+    speed_floor: bool = flag(True, doc="a speed that would go negative is set to 0")
+    collision_threshold: float = number(0.0, ge=-100.0, le=100.0,
+                                        doc="collision when H <= this [m]; the paper (Eq. 3.1): 0")
+    delay_rounding: str = choice("reject", choices=("reject", "round"),
+                                  doc="t_d not a multiple of dt: reject, or round to the nearest step")
+    delay_history: str = choice("zero", choices=("zero", "initial"),
+                                 doc="delayed command before t = 0: zero (equilibrium) or the initial command")
 
 
 @dataclass(frozen=True)
 class Perturbation:
     """Vehicle 1's initial offset from equilibrium (Sec. 6). dx > 0 moves it forward (shorter headway)."""
 
-    vehicle: int = _i(1, ge=1, doc="which follower is perturbed (1 = first)")
-    dx: float = _f(0.0, ge=-1e4, le=1e4, doc="position offset [m], + = forward")
-    dv: float = _f(0.0, ge=-1e3, le=1e3, doc="speed offset [m/s]")
+    vehicle: int = integer(1, ge=1, doc="which follower is perturbed (1 = first)")
+    dx: float = number(0.0, ge=-1e4, le=1e4, doc="position offset [m], + = forward")
+    dv: float = number(0.0, ge=-1e3, le=1e3, doc="speed offset [m/s]")
 
 
-@dataclass(frozen=True)
-class BoundarySweep:
-    """A collision boundary per column: scan the row axis, then bisect the highest collision/safe bracket."""
-
-    column: str = _s("alpha", choices=("alpha", "k", "tau", "td", "xi"), doc="swept parameter, one column each")
-    column_start: float = _f(0.1, ge=-100.0, le=1000.0)
-    column_stop: float = _f(4.0, ge=-100.0, le=1000.0)
-    column_num: int = _i(40, ge=1, le=10000)
-    row: str = _s("k", choices=("alpha", "k", "tau", "td", "xi"), doc="parameter searched for the boundary")
-    row_min: float = _f(0.0, ge=-100.0, le=1000.0)
-    row_max: float = _f(2.0, ge=-100.0, le=1000.0)
-    scan_step: float = _f(0.05, gt=0.0, le=100.0, doc="coarse scan step along the row axis")
-    resolution: float = _f(0.005, gt=0.0, le=100.0, doc="bisection stops when the bracket is this small")
-
-
-@dataclass(frozen=True)
-class ClosedFormSweep:
-    """Fig. 3: alpha grid at k = k_min(alpha), closed forms beside the kernel."""
-
-    alpha_start: float = _f(0.1, gt=0.0, le=1000.0)
-    alpha_stop: float = _f(4.0, gt=0.0, le=1000.0)
-    alpha_num: int = _i(40, ge=1, le=10000)
-
-
-PARAMS = ("alpha", "k", "tau", "td", "xi")
-
-
-@dataclass(frozen=True)
-class MapSweep:
-    """A 2-D map (x columns, y rows) per panel: string stability from G (every cell) and collisions from the
-    kernel (every cell), plus per column the smallest y with a collision, bisected to `boundary_resolution`."""
-
-    x: str = _s("tau", choices=PARAMS)
-    x_start: float = _f(0.0, ge=-100.0, le=1000.0)
-    x_stop: float = _f(1.0, ge=-100.0, le=1000.0)
-    x_num: int = _i(41, ge=2, le=2000)
-    y: str = _s("xi", choices=PARAMS)
-    y_start: float = _f(0.0, ge=-100.0, le=1000.0)
-    y_stop: float = _f(1.5, ge=-100.0, le=1000.0)
-    y_num: int = _i(41, ge=2, le=2000)
-    panel: str = _s("", choices=("", *PARAMS), doc="parameter that differs between panels ('' = one panel)")
-    panel_values: tuple = _fl((0.0,), ge=-100.0, le=1000.0, doc="its value in each panel")
-    outline: tuple = _fl((), ge=-100.0, le=1000.0,
-                         doc="extra panel values computed for an outline drawn on every panel")
-    boundary_in_stable: bool = _b(False, doc="boundary: smallest y with a collision among string-stable cells only")
-    boundary_resolution: float = _f(0.01, gt=0.0, le=100.0)
-
-
-@dataclass(frozen=True)
-class PerturbationSweep:
-    """Sec. 6: one perturbed platoon's time series, and the critical speed of vehicle 1 by bisection."""
-
-    style: str = _s("panels", choices=("panels", "offset"), doc="panels: v and a per vehicle; offset: v stacked")
-    plot_vehicles: tuple = _fl((1.0, 2.0, 3.0), ge=1.0, le=100000.0, doc="vehicles drawn (1 = first follower)")
-    offset: float = _f(10.0, ge=0.0, le=1000.0, doc="vertical offset between stacked curves [m/s]")
-    every: int = _i(5, ge=1, le=100000, doc="store every n-th step of the time series")
-    critical_dv_max: float = _f(20.0, gt=0.0, le=1000.0, doc="search |dv| of vehicle 1 up to this [m/s]")
-    critical_resolution: float = _f(0.01, gt=0.0, le=10.0, doc="bisection resolution of the critical dv [m/s]")
-
-
-@dataclass(frozen=True)
-class RegionSweep:
-    """Fig. 11: the region of (dx, dv) of vehicle 1 with no collision and a recovered platoon, per variant,
-    by bisection along rays from the origin in the plane scaled by (x_scale, v_scale)."""
-
-    rays: int = _i(72, ge=4, le=10000)
-    x_scale: float = _f(20.0, gt=0.0, le=1e4, doc="dx [m] that counts as one unit along a ray")
-    v_scale: float = _f(10.0, gt=0.0, le=1e4, doc="dv [m/s] that counts as one unit along a ray")
-    r_max: float = _f(3.0, gt=0.0, le=100.0, doc="largest radius searched (scaled units)")
-    scan_points: int = _i(12, ge=2, le=1000, doc="coarse scan points per ray before bisection")
-    resolution: float = _f(0.005, gt=0.0, le=10.0, doc="bisection resolution of the radius (scaled units)")
-    recover_tol: float = _f(0.01, gt=0.0, le=100.0, doc="stable motion: final |v - v0| below this [m/s]")
-    variant_tau: tuple = _fl((0.0, 0.3), ge=0.0, le=100.0)
-    variant_td: tuple = _fl((0.0, 0.3), ge=0.0, le=100.0)
-    variant_xi: tuple = _fl((0.0, 0.75), ge=-0.99, le=100.0)
-
-
-@dataclass(frozen=True)
-class Single:
-    """One platoon, no sweep: the table is its per-vehicle summary."""
-
-
-SWEEPS = {"collision_boundary": BoundarySweep, "brake_closed_form": ClosedFormSweep, "stability_map": MapSweep,
-          "perturbation": PerturbationSweep, "perturbation_region": RegionSweep, "single": Single}
 SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation}
 
 
@@ -307,6 +237,8 @@ def apply_overrides(raw: dict, overrides: list[str]) -> dict:
 
 def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     """Turn TOML data into a validated Experiment with every default filled in."""
+    from . import kinds
+
     if not NAME_RE.match(name):
         raise ConfigError(f"name = {name!r}: must match [a-z0-9_-]+")
     top_allowed = {"kind", "title", "caption", "sweep", *SECTIONS}
@@ -314,71 +246,75 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown top-level key; allowed keys are {', '.join(sorted(top_allowed))}")
     kind = raw.get("kind")
-    if kind not in SWEEPS:
-        raise ConfigError(f"kind = {kind!r}: allowed values are {', '.join(SWEEPS)}")
+    if kind not in kinds.KINDS:
+        raise ConfigError(f"kind = {kind!r}: allowed values are {', '.join(kinds.KINDS)}")
     sections = {s: build_section(cls, s, raw.get(s, {})) for s, cls in SECTIONS.items()}
-    sweep = build_section(SWEEPS[kind], "sweep", raw.get("sweep", {}))
+    sweep = build_section(kinds.KINDS[kind].Sweep, "sweep", raw.get("sweep", {}))
     for key in ("title", "caption"):
         if not isinstance(raw.get(key, ""), str):
             raise ConfigError(f"{key}: must be a string")
     model, leader, num = sections["model"], sections["leader"], sections["numerics"]
-    if model.model == "simple" and (model.tau, model.td, model.xi) != (0.0, 0.0, 0.0):
-        raise ConfigError("model.model = 'simple' needs tau = td = xi = 0; use model = 'general' for Eqs. 5.1-5.2")
+    check_model(model, num)
     if leader.v0 > model.v_max:
         raise ConfigError(f"leader.v0 = {leader.v0!r} is out of range: allowed <= model.v_max = {model.v_max!r}")
     if num.duration < num.dt:
         raise ConfigError(f"numerics.duration = {num.duration!r} is out of range: allowed >= numerics.dt = {num.dt!r}")
     check_timing(model.tau, model.td, num.dt, num.delay_rounding)
-    fastest = min(model.h, 1.0 / (model.alpha + abs(model.k)))
-    if num.dt >= fastest:
-        raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s, the fastest time "
-                          "constant of the control law, min(h, 1/(alpha + |k|))")
     pert = sections["perturbation"]
     if pert.vehicle > model.vehicles:
         raise ConfigError(f"perturbation.vehicle = {pert.vehicle}: allowed 1..model.vehicles")
     if leader.profile != "csv" and leader.v0 + pert.dv < 0:
         raise ConfigError(f"perturbation.dv = {pert.dv!r} is out of range: allowed >= -leader.v0 = {-leader.v0!r} "
                           "(no vehicle starts with a negative speed)")
-    if isinstance(sweep, BoundarySweep):
-        if sweep.row_max <= sweep.row_min:
-            raise ConfigError(f"sweep.row_max = {sweep.row_max!r}: allowed > sweep.row_min = {sweep.row_min!r}")
-        if sweep.row == sweep.column:
-            raise ConfigError(f"sweep.row = {sweep.row!r}: must differ from sweep.column")
-        if sweep.resolution > sweep.scan_step:
-            raise ConfigError(f"sweep.resolution = {sweep.resolution!r}: allowed <= sweep.scan_step")
-    if isinstance(sweep, MapSweep):
-        if len({sweep.x, sweep.y, sweep.panel or sweep.x}) < 2 + bool(sweep.panel):
-            raise ConfigError(f"sweep.x, sweep.y, sweep.panel = {sweep.x!r}, {sweep.y!r}, {sweep.panel!r}: must differ")
-        if sweep.x_stop <= sweep.x_start or sweep.y_stop <= sweep.y_start:
-            raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
-        if model.model != "general":
-            raise ConfigError("model.model: a stability_map needs model = 'general'")
-    _check_swept(model, num, sweep)
-    if isinstance(sweep, PerturbationSweep) and max(sweep.plot_vehicles) > model.vehicles:
-        raise ConfigError(f"sweep.plot_vehicles: allowed 1..model.vehicles = {model.vehicles}")
-    if isinstance(sweep, RegionSweep) and not len(sweep.variant_tau) == len(sweep.variant_td) == len(sweep.variant_xi):
-        raise ConfigError("sweep.variant_tau, variant_td, variant_xi: must have the same length")
-    trace_sha = ""
-    if leader.profile == "csv":
-        if not leader.trace:
-            raise ConfigError("leader.trace: a CSV path is required when leader.profile = 'csv'")
-        path = Path(leader.trace)
-        if base_dir is not None and not path.is_absolute():
-            path = base_dir / path
-        if not path.is_file():
-            raise ConfigError(f"leader.trace = {leader.trace!r}: file not found")
-        trace_sha = hashlib.sha256(path.read_bytes()).hexdigest()
-        # The trace sets the leader's (and so the platoon's equilibrium) initial speed: speed at t = 0.
-        rows = read_trace(path)
-        if rows[0][0] > 0:
-            raise ConfigError(f"leader.trace: the first time is {rows[0][0]!r} s; it must start at t <= 0")
-        v_start = _speed_at(rows, 0.0)
-        if v_start > model.v_max:
-            raise ConfigError(f"leader.trace: initial speed {v_start!r} is out of range: allowed <= model.v_max")
-        leader = dataclasses.replace(leader, trace=str(path.resolve()), v0=float(v_start))
-    return Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num,
-                      perturbation=sections["perturbation"], sweep=sweep, title=raw.get("title", ""),
-                      caption=raw.get("caption", ""), trace_sha256=trace_sha)
+    leader, trace_sha = _resolve_trace(leader, model, base_dir)
+    exp = Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num, perturbation=pert, sweep=sweep,
+                     title=raw.get("title", ""), caption=raw.get("caption", ""), trace_sha256=trace_sha)
+    kinds.KINDS[kind].check(exp)
+    check_corners(exp, kinds.KINDS[kind].corners(exp))
+    return exp
+
+
+def from_dict(d: dict) -> Experiment:
+    """The typed Experiment back from its `to_dict()` (as stored in a table's metadata), every section checked."""
+    from . import kinds
+
+    sections = {s: build_section(cls, s, d[s]) for s, cls in SECTIONS.items()}
+    sweep = build_section(kinds.KINDS[d["kind"]].Sweep, "sweep", d["sweep"])
+    return Experiment(name=d["name"], kind=d["kind"], sweep=sweep, title=d.get("title", ""),
+                      caption=d.get("caption", ""), trace_sha256=d.get("trace_sha256", ""), **sections)
+
+
+def check_model(model: Model, num: Numerics) -> None:
+    """The checks across one model's fields: the simple model has no lag, delay or feedback, and dt resolves
+    the fastest time constant of the control law."""
+    if model.model == "simple" and (model.tau, model.td, model.xi) != (0.0, 0.0, 0.0):
+        raise ConfigError("model.model = 'simple' needs tau = td = xi = 0; use model = 'general' for Eqs. 5.1-5.2")
+    fastest = min(model.h, 1.0 / (model.alpha + abs(model.k)))
+    if num.dt >= fastest:
+        raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s, the fastest time "
+                          "constant of the control law, min(h, 1/(alpha + |k|))")
+
+
+def _resolve_trace(leader: Leader, model: Model, base_dir: Path | None) -> tuple[Leader, str]:
+    """A CSV leader: the trace's absolute path, its speed at t = 0 as v0, and its content hash (so editing the
+    file changes the key). Other profiles pass through with an empty hash."""
+    if leader.profile != "csv":
+        return leader, ""
+    if not leader.trace:
+        raise ConfigError("leader.trace: a CSV path is required when leader.profile = 'csv'")
+    path = Path(leader.trace)
+    if base_dir is not None and not path.is_absolute():
+        path = base_dir / path
+    if not path.is_file():
+        raise ConfigError(f"leader.trace = {leader.trace!r}: file not found")
+    trace_sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    rows = read_trace(path)
+    if rows[0][0] > 0:
+        raise ConfigError(f"leader.trace: the first time is {rows[0][0]!r} s; it must start at t <= 0")
+    v_start = _speed_at(rows, 0.0)
+    if v_start > model.v_max:
+        raise ConfigError(f"leader.trace: initial speed {v_start!r} is out of range: allowed <= model.v_max")
+    return dataclasses.replace(leader, trace=str(path.resolve()), v0=float(v_start)), trace_sha
 
 
 def legal_value(param: str, value: float, dt: float) -> float:
@@ -390,46 +326,24 @@ def legal_value(param: str, value: float, dt: float) -> float:
     return value
 
 
-def _swept_ranges(sweep) -> list[dict[str, float]]:
-    """The parameter sets at the corners of what a sweep reaches (axes, bisection ranges, panels)."""
-    import itertools
-
-    if isinstance(sweep, BoundarySweep):
-        ranges = {sweep.column: (sweep.column_start, sweep.column_stop), sweep.row: (sweep.row_min, sweep.row_max)}
-    elif isinstance(sweep, MapSweep):
-        ranges = {sweep.x: (sweep.x_start, sweep.x_stop), sweep.y: (sweep.y_start, sweep.y_stop)}
-        if sweep.panel:
-            values = sweep.panel_values + sweep.outline
-            ranges[sweep.panel] = (min(values), max(values))
-    elif isinstance(sweep, RegionSweep):
-        return [dict(tau=t, td=d, xi=x) for t, d, x in zip(sweep.variant_tau, sweep.variant_td, sweep.variant_xi)]
-    elif isinstance(sweep, ClosedFormSweep):
-        return [dict(alpha=sweep.alpha_start), dict(alpha=sweep.alpha_stop)]
-    else:
-        return []
+def box_corners(ranges: dict[str, tuple[float, float]]) -> list[dict[str, float]]:
+    """Every corner of a box of parameter ranges, as {name: value} dicts."""
     names = list(ranges)
     return [dict(zip(names, combo)) for combo in itertools.product(*(ranges[n] for n in names))]
 
 
-def _check_swept(model: Model, num: Numerics, sweep) -> None:
+def check_corners(exp: Experiment, corners: list[dict]) -> None:
     """Every value a sweep reaches must be a valid model: ranges, timing, dt against the time constants.
-    Checked at the corners of the swept ranges (the checks are monotone in each parameter)."""
-    for corner in _swept_ranges(sweep):
-        values = {p: legal_value(p, v, num.dt) for p, v in corner.items()}
-        if isinstance(sweep, RegionSweep):
-            values["model"] = "general"
-        if isinstance(sweep, ClosedFormSweep):
-            values["k"] = max(1 / model.h - values["alpha"] / 2, 2 * math.sqrt(values["alpha"] / model.h) - values["alpha"])
-        where = ", ".join(f"{p} = {v:g}" for p, v in corner.items())
+    Checked at the corners of the swept ranges (each check is monotone in each parameter). A corner gives model
+    fields; swept delays and lags are taken as the kernel takes them (`legal_value`)."""
+    num = exp.numerics
+    for corner in corners:
+        values = {p: legal_value(p, v, num.dt) if p in params.BY_NAME else v for p, v in corner.items()}
+        where = ", ".join(f"{p} = {v:g}" if isinstance(v, float) else f"{p} = {v}" for p, v in corner.items())
         try:
-            m = build_section(Model, "model", {**dataclasses.asdict(model), **values})
-            if m.model == "simple" and (m.tau, m.td, m.xi) != (0.0, 0.0, 0.0):
-                raise ConfigError("model.model = 'simple' needs tau = td = xi = 0")
+            m = build_section(Model, "model", {**dataclasses.asdict(exp.model), **values})
+            check_model(m, num)
             check_timing(m.tau, m.td, num.dt, "round")
-            fastest = min(m.h, 1.0 / (m.alpha + abs(m.k)))
-            if num.dt >= fastest:
-                raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s "
-                                  "= min(h, 1/(alpha + |k|))")
         except ConfigError as e:
             raise ConfigError(f"sweep reaches {where}: {e}") from None
 

@@ -1,7 +1,7 @@
-"""The registry and the orchestration: experiment name -> config -> (cached) table -> figure.
+"""The orchestration: experiment name -> config -> (cached) table -> figure, recording, manifest.
 
-Experiments are data: experiments/<name>.toml. Its `kind` picks the runner (accplat.sweep.RUNNERS) and the
-drawing function (accplat.figures.FIGURES).
+Experiments are data: experiments/<name>.toml. Its `kind` picks the kind module (accplat.kinds.KINDS), which
+computes the table, and the view module (accplat.views.VIEWS), which draws and records it.
 """
 
 from __future__ import annotations
@@ -67,15 +67,27 @@ def recording_path(table: Path) -> Path:
     return table.with_suffix(".rrd")
 
 
-def write_recording(exp: Experiment, table_path: Path, h: str) -> Path:
-    """The Rerun recording beside a table: the runs that matter for this figure, and its map."""
-    from . import recording, sweep
+def recorded_trajectories(exp: Experiment, table, every: int = 10) -> tuple[list, dict | None]:
+    """Full trajectories (every `every`-th step) of the runs the kind's view records, with their labels."""
+    from . import simulate
+    from .views import VIEWS
 
-    table, _ = store.read_table(table_path)
-    trajectories, pts = sweep.recorded_trajectories(exp, table)
+    spec = VIEWS[exp.kind].record(exp, table)
+    runs = spec.runs or [("base parameters", exp.model, exp.perturbation)]  # no boundary to straddle
+    _, a_lead = simulate.leader(exp)
+    every = spec.every or every
+    out = [(label, simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
+                                           D=exp.model.D)) for label, model, pert in runs]
+    return out, spec.points
+
+
+def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10) -> Path:
+    """The Rerun recording of a table (in memory): the runs that matter for this figure, and its map."""
+    from . import recording
+
+    trajectories, pts = recorded_trajectories(exp, table, every)
     runs = [recording.Run(label, traj) for label, traj in trajectories]
-    return recording.write_recording(recording_path(table_path), runs, name=exp.name, config=exp.to_dict(),
-                                     config_hash=h, map_points=pts)
+    return recording.write_recording(path, runs, name=exp.name, config=exp.to_dict(), config_hash=h, map_points=pts)
 
 
 def _config_json(exp: Experiment) -> dict:
@@ -91,12 +103,20 @@ def key(exp: Experiment) -> str:
 WORK_LIMIT = 2e10
 
 
+def planned_vehicle_steps(exp: Experiment) -> int:
+    """The work an experiment plans (kernel runs x vehicles x steps), before it starts."""
+    from .kinds import KINDS
+
+    return KINDS[exp.kind].planned_runs(exp) * exp.model.vehicles * round(exp.numerics.duration / exp.numerics.dt)
+
+
 def check_work(exp: Experiment, yes: bool) -> None:
-    from .sweep import planned_runs, planned_vehicle_steps
+    """Refuse (ConfigError) work above WORK_LIMIT unless `yes`."""
+    from .kinds import KINDS
 
     work = planned_vehicle_steps(exp)
     if work > WORK_LIMIT and not yes:
-        raise ConfigError(f"{exp.name}: about {planned_runs(exp)} kernel runs ({work:.2g} vehicle-steps) exceeds the "
+        raise ConfigError(f"{exp.name}: about {KINDS[exp.kind].planned_runs(exp)} kernel runs ({work:.2g} vehicle-steps) exceeds the "
                           f"limit of {WORK_LIMIT:.0e} without --yes (at ~2e8 vehicle-steps/s: "
                           f"~{work / 2e8 / 60:.0f} min)")
 
@@ -107,7 +127,7 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     Refuses (ConfigError) a sweep larger than WORK_LIMIT unless `yes`. With `scheduler` (a dask.distributed
     address, or 'local' for a LocalCluster here) the kernel batches run on that cluster; the table is the
     same, bit for bit."""
-    from .sweep import RUNNERS  # numba compiles on first use: keep it out of `accplat --help`
+    from .kinds import KINDS  # numba compiles on first use: keep it out of `accplat --help`
 
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
@@ -117,7 +137,7 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
         meta = store.read_meta(path)
         rrd = recording_path(path)
         if record and not rrd.is_file():
-            write_recording(exp, path, h)
+            write_recording(exp, store.read_table(path)[0], rrd, h)
         return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"),
                          rrd if rrd.is_file() else None)
     check_work(exp, yes)
@@ -127,20 +147,21 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
         from .executors import DaskExecutor, dask_cluster, use
 
         with dask_cluster(scheduler) as client, use(DaskExecutor(client)):
-            table, info = RUNNERS[exp.kind](exp, **kwargs)
+            table, info = KINDS[exp.kind].run(exp, **kwargs)
         info = dict(info, scheduler=scheduler)
     else:
-        table, info = RUNNERS[exp.kind](exp, **kwargs)
+        table, info = KINDS[exp.kind].run(exp, **kwargs)
     wall = time.perf_counter() - start
     meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(),
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
                 **info)
     store.write_table(path, table, meta)
-    rrd = write_recording(exp, path, h) if record else None
+    rrd = write_recording(exp, table, recording_path(path), h) if record else None
     return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note)
 
 
 def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> dict:
+    """One experiment's line in results/manifest.json: where its outputs are, their checksums, its claim."""
     import hashlib
 
     from .claims import verdict
@@ -150,12 +171,11 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
                 table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(), data_sha256=meta["data_sha256"],
                 recording=str(result.recording) if result.recording else None,
                 figure=str(figure) if figure else None, wall_s=meta["timings"]["wall_s"],
-                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, table, meta))
+                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, exp, table, meta))
 
 
 def write_manifest(results_dir: Path, entries: list[dict]) -> Path:
-    import json
-
+    """results/manifest.json, written atomically."""
     path = results_dir / "manifest.json"
     text = json.dumps({"experiments": entries}, indent=2, sort_keys=True)
     store.atomic_write_bytes(path, lambda tmp: tmp.write_text(text))
@@ -163,14 +183,24 @@ def write_manifest(results_dir: Path, entries: list[dict]) -> Path:
 
 
 def figure_path(results_dir: Path, name: str) -> Path:
+    """Where an experiment's figure goes."""
     return results_dir / "figures" / f"{name}.png"
 
 
-def plot(exp: Experiment, results_dir: Path) -> Path:
-    """Draw the figure from the stored table of this exact config; never runs a simulation."""
-    from .figures import FIGURES
+def has_figure(exp: Experiment) -> bool:
+    """Whether the experiment's kind draws a figure (a `single` run's table is the result)."""
+    from .views import VIEWS
 
-    if exp.kind not in FIGURES:
+    return VIEWS[exp.kind].draw is not None
+
+
+def plot(exp: Experiment, results_dir: Path) -> Path:
+    """Draw the figure from the stored table of this exact config; never runs a simulation. The view gets the
+    typed Experiment rebuilt from the table's metadata, so it draws what was computed."""
+    from .config import from_dict
+    from .views import VIEWS
+
+    if not has_figure(exp):
         raise ConfigError(f"{exp.name}: experiments of kind {exp.kind!r} have no figure (their table is the result)")
     h = key(exp)
     path = store.table_path(results_dir, exp.name, h)
@@ -179,5 +209,5 @@ def plot(exp: Experiment, results_dir: Path) -> Path:
                           f"run `accplat run {exp.name}` first")
     table, meta = store.read_table(path)
     out = figure_path(results_dir, exp.name)
-    FIGURES[exp.kind](table, meta, out)
+    VIEWS[exp.kind].draw(from_dict(meta["config"]), table, meta, out)
     return out

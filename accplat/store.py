@@ -22,11 +22,14 @@ from . import __version__
 
 META_KEY = b"accplat"
 PACKAGE_DIR = Path(__file__).resolve().parent
-# Modules whose source decides the numbers: any edit to them changes every cache key.
-NUMERIC_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "sweep.py", "config.py")
+# Modules whose source decides the numbers: any edit to them changes every cache key. Presentation (views/,
+# recording.py, figures' labels) and orchestration (experiments.py, executors.py, cli.py) are not among them.
+NUMERIC_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "config.py", "params.py", "search.py",
+                   *sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
 
 
 def code_version() -> str:
+    """The package version plus a hash of the numeric modules' source: part of every cache key."""
     h = hashlib.sha256(__version__.encode())
     for name in NUMERIC_MODULES:
         h.update((PACKAGE_DIR / name).read_bytes())

@@ -138,9 +138,9 @@ def test_swept_delays_and_lags_are_snapped_to_what_the_kernel_takes():
                           "sweep": {"column": "alpha", "column_start": 1.0, "column_stop": 2.0, "column_num": 2,
                                     "row": "tau", "row_min": 0.0, "row_max": 0.3, "scan_step": 0.1,
                                     "resolution": 0.005}, "numerics": {"duration": 5.0}}, "t")
-    from accplat import sweep
+    from accplat.kinds import KINDS
 
-    table, _ = sweep.collision_boundary(exp)  # bisection midpoints below dt are taken as dt, not an error
+    table, _ = KINDS["collision_boundary"].run(exp)  # bisection midpoints below dt are taken as dt, not an error
     assert len(table) == 2
 
 

@@ -6,7 +6,8 @@ import signal
 
 import pytest
 
-from accplat import config, executors, store, sweep
+from accplat import config, executors, store
+from accplat.kinds import KINDS
 
 distributed = pytest.importorskip("distributed")
 
@@ -27,10 +28,10 @@ def client():
 
 def table_hash(exp, executor=None):
     if executor is None:
-        table, _ = sweep.RUNNERS[exp.kind](exp)
+        table, _ = KINDS[exp.kind].run(exp)
     else:
         with executors.use(executor):
-            table, _ = sweep.RUNNERS[exp.kind](exp)
+            table, _ = KINDS[exp.kind].run(exp)
     return store.data_sha256(table)
 
 

@@ -1,0 +1,125 @@
+"""A collision boundary per column (Figs. 2 and 4): scan the row axis, then bisect the highest bracket.
+
+The coarse scan of the row axis is one batch for all columns; then the bracket between the highest colliding
+scan point and the scan point above it is halved (one batch per halving, all columns together) to the
+resolution. The scan also tells whether the verdict is monotone along the column (collisions below, none
+above); where it is not, the table says so, and the boundary reported is still the highest collision on the scan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .. import params, search, simulate
+from ..config import ConfigError, Experiment, box_corners, choice, integer, number
+from .common import Progress, axis, no_progress, run_models, snap, unsafe
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A collision boundary per column: scan the row axis, then bisect the highest collision/safe bracket."""
+
+    column: str = choice("alpha", choices=params.SWEEPABLE, doc="swept parameter, one column each")
+    column_start: float = number(0.1, ge=-100.0, le=1000.0)
+    column_stop: float = number(4.0, ge=-100.0, le=1000.0)
+    column_num: int = integer(40, ge=1, le=10000)
+    row: str = choice("k", choices=params.SWEEPABLE, doc="parameter searched for the boundary")
+    row_min: float = number(0.0, ge=-100.0, le=1000.0)
+    row_max: float = number(2.0, ge=-100.0, le=1000.0)
+    scan_step: float = number(0.05, gt=0.0, le=100.0, doc="coarse scan step along the row axis")
+    resolution: float = number(0.005, gt=0.0, le=100.0, doc="bisection stops when the bracket is this small")
+
+
+def check(exp: Experiment) -> None:
+    """Row range non-empty, row and column different, resolution finer than the scan."""
+    sw: Sweep = exp.sweep
+    if sw.row_max <= sw.row_min:
+        raise ConfigError(f"sweep.row_max = {sw.row_max!r}: allowed > sweep.row_min = {sw.row_min!r}")
+    if sw.row == sw.column:
+        raise ConfigError(f"sweep.row = {sw.row!r}: must differ from sweep.column")
+    if sw.resolution > sw.scan_step:
+        raise ConfigError(f"sweep.resolution = {sw.resolution!r}: allowed <= sweep.scan_step")
+
+
+def corners(exp: Experiment) -> list[dict]:
+    """The corners of the column range times the row range."""
+    sw: Sweep = exp.sweep
+    return box_corners({sw.column: (sw.column_start, sw.column_stop), sw.row: (sw.row_min, sw.row_max)})
+
+
+def scan_rows(sw: Sweep) -> np.ndarray:
+    """The coarse scan of the row axis."""
+    return search.scan_points(sw.row_min, sw.row_max, sw.scan_step)
+
+
+def planned_runs(exp: Experiment) -> int:
+    """Scan, every halving, and the final run to the end at the safe value, per column."""
+    sw: Sweep = exp.sweep
+    return sw.column_num * (scan_rows(sw).size + search.bisection_steps(sw.scan_step, sw.resolution) + 1)
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """Per column: the highest row value with a collision and the lowest one above it without."""
+    sw: Sweep = exp.sweep
+    dt = exp.numerics.dt
+    cols = snap(sw.column, axis(sw.column_start, sw.column_stop, sw.column_num), dt)
+    rows = snap(sw.row, scan_rows(sw), dt)
+    _, a_lead = simulate.leader(exp)
+    n_bisect = search.bisection_steps(sw.scan_step, sw.resolution)
+    total = cols.size * rows.size + cols.size * (n_bisect + 1)
+
+    def batch(col_values, row_values, stop=True):
+        return run_models(exp, {sw.column: col_values, sw.row: row_values}, a_lead, stop)
+
+    cc, rr = np.meshgrid(cols, rows, indexing="ij")
+    scan = batch(cc.ravel(), rr.ravel())
+    bad = unsafe(scan).reshape(cc.shape)
+    diverged = scan["diverged"].reshape(cc.shape)
+    done = [cc.size]
+    progress(done[0], total)
+
+    # Searching down from row_max: the first failure is the highest collision; monotone = collisions all the
+    # way down from it.
+    j_rev, monotone = search.first_failure(bad[:, ::-1])
+    any_bad = j_rev >= 0
+    top = np.where(any_bad, rows.size - 1 - j_rev, -1)
+    bracketed = any_bad & (top < rows.size - 1)
+    collide = np.where(bracketed, rows[np.clip(top, 0, rows.size - 1)], np.nan)
+    safe = np.where(bracketed, rows[np.clip(top + 1, 0, rows.size - 1)], np.nan)
+
+    def step_done():
+        done[0] += cols.size
+        progress(done[0], total)
+
+    safe, collide, _ = search.bisect(
+        safe, collide, lambda lines, mid: unsafe(batch(cols[lines], mid)), steps=n_bisect,
+        snap=(lambda v: snap(sw.row, v, dt)) if sw.row in ("td", "tau") else None, on_step=step_done)
+    active = np.flatnonzero(bracketed)
+    # The first safe value above the boundary, run to the end: how hard does the last vehicle accelerate?
+    peak_last = np.full(cols.size, np.nan)
+    min_h = np.full(cols.size, np.nan)
+    if active.size:
+        res = batch(cols[active], safe[active], stop=False)
+        peak_last[active] = res["peak_abs_a"][:, -1]
+        min_h[active] = res["min_headway"].min(axis=1)
+    progress(total, total)
+    status = np.where(~any_bad, "no_collision", np.where(bracketed, "boundary", "collides_to_row_max"))
+    table = pd.DataFrame({
+        sw.column: cols,
+        f"{sw.row}_collision": collide,  # highest row value found to collide
+        f"{sw.row}_safe": safe,  # lowest row value above it found safe
+        "boundary": (collide + safe) / 2,
+        "status": status,
+        "monotone": monotone,
+        "scan_collisions": bad.sum(axis=1),
+        "scan_diverged": diverged.sum(axis=1),
+        "scan_points": np.full(cols.size, rows.size),
+        "last_vehicle_peak_abs_a_at_safe": peak_last,
+        "min_headway_at_safe": min_h,
+    })
+    info = dict(kernel_runs=int(cc.size + active.size * (n_bisect + 1)), resolution=sw.resolution,
+                scan_step=sw.scan_step, bisection_steps=n_bisect)
+    return table, info

@@ -1,0 +1,40 @@
+"""What the kinds share: grids, swept values as the kernel takes them, and one batch of model variants."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import numpy as np
+
+from .. import executors, simulate
+from ..config import Experiment, legal_value
+
+Progress = Callable[[int, int], None]  # (runs done, runs planned)
+
+
+def no_progress(done: int, total: int) -> None:
+    """The default progress callback: report nothing."""
+
+
+def axis(start: float, stop: float, num: int) -> np.ndarray:
+    """An inclusive grid of `num` values."""
+    return np.linspace(start, stop, num)
+
+
+def snap(param: str, values, dt: float) -> np.ndarray:
+    """Swept values as the kernel takes them (config.legal_value): a delay on the dt grid, a lag 0 or >= dt."""
+    return np.array([legal_value(param, float(v), dt) for v in np.atleast_1d(values)])
+
+
+def run_models(exp: Experiment, values: dict[str, np.ndarray], a_lead: np.ndarray, stop_at_collision: bool) -> dict:
+    """One batch: run i is the experiment's model with parameter p set to values[p][i]."""
+    n = len(next(iter(values.values())))
+    models = [dataclasses.replace(exp.model, **{p: float(v[i]) for p, v in values.items()}) for i in range(n)]
+    return executors.run_batch([simulate.platoon(exp, m) for m in models], a_lead, exp.numerics,
+                               stop_at_collision=stop_at_collision)
+
+
+def unsafe(result: dict) -> np.ndarray:
+    """A run fails a search when it collided or diverged."""
+    return result["collided"] | result["diverged"]

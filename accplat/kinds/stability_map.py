@@ -1,0 +1,140 @@
+"""Figs. 5-8: per panel, an x-y map of linear string stability (accplat.stability.analyse) and the kernel's
+collision verdict in every cell; per x column, the smallest y with a collision, bisected."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .. import params, search, simulate, stability
+from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number, numbers
+from .common import Progress, axis, no_progress, run_models, snap, unsafe
+
+LINEAR_COLUMNS = ("string_stable", "internally_stable", "low_frequency_stable", "peak_gain", "resonant_peak",
+                  "oscillatory")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A 2-D map (x columns, y rows) per panel: string stability from G (every cell) and collisions from the
+    kernel (every cell), plus per column the smallest y with a collision, bisected to `boundary_resolution`."""
+
+    x: str = choice("tau", choices=params.SWEEPABLE)
+    x_start: float = number(0.0, ge=-100.0, le=1000.0)
+    x_stop: float = number(1.0, ge=-100.0, le=1000.0)
+    x_num: int = integer(41, ge=2, le=2000)
+    y: str = choice("xi", choices=params.SWEEPABLE)
+    y_start: float = number(0.0, ge=-100.0, le=1000.0)
+    y_stop: float = number(1.5, ge=-100.0, le=1000.0)
+    y_num: int = integer(41, ge=2, le=2000)
+    panel: str = choice("", choices=("", *params.SWEEPABLE), doc="parameter that differs between panels ('' = one panel)")
+    panel_values: tuple = numbers((0.0,), ge=-100.0, le=1000.0, doc="its value in each panel")
+    outline: tuple = numbers((), ge=-100.0, le=1000.0,
+                             doc="extra panel values computed for an outline drawn on every panel")
+    boundary_in_stable: bool = flag(False, doc="boundary: smallest y with a collision among string-stable cells only")
+    boundary_resolution: float = number(0.01, gt=0.0, le=100.0)
+
+
+def check(exp: Experiment) -> None:
+    """Distinct axes, non-empty ranges, the general model."""
+    sw: Sweep = exp.sweep
+    if len({sw.x, sw.y, sw.panel or sw.x}) < 2 + bool(sw.panel):
+        raise ConfigError(f"sweep.x, sweep.y, sweep.panel = {sw.x!r}, {sw.y!r}, {sw.panel!r}: must differ")
+    if sw.x_stop <= sw.x_start or sw.y_stop <= sw.y_start:
+        raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
+    if exp.model.model != "general":
+        raise ConfigError("model.model: a stability_map needs model = 'general'")
+
+
+def corners(exp: Experiment) -> list[dict]:
+    """The corners of the x range times the y range times the range of panel (and outline) values."""
+    sw: Sweep = exp.sweep
+    ranges = {sw.x: (sw.x_start, sw.x_stop), sw.y: (sw.y_start, sw.y_stop)}
+    if sw.panel:
+        values = sw.panel_values + sw.outline
+        ranges[sw.panel] = (min(values), max(values))
+    return box_corners(ranges)
+
+
+def _bisection_steps(exp: Experiment, y_step: float) -> int:
+    """Halvings of one y grid step to the resolution; a delay cannot be resolved finer than dt."""
+    sw: Sweep = exp.sweep
+    return search.bisection_steps(y_step, max(sw.boundary_resolution, exp.numerics.dt if sw.y == "td" else 0))
+
+
+def planned_runs(exp: Experiment) -> int:
+    """Every cell, and per panel and column the halvings of one y step."""
+    sw: Sweep = exp.sweep
+    panels = len(sw.panel_values) + len(sw.outline)
+    return panels * sw.x_num * (sw.y_num + _bisection_steps(exp, (sw.y_stop - sw.y_start) / (sw.y_num - 1)))
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """The map's cells, then per column the boundary: the first (string-stable, if `boundary_in_stable`) cell
+    along y with a collision, bisected against the safe cell below it."""
+    sw: Sweep = exp.sweep
+    m, dt = exp.model, exp.numerics.dt
+    xs = snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt)
+    ys = snap(sw.y, axis(sw.y_start, sw.y_stop, sw.y_num), dt)
+    panels = np.array(sw.panel_values + sw.outline, dtype=float)
+    if sw.panel:
+        panels = snap(sw.panel, panels, dt)
+    P, X, Y = np.meshgrid(panels, xs, ys, indexing="ij")  # (panels, x, y)
+    base = {name: np.full(P.shape, float(getattr(m, name))) for name in params.SWEEPABLE}
+    base[sw.x], base[sw.y] = X, Y
+    if sw.panel:
+        base[sw.panel] = P
+    lin = stability.analyse(base["alpha"], base["k"], m.h, base["tau"], base["td"], base["xi"])
+    _, a_lead = simulate.leader(exp)
+
+    n_bisect = _bisection_steps(exp, ys[1] - ys[0])
+    total = P.size + P.shape[0] * P.shape[1] * n_bisect
+    # A cell stops at its first collision. With a threshold <= 0, a cell that never reaches it runs to the
+    # end, so its minimum headway also gives the verdict for any threshold between it and 0 (the figure's
+    # H <= 0 contour); for a collided cell `min_headway` is the minimum up to the collision.
+    cells = run_models(exp, {name: v.ravel() for name, v in base.items()}, a_lead,
+                       exp.numerics.collision_threshold <= 0)
+    done = [P.size]
+    progress(done[0], total)
+    collided = unsafe(cells).reshape(P.shape)
+    candidates = lin["string_stable"] if sw.boundary_in_stable else np.ones(P.shape, dtype=bool)
+    lines = P.shape[0] * P.shape[1]
+    j, monotone = search.first_failure(collided.reshape(lines, -1), candidates.reshape(lines, -1))
+    has = j >= 0
+    jj = np.maximum(j, 0)
+    below_safe = has & (j > 0) & ~collided.reshape(lines, -1)[np.arange(lines), np.maximum(jj - 1, 0)]
+    safe = np.where(below_safe, ys[np.maximum(jj - 1, 0)], np.nan)
+    collide = np.where(has, ys[jj], np.nan)
+
+    def step_done():
+        done[0] += lines
+        progress(done[0], total)
+
+    def fails(active, mid):
+        vals = {name: v[:, :, 0].ravel()[active] for name, v in base.items()}
+        vals[sw.y] = mid
+        return unsafe(run_models(exp, vals, a_lead, True))
+
+    safe, collide, bisect_runs = search.bisect(safe, collide, fails, steps=n_bisect,
+                                               snap=lambda v: snap(sw.y, v, dt), on_step=step_done)
+    status = np.where(~has, "no_collision", np.where(below_safe, "boundary",
+                      np.where(j == 0, "collides_from_y_start", "below_is_unstable_and_collides")))
+    pname = sw.panel or "panel"
+
+    def per_cell(a):
+        return np.repeat(a.reshape(P.shape[0], P.shape[1], 1), P.shape[2], axis=2).ravel()
+
+    table = pd.DataFrame({
+        pname: P.ravel(), sw.x: X.ravel(), sw.y: Y.ravel(),
+        "outline_panel": np.isin(P, np.array(sw.outline, dtype=float)).ravel(),
+        **{name: lin[name].ravel() for name in LINEAR_COLUMNS},
+        "collided": cells["collided"], "diverged": cells["diverged"],
+        "min_headway": cells["min_headway"].min(axis=1),
+        "boundary_safe": per_cell(safe), "boundary_collision": per_cell(collide),
+        "boundary_status": per_cell(status), "boundary_monotone": per_cell(monotone),
+    })
+    info = dict(kernel_runs=int(P.size + bisect_runs), cells=int(P.size), bisection_steps=n_bisect,
+                resolution=float(sw.boundary_resolution))
+    return table, info

@@ -1,0 +1,55 @@
+"""What the views share: axis labels from the parameter declaration, a captioned figure, recorded runs."""
+
+from __future__ import annotations
+
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..params import label  # noqa: E402,F401  (re-exported for the views)
+from ..store import atomic_write_bytes  # noqa: E402
+
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """What a recording replays: labelled runs (label, model, perturbation or None for the experiment's), the
+    map points behind the figure (x, y, verdict, x_label, y_label) and the step between recorded rows (None:
+    the caller's choice)."""
+
+    runs: list
+    points: dict | None = None
+    every: int | None = None
+
+
+def new_figure(height: float = 5.6):
+    """One axes on the house's figure size, with room below for the caption."""
+    fig, ax = plt.subplots(figsize=(7.2, height))
+    fig.subplots_adjust(bottom=0.27, top=0.93, left=0.11, right=0.97)
+    return fig, ax
+
+
+def save_captioned(fig, caption: str, config_hash: str, out: Path, *, width: int = 120, dpi: int = 130,
+                   y: float = 0.01) -> None:
+    """Write the caption (wrapped to `width` characters) and the config hash at the foot, save atomically, close."""
+    fig.text(0.01, y, "\n".join(textwrap.wrap(caption, width)) + f"\nconfig hash {config_hash}",
+             fontsize=6.5, va="bottom", ha="left", color="0.25")
+    atomic_write_bytes(out, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    plt.close(fig)
+
+
+def finish(fig, ax, exp, meta: dict, out: Path, note: str) -> None:
+    """Title on the axes, the experiment's caption plus `note` at the foot, then save."""
+    ax.set_title(exp.title, fontsize=10)
+    save_captioned(fig, exp.caption + (" " + note if note else ""), meta["hash"], out)
+
+
+def spread(n: int, k: int = 3) -> list[int]:
+    """Up to k indices spread evenly over range(n): the runs a recording picks from a column of results."""
+    return sorted(set(np.linspace(0, n - 1, min(k, n)).round().astype(int).tolist())) if n else []
