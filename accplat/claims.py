@@ -100,7 +100,8 @@ def _fig10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     s = t.groupby("vehicle").first()["max_abs_dv"]
     tail = s.loc[2:]
     return dict(claim="the perturbation's size decreases as n grows", holds=bool((np.diff(tail) < 0).all()),
-                evidence=f"max |v - 20| at n = 1, 2, 5, 10, 25: {[round(float(s.loc[n]), 3) for n in (1, 2, 5, 10, 25)]}")
+                evidence="max |v - 20| at n = 1, 2, 5, 10, 25: "
+                         f"{[round(float(s.loc[n]), 3) for n in (1, 2, 5, 10, 25)]}")
 
 
 def _fig11(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:

@@ -116,7 +116,8 @@ def check_work(exp: Experiment, yes: bool) -> None:
 
     work = planned_vehicle_steps(exp)
     if work > WORK_LIMIT and not yes:
-        raise ConfigError(f"{exp.name}: about {KINDS[exp.kind].planned_runs(exp)} kernel runs ({work:.2g} vehicle-steps) exceeds the "
+        raise ConfigError(f"{exp.name}: about {KINDS[exp.kind].planned_runs(exp)} kernel runs ({work:.2g} "
+                          "vehicle-steps) exceeds the "
                           f"limit of {WORK_LIMIT:.0e} without --yes (at ~2e8 vehicle-steps/s: "
                           f"~{work / 2e8 / 60:.0f} min)")
 

@@ -1,7 +1,7 @@
 """Linear analysis: the follower transfer function G(s), internal and string stability, k_min, and the
 closed forms of Sec. 4 (Eqs. 4.15, 4.17, 4.24). NumPy only; every function broadcasts over its arguments.
 
-Linearised about uniform flow, below the clips, vehicle n answers its predecessor through (NOTES.md)
+Linearised about uniform flow, below the clips, vehicle n answers its predecessor through (docs/modelling-choices.md)
 
     G(s) = e^{-s t_d} (k s + alpha/h) / D(s),
     D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 + (alpha + k) s + alpha/h).
@@ -20,7 +20,7 @@ _TAIL = 0.5
 # A gain within this of 1 counts as <= 1: G(0) = 1 exactly, and round-off near omega -> 0 is ~1e-15.
 GAIN_TOL = 1e-9
 # "Unacceptable acceleration oscillations" (ref. [22], which we do not have): a resonant peak of |G(i omega)|
-# at omega > 0 at least this high (NOTES.md candidate A with its suggested 0.9). Without a threshold the class
+# at omega > 0 at least this high (docs/modelling-choices.md: the resonant-peak definition). Without a threshold the class
 # is ill-posed with a delay: |D(i omega)| then wiggles at every frequency, so |G| is never monotone.
 RESONANCE_THRESHOLD = 0.9
 # Beyond omega_end, |numerator| <= this * |P|, so |G| <= _NUM_TAIL / (1 - _TAIL) = 0.4 < RESONANCE_THRESHOLD:

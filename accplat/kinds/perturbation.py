@@ -83,7 +83,8 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         "v": tr["v"].ravel(), "a": tr["a"].ravel(), "H": tr["H"].ravel(),
         "peak_abs_a": np.tile(peak, T),
         "reaches_a_max": np.tile(peak >= m.a_max * (1 - 1e-9), T),
-        "max_abs_dv": np.tile(np.abs(np.concatenate([tr["v"], full["min_speed"], full["max_speed"]]) - v0).max(axis=0), T),
+        "max_abs_dv": np.tile(np.abs(np.concatenate([tr["v"], full["min_speed"], full["max_speed"]]) - v0).max(axis=0),
+                              T),
     })
     up, runs_up = _critical_dv(exp, +1.0, sw.critical_dv_max, sw.critical_resolution)
     progress(2, 3)

@@ -97,7 +97,8 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     progress(2, 2)
     r = np.where(has, (lo + hi) / 2, lo)
     table = pd.DataFrame({
-        "variant": V, "tau": [models[v].tau for v in V], "td": [models[v].td for v in V], "xi": [models[v].xi for v in V],
+        "variant": V,
+        "tau": [models[v].tau for v in V], "td": [models[v].td for v in V], "xi": [models[v].xi for v in V],
         "angle": angles[A], "r_safe": lo, "r_unsafe": hi, "status": np.where(has, "boundary", "beyond_search"),
         "monotone": monotone, "dx": r * ux[A], "dv": r * uv[A],
     })

@@ -29,7 +29,8 @@ class Sweep:
     y_start: float = number(0.0, ge=-100.0, le=1000.0)
     y_stop: float = number(1.5, ge=-100.0, le=1000.0)
     y_num: int = integer(41, ge=2, le=2000)
-    panel: str = choice("", choices=("", *params.SWEEPABLE), doc="parameter that differs between panels ('' = one panel)")
+    panel: str = choice("", choices=("", *params.SWEEPABLE),
+                        doc="parameter that differs between panels ('' = one panel)")
     panel_values: tuple = numbers((0.0,), ge=-100.0, le=1000.0, doc="its value in each panel")
     outline: tuple = numbers((), ge=-100.0, le=1000.0,
                              doc="extra panel values computed for an outline drawn on every panel")

@@ -29,7 +29,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     ax.set_xlabel(r"$\Delta x$ of vehicle 1 [m] (> 0: moved forward, towards the leader)")
     ax.set_ylabel(r"$\Delta v$ of vehicle 1 [m/s]")
     ax.legend(fontsize=7)
-    note = f"Radius bisected to {meta.get('resolution', 0):g} (scaled units); {meta.get('kernel_runs', '?')} kernel runs."
+    note = (f"Radius bisected to {meta.get('resolution', 0):g} (scaled units); "
+            f"{meta.get('kernel_runs', '?')} kernel runs.")
     finish(fig, ax, exp, meta, out, note)
 
 

@@ -1,6 +1,6 @@
 import pytest
 
-from accplat import experiments, store
+from accplat import claims, config, experiments, store
 
 
 @pytest.fixture(scope="session")
@@ -18,3 +18,8 @@ def figure_table(tmp_path_factory):
         return cache[key]
 
     return get
+
+
+def claim(name: str, table, meta) -> dict:
+    """The manifest's verdict on a stored table: the figure's assertion, written once in accplat.claims."""
+    return claims.verdict(name, config.from_dict(meta["config"]), table, meta)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from accplat import claims
+from .conftest import claim
 
 
 def test_fig09_first_two_vehicles_reach_a_max_the_rest_only_approach(figure_table):
@@ -29,7 +29,7 @@ def test_fig10_perturbation_shrinks_down_the_platoon(figure_table):
     table, meta, png = figure_table("fig10")
     assert png.stat().st_size > 10_000
     assert meta["config"]["model"]["vehicles"] >= 25
-    assert claims.verdict("fig10", table, meta)["holds"]
+    assert claim("fig10", table, meta)["holds"]
 
 
 def test_fig11_instantaneous_region_is_larger_and_both_contain_the_origin(figure_table):
@@ -37,19 +37,20 @@ def test_fig11_instantaneous_region_is_larger_and_both_contain_the_origin(figure
     assert png.stat().st_size > 10_000
     assert (table["status"] == "boundary").all()
     assert (table["r_safe"] > 0).all()
-    assert claims.verdict("fig11", table, meta)["holds"]
+    assert claim("fig11", table, meta)["holds"]
     # dx >= h v0 puts vehicle 1 on top of the leader at t = 0: no region can reach past it
     safe_dx = table["r_safe"] * np.cos(table["angle"]) * meta["config"]["sweep"]["x_scale"]
     assert safe_dx.max() < 20.0
 
 
 def test_region_rays_with_no_failure_report_the_last_safe_radius():
-    from accplat import config, sweep
+    from accplat import config
+    from accplat.kinds import KINDS
 
     exp = config.resolve({"kind": "perturbation_region", "model": {"model": "general", "vehicles": 3},
                           "leader": {"profile": "steady", "v0": 20.0}, "numerics": {"duration": 30.0},
                           "sweep": {"rays": 4, "r_max": 0.2, "scan_points": 4, "recover_tol": 0.1,
                                     "variant_tau": [0.0], "variant_td": [0.0], "variant_xi": [0.0]}}, "t")
-    table, _ = sweep.perturbation_region(exp)
+    table, _ = KINDS["perturbation_region"].run(exp)
     assert (table["status"] == "beyond_search").all()
     np.testing.assert_allclose(table["r_safe"], 0.2)
