@@ -35,9 +35,10 @@ def test_a_kind_without_a_view_fails_at_import(tmp_path):
     assert "RegistryError" in last and "orphan" in last and "accplat/views/orphan.py" in last
 
 
-def test_the_registry_lists_exactly_the_kind_modules():
+def test_the_registry_finds_every_kind_module():
+    """A new kind is its module: nothing else lists the kinds."""
     from pathlib import Path
 
     here = Path(kinds.__file__).parent
-    modules = {p.stem for p in here.glob("*.py")} - {"__init__", "common"}
-    assert modules == set(KINDS)
+    assert {p.stem for p in here.glob("*.py")} - {"__init__", "common"} == set(KINDS)
+    assert {"collision_boundary", "stability_map", "single"} <= set(KINDS)

@@ -4,16 +4,18 @@ A kind module defines its `Sweep` (the frozen dataclass of its [sweep] table), `
 fields that one field's range cannot say), `corners(exp)` (the model values at the corners of everything the
 sweep reaches, which config validates like any model), `planned_runs(exp)` (an upper estimate of kernel runs,
 for the work limit) and `run(exp, progress)` (the table and its info). Its drawing and recording live in
-`accplat.views`, outside the hashed code. The registry below refuses, at import, a kind missing a part.
+`accplat.views`, outside the hashed code. The registry below finds every module of this package (but `common`),
+so adding a kind is adding its module; it refuses, at import, a kind missing a part.
 """
 
 from __future__ import annotations
 
 import importlib
+import pkgutil
 from types import ModuleType
 
 PARTS = ("Sweep", "check", "corners", "planned_runs", "run")
-NAMES = ("collision_boundary", "brake_closed_form", "stability_map", "perturbation", "perturbation_region", "single")
+NAMES = tuple(sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name != "common"))
 
 
 class RegistryError(ImportError):
