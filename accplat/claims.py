@@ -17,6 +17,7 @@ from .config import Experiment
 
 
 def _fig02(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 2: the boundary lies above the string-stability line; the 10th vehicle stays below a_max above it."""
     h = e.model.h
     practical = t["alpha"] >= 0.5
     above_line = bool((t["k_collision"][practical] > 1 / h - t["alpha"][practical] / 2).all())
@@ -30,6 +31,7 @@ def _fig02(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig03(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 3: Eq. 4.24 at k = k_min predicts no collision exactly for alpha > 1/h, and the kernel agrees."""
     above, below = t["alpha"] > 1 + 1e-9, t["alpha"] < 1 - 1e-9
     pred = bool(t["no_collision_predicted"][above].all() and not t["no_collision_predicted"][below].any())
     sim = bool(t["vehicle1_collided_sim"][below].all() and not t["vehicle1_collided_sim"][above].any())
@@ -40,6 +42,7 @@ def _fig03(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig04(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 4: for alpha > 1/h the collision boundary is k_min(alpha) (Eq. 4.25) to the resolution."""
     h = e.model.h
     ok = (t["status"] == "boundary") & (t["alpha"] * h > 1)
     dev = float(np.abs(t["boundary"] - stability.k_min(t["alpha"], h))[ok].max())
@@ -57,6 +60,7 @@ def _map_region(t: pd.DataFrame, value: float, pname: str = "xi") -> pd.Series:
 
 
 def _fig05(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 5: at t_d = 0.3 s, xi = 0.75 collides for small tau but is stable and collision-free somewhere."""
     row = t[np.isclose(t["xi"], 0.75)].sort_values("tau")
     small = bool(row["collided"].iloc[0])
     some = bool((row["string_stable"] & ~row["collided"]).any())
@@ -66,6 +70,7 @@ def _fig05(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig06(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 6: at t_d = 0, no xi row is stable and collision-free over the whole stable tau range."""
     span = t[t["tau"] <= t["tau"][t["string_stable"]].max()]
     ok = (span["string_stable"] & ~span["collided"]).groupby(span["xi"]).all()
     return dict(claim="no single xi avoids collisions for all tau (t_d = 0)", holds=not ok.any(),
@@ -73,6 +78,7 @@ def _fig06(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig07(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 7: the xi = 0.75 region is small and does not overlap the xi = 0 one."""
     r75 = _map_region(t, 0.75)
     overlap0 = int((r75 & _map_region(t, 0.0)).sum())
     return dict(claim="the xi = 0.75 stable collision-free region is small and closed; no overlap with xi = 0",
@@ -81,12 +87,14 @@ def _fig07(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig08(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 8: compared with Fig. 7 by the README; the evidence is the region sizes."""
     sizes = {xi: int(_map_region(t, xi).sum()) for xi in (0.75, 0.5, 0.25, 0.0)}
     return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)", holds=None,
                 evidence=f"stable collision-free cells per xi: {sizes} (compare with Fig. 7 in the README)")
 
 
 def _fig09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 9: vehicles 1 and 2 reach a_max, the rest do not; the critical v_1 is just above 24 m/s."""
     s = t.groupby("vehicle").first()
     ok = bool(s.loc[1, "reaches_a_max"] and s.loc[2, "reaches_a_max"] and not s.loc[3:, "reaches_a_max"].any())
     above = meta.get("critical_v1_above")
@@ -97,6 +105,7 @@ def _fig09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 10: the perturbation shrinks from vehicle 2 on."""
     s = t.groupby("vehicle").first()["max_abs_dv"]
     tail = s.loc[2:]
     return dict(claim="the perturbation's size decreases as n grows", holds=bool((np.diff(tail) < 0).all()),
@@ -105,6 +114,7 @@ def _fig10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 
 def _fig11(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """Fig. 11: the instantaneous-response region has the larger area."""
     def area(sub):
         """The shoelace area of one variant's closed boundary."""
         sub = sub.sort_values("angle")

@@ -27,6 +27,7 @@ STATE = {"results": Path(os.environ.get("ACCPLAT_RESULTS", "results"))}
 
 
 def fail(message: str, code: int = 2):
+    """Print one error line and exit with `code` (2: a user mistake)."""
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code)
 
@@ -36,6 +37,7 @@ def user_errors(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        """Run the command, turning user errors and Ctrl-C into one line."""
         try:
             return fn(*args, **kwargs)
         except ConfigError as e:
@@ -49,6 +51,7 @@ def user_errors(fn):
 @app.callback()
 def main(results_dir: Annotated[Path, typer.Option(
         "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"]):
+    """Options shared by every command: where results go."""
     if results_dir.exists() and not results_dir.is_dir():
         fail(f"--results-dir {results_dir}: exists and is not a directory")
     STATE["results"] = results_dir
@@ -76,6 +79,7 @@ def _progress():
 
 
 def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, scheduler: str | None = None) -> tuple:
+    """Load and run one experiment with a progress bar; return (experiment, RunResult)."""
     from . import experiments
 
     exp = experiments.load_experiment(name, overrides)
@@ -87,6 +91,7 @@ def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, sc
 
 
 def _report(name: str, result) -> None:
+    """Print what a run did: cache hit or computed, where the table and recording went."""
     if result.note:
         typer.echo(f"{name}: {result.note}", err=True)
     if result.cache_hit:

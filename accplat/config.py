@@ -126,6 +126,7 @@ class Experiment:
     trace_sha256: str = ""  # content hash of a CSV leader trace, so editing the file changes the key
 
     def to_dict(self) -> dict:
+        """The whole experiment as plain data (as stored in a table's metadata)."""
         return dataclasses.asdict(self)
 
     def numeric_dict(self) -> dict:
@@ -175,6 +176,7 @@ def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
 
 
 def _range_text(m) -> str:
+    """The allowed range of a field, e.g. "> 0 and <= 100"."""
     parts = []
     if m.get("gt") is not None:
         parts.append(f"> {m['gt']:g}")
@@ -200,6 +202,7 @@ def build_section(cls, section: str, raw: dict) -> Any:
 
 
 def field_docs(cls) -> dict[str, str]:
+    """Each field's doc string, by name (the CLI's option help)."""
     return {f.name: f.metadata.get("doc", "") for f in dataclasses.fields(cls)}
 
 
@@ -222,6 +225,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 
 def apply_overrides(raw: dict, overrides: list[str]) -> dict:
+    """The raw TOML data with every `--set section.key=value` applied (a copy)."""
     raw = json.loads(json.dumps(raw))  # deep copy of plain TOML data
     for text in overrides:
         path, value = parse_override(text)
@@ -405,6 +409,7 @@ def _speed_at(rows: list[tuple[float, float]], t: float) -> float:
 
 
 def load(path: Path, name: str | None = None, overrides: list[str] = ()) -> Experiment:
+    """Read, override and resolve one experiment file; every failure is a one-line ConfigError."""
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
@@ -418,6 +423,7 @@ def load(path: Path, name: str | None = None, overrides: list[str] = ()) -> Expe
 
 
 def canonical_json(obj: Any) -> str:
+    """Sorted-key, compact JSON: the same config always gives the same bytes."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 

@@ -22,6 +22,7 @@ _current: contextvars.ContextVar = contextvars.ContextVar("accplat_executor", de
 
 
 def run_batch(platoons, a_lead, num, stop_at_collision: bool = False) -> dict:
+    """Run one batch on the executor in use (in-process unless `use` set another)."""
     ex = _current.get()
     if ex is None:
         return simulate.run_batch(platoons, a_lead, num, stop_at_collision=stop_at_collision)
@@ -30,6 +31,7 @@ def run_batch(platoons, a_lead, num, stop_at_collision: bool = False) -> dict:
 
 @contextlib.contextmanager
 def use(executor):
+    """Run batches on `executor` within the block."""
     token = _current.set(executor)
     try:
         yield executor
@@ -38,6 +40,7 @@ def use(executor):
 
 
 def _concat(parts: list[dict]) -> dict:
+    """Join per-chunk result dicts in order."""
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
@@ -46,12 +49,14 @@ class DaskExecutor:
     per chunk (a worker that dies mid-chunk costs a rerun of that chunk, not the sweep)."""
 
     def __init__(self, client, chunk: int = 256, retries: int = 3, on_chunk: Callable[[int, int], None] | None = None):
+        """A client, the chunk size, retries per chunk and a per-chunk callback."""
         self.client = client
         self.chunk = chunk
         self.retries = retries
         self.on_chunk = on_chunk or (lambda done, total: None)
 
     def run_batch(self, platoons, a_lead, num, stop_at_collision):
+        """Send the chunks, gather them in order; a failure cancels the rest and is one ConfigError."""
         from distributed import as_completed
 
         pieces = [platoons[i:i + self.chunk] for i in range(0, len(platoons), self.chunk)]

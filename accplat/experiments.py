@@ -42,6 +42,7 @@ def available(directory: Path | None = None) -> list[str]:
 
 
 def load_experiment(name: str, overrides: list[str] = (), directory: Path | None = None) -> Experiment:
+    """The experiment `name` from the experiments directory, with `--set` overrides applied."""
     directory = directory or experiments_dir()
     if not NAME_RE.match(name):
         raise ConfigError(f"experiment name {name!r}: must match [a-z0-9_-]+")
@@ -64,6 +65,7 @@ class RunResult:
 
 
 def recording_path(table: Path) -> Path:
+    """The recording beside a table: same name, .rrd."""
     return table.with_suffix(".rrd")
 
 
@@ -96,6 +98,7 @@ def _config_json(exp: Experiment) -> dict:
 
 
 def key(exp: Experiment) -> str:
+    """The experiment's cache key: its config hash under the current code version."""
     return config_hash(exp, store.code_version())
 
 

@@ -14,6 +14,7 @@ from .config import ConfigError, Leader, read_trace
 
 
 def n_steps(duration: float, dt: float) -> int:
+    """Steps of dt in a duration (rounded)."""
     return int(round(duration / dt))
 
 
@@ -39,6 +40,7 @@ def brake_to_stop(v0: float, a_max: float, dt: float, steps: int) -> tuple[float
 
 
 def steady(v0: float, steps: int) -> tuple[float, np.ndarray]:
+    """A leader at constant speed."""
     return v0, np.zeros(steps)
 
 
@@ -50,6 +52,7 @@ def csv_trace(path: str, dt: float, steps: int) -> tuple[float, np.ndarray]:
 
 
 def leader_arrays(leader: Leader, a_max: float, duration: float, dt: float) -> tuple[float, np.ndarray]:
+    """The leader's initial speed and per-step accelerations for a profile."""
     steps = n_steps(duration, dt)
     if leader.profile == "square-wave":
         return square_wave(leader.v0, a_max, leader.period, dt, steps)

@@ -20,8 +20,8 @@ _TAIL = 0.5
 # A gain within this of 1 counts as <= 1: G(0) = 1 exactly, and round-off near omega -> 0 is ~1e-15.
 GAIN_TOL = 1e-9
 # "Unacceptable acceleration oscillations" (ref. [22], which we do not have): a resonant peak of |G(i omega)|
-# at omega > 0 at least this high (docs/modelling-choices.md: the resonant-peak definition). Without a threshold the class
-# is ill-posed with a delay: |D(i omega)| then wiggles at every frequency, so |G| is never monotone.
+# at omega > 0 at least this high (docs/modelling-choices.md). Without a threshold the class is ill-posed with a
+# delay: |D(i omega)| then wiggles at every frequency, so |G| is never monotone.
 RESONANCE_THRESHOLD = 0.9
 # Beyond omega_end, |numerator| <= this * |P|, so |G| <= _NUM_TAIL / (1 - _TAIL) = 0.4 < RESONANCE_THRESHOLD:
 # no peak that counts can hide past the grid.
@@ -142,6 +142,7 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000, 
 
 
 def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
+    """Argument principle and peak gain for one chunk of parameter sets, written into `out`."""
     w_end = w[:, -1]
     s = 1j * w
     e = np.exp(-s * d[:, None])

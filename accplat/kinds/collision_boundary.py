@@ -72,6 +72,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     total = cols.size * rows.size + cols.size * (n_bisect + 1)
 
     def batch(col_values, row_values, stop=True):
+        """One batch: run i at column value col_values[i], row value row_values[i]."""
         return run_models(exp, {sw.column: col_values, sw.row: row_values}, a_lead, stop)
 
     cc, rr = np.meshgrid(cols, rows, indexing="ij")
@@ -91,6 +92,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     safe = np.where(bracketed, rows[np.clip(top + 1, 0, rows.size - 1)], np.nan)
 
     def step_done():
+        """Progress after one halving of every bracket."""
         done[0] += cols.size
         progress(done[0], total)
 

@@ -51,6 +51,7 @@ def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float)
     limit = dv_max if sign > 0 else min(dv_max, exp.leader.v0)  # v1 = v0 + dv >= 0
 
     def collides(dvs):
+        """Whether vehicle 1 perturbed by each dv (in direction `sign`) collides or diverges."""
         ps = [simulate.platoon(exp, perturbation=dataclasses.replace(exp.perturbation, vehicle=1, dv=sign * float(d)))
               for d in dvs]
         return unsafe(executors.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True))

@@ -73,6 +73,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     V, A = V.ravel(), A.ravel()
 
     def bad(variant, ray, r) -> np.ndarray:
+        """Whether each (variant, ray, radius) collides, diverges or does not recover."""
         ps = [simulate.platoon(exp, models[v], Perturbation(vehicle=1, dx=float(rr * ux[a]), dv=float(rr * uv[a])))
               for v, a, rr in zip(variant, ray, r)]
         res = executors.run_batch(ps, a_lead, exp.numerics, stop_at_collision=True)

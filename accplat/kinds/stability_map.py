@@ -110,10 +110,12 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     collide = np.where(has, ys[jj], np.nan)
 
     def step_done():
+        """Progress after one halving of every bracket."""
         done[0] += lines
         progress(done[0], total)
 
     def fails(active, mid):
+        """One batch of cells of the first y row, with y set to the midpoints."""
         vals = {name: v[:, :, 0].ravel()[active] for name, v in base.items()}
         vals[sw.y] = mid
         return unsafe(run_models(exp, vals, a_lead, True))
@@ -125,6 +127,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     pname = sw.panel or "panel"
 
     def per_cell(a):
+        """A per-column value repeated over the column's cells (the table is one row per cell)."""
         return np.repeat(a.reshape(P.shape[0], P.shape[1], 1), P.shape[2], axis=2).ravel()
 
     table = pd.DataFrame({

@@ -37,6 +37,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     xs, ys = np.sort(table[xname].unique()), np.sort(table[yname].unique())
 
     def grid(sub: pd.DataFrame, column: str) -> np.ndarray:
+        """One column of the table as a (y, x) grid."""
         g = sub.pivot_table(index=yname, columns=xname, values=column, aggfunc="first")
         return g.reindex(index=ys, columns=xs).to_numpy()
 
