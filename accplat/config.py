@@ -42,8 +42,9 @@ def flag(default, *, doc=""):
 
 
 def numbers(default, *, ge=None, le=None, doc=""):
-    """A non-empty tuple of floats, each in the range."""
-    return field(default=default, metadata=dict(kind="floats", ge=ge, le=le, gt=None, lt=None, doc=doc))
+    """A tuple of floats, each in the range; non-empty unless the default is empty."""
+    return field(default=default, metadata=dict(kind="floats", ge=ge, le=le, gt=None, lt=None, doc=doc,
+                                                empty_ok=not default))
 
 
 def choice(default, *, choices=None, doc=""):
@@ -158,8 +159,8 @@ def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
         if (m["ge"] is not None and value < m["ge"]) or (m["le"] is not None and value > m["le"]):
             raise ConfigError(f"{where} = {value!r} is out of range: allowed {_range_text(m)}")
     elif kind == "floats":
-        if not isinstance(value, (list, tuple)) or not value:
-            raise ConfigError(f"{where} = {value!r}: must be a non-empty list of numbers")
+        if not isinstance(value, (list, tuple)) or not (value or m["empty_ok"]):
+            raise ConfigError(f"{where} = {value!r}: must be a {'' if m['empty_ok'] else 'non-empty '}list of numbers")
         sub = dict(m, kind="float")
         fake = dataclasses.field(metadata=sub)
         fake.name = f.name
