@@ -147,3 +147,14 @@ def test_swept_delays_and_lags_are_snapped_to_what_the_kernel_takes():
 def test_negative_initial_speed_is_refused():
     with pytest.raises(ConfigError, match="perturbation.dv"):
         resolve(leader=dict(profile="steady", v0=20.0), perturbation=dict(dv=-30.0))
+
+
+def test_every_shipped_experiment_round_trips_through_its_stored_form():
+    """Views and claims get the typed Experiment back from a table's metadata (JSON): it must be the same one."""
+    import json
+
+    from accplat import experiments
+
+    for name in experiments.available():
+        exp = experiments.load_experiment(name)
+        assert config.from_dict(json.loads(json.dumps(exp.to_dict()))) == exp, name
