@@ -123,13 +123,18 @@ def test_same_config_same_data_across_processes_and_thread_counts(exps, tmp_path
     assert data_hash(exps, tmp_path / "a", 1) == data_hash(exps, tmp_path / "b", 2) == data_hash(exps, tmp_path / "a", 2)
 
 
-def test_a_kernel_edit_changes_every_cache_key(tmp_path, monkeypatch):
+def test_a_numeric_edit_changes_every_cache_key_and_a_view_edit_none(tmp_path, monkeypatch):
     for name in store.NUMERIC_MODULES:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes((store.PACKAGE_DIR / name).read_bytes())
+    assert "kinds/collision_boundary.py" in store.NUMERIC_MODULES
+    assert not any(name.startswith("views/") for name in store.NUMERIC_MODULES)
     monkeypatch.setattr(store, "PACKAGE_DIR", tmp_path)
     before = store.code_version()
-    (tmp_path / "kernel.py").write_text((tmp_path / "kernel.py").read_text() + "\n# edited\n")
-    assert store.code_version() != before
+    for edited in ("kernel.py", "kinds/collision_boundary.py"):
+        (tmp_path / edited).write_text((tmp_path / edited).read_text() + "\n# edited\n")
+        assert store.code_version() != before
+        before = store.code_version()
 
 
 # --- property-based: random configs and options -------------------------------------------------------

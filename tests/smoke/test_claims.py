@@ -4,7 +4,7 @@ import pytest
 
 from .conftest import claim
 
-HOLDS = ["fig02", "fig03", "fig04", "fig05", "fig06", "fig07", "fig09", "fig10", "fig11"]
+HOLDS = ["fig03", "fig04", "fig05", "fig06", "fig07", "fig09", "fig10", "fig11"]
 
 
 @pytest.mark.parametrize("name", HOLDS)
@@ -19,3 +19,12 @@ def test_fig08_has_no_verdict_of_its_own_but_its_evidence(figure_table):
     table, meta, _ = figure_table("fig08")
     verdict = claim("fig08", table, meta)
     assert verdict["holds"] is None and "0.75" in verdict["evidence"]
+
+
+def test_fig02_claim_holds_for_the_band_but_not_for_the_10th_vehicle_below_a_max(figure_table):
+    """A finding (README): the collision band above the string line reproduces; "above the boundary the 10th
+    vehicle stays below a_max" does not in every column, so the manifest reports the claim as not holding."""
+    table, meta, _ = figure_table("fig02")
+    verdict = claim("fig02", table, meta)
+    assert verdict["holds"] is False
+    assert "boundary above the line for every alpha >= 0.5: True" in verdict["evidence"]
