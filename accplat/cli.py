@@ -46,9 +46,21 @@ def user_errors(fn):
     return wrapper
 
 
+def _version(value: bool) -> None:
+    """--version: the package version and the code version (the hash of the numeric modules that keys every table)."""
+    if value:
+        from . import __version__, store
+
+        typer.echo(f"accplat {__version__} (code version {store.code_version()})")
+        raise typer.Exit()
+
+
 @app.callback()
 def main(results_dir: Annotated[Path, typer.Option(
-        "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"]):
+        "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"],
+         version: Annotated[bool, typer.Option(
+             "--version", callback=_version, is_eager=True,
+             help="Print the package version and the code version, and exit.")] = False):
     if results_dir.exists() and not results_dir.is_dir():
         fail(f"--results-dir {results_dir}: exists and is not a directory")
     STATE["results"] = results_dir
@@ -106,13 +118,32 @@ SetOption = Annotated[Optional[list[str]], typer.Option(
 @app.command("list")
 @user_errors
 def list_cmd():
-    """List the experiments defined in experiments/, with their titles."""
-    from . import experiments
+    """List the experiments, shipped with accplat and in ./experiments (or $ACCPLAT_EXPERIMENTS), with where
+    each comes from; a user file that replaces a shipped one of the same name says so."""
+    from . import catalog
     from .config import load
 
-    for name in experiments.available():
-        exp = load(experiments.experiments_dir() / f"{name}.toml", name)
-        typer.echo(f"{name:12s} {exp.kind:20s} {exp.title}")
+    for entry in catalog.entries().values():
+        exp = load(entry.path, entry.name)
+        note = f"  [{entry.path} replaces the shipped {entry.name}]" if entry.shadows else ""
+        typer.echo(f"{entry.name:12s} {exp.kind:20s} {entry.origin:8s} {exp.title}{note}")
+    user, shipped = catalog.user_dir(), catalog.shipped_dir()
+    typer.echo(f"shipped: {shipped}")
+    if user is not None and user.resolve() != shipped:
+        typer.echo(f"user:    {user.resolve()}")
+
+
+@app.command()
+@user_errors
+def new(name: Annotated[str, typer.Argument(help="The new experiment's name ([a-z0-9_-]+).")],
+        from_: Annotated[str, typer.Option("--from", help="The shipped experiment to copy, e.g. fig04.")]):
+    """Copy a shipped experiment to ./experiments/NAME.toml (or $ACCPLAT_EXPERIMENTS) to edit; never overwrites.
+
+    Then change a number and `accplat run NAME`; the file takes precedence over a shipped one of the same name.
+    """
+    from . import catalog
+
+    typer.echo(f"{name}: copied the shipped {from_} -> {catalog.copy_shipped(from_, name)}")
 
 
 @app.command()

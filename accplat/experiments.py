@@ -7,42 +7,34 @@ drawing function (accplat.figures.FIGURES).
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__, store
+from . import __version__, catalog, store
 from .config import ConfigError, Experiment, config_hash, load, NAME_RE
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 
 def experiments_dir() -> Path:
-    """$ACCPLAT_EXPERIMENTS, else ./experiments, else the repository's experiments/ beside the package."""
-    env = os.environ.get("ACCPLAT_EXPERIMENTS")
-    if env:
-        return Path(env)
-    here = Path.cwd() / "experiments"
-    return here if here.is_dir() else PACKAGE_DIR.parent / "experiments"
+    """The folder `available()` lists: $ACCPLAT_EXPERIMENTS, else ./experiments, else the shipped experiments
+    (accplat.catalog: in a clone, the repository's experiments/)."""
+    return catalog.primary_dir()
 
 
 def available(directory: Path | None = None) -> list[str]:
-    """The experiment names in `directory`. A file whose name is not a valid experiment name, or two that
-    differ only in case, is an error rather than something silently skipped."""
-    directory = directory or experiments_dir()
-    names = sorted(p.stem for p in directory.glob("*.toml"))
-    for name in names:
-        if not NAME_RE.match(name):
-            raise ConfigError(f"{directory / (name + '.toml')}: experiment names must match [a-z0-9_-]+")
-    lowered = [n.lower() for n in names]
-    if len(set(lowered)) != len(lowered):
-        raise ConfigError(f"{directory}: two experiment files differ only in case")
-    return names
+    """The experiment names in `directory` (default: `experiments_dir()`, so `accplat reproduce` runs one folder:
+    the user's where there is one, else the paper's). A file whose name is not a valid experiment name, or two
+    that differ only in case, is an error rather than something silently skipped."""
+    return catalog.names_in(directory or experiments_dir())
 
 
 def load_experiment(name: str, overrides: list[str] = (), directory: Path | None = None) -> Experiment:
-    directory = directory or experiments_dir()
+    """The validated experiment `name` from `directory`, or by default from the catalog (a user file before a
+    shipped one of the same name). A leader trace path is relative to the experiment file's folder."""
+    if directory is None:
+        return load(catalog.find(name).path, name, overrides)
     if not NAME_RE.match(name):
         raise ConfigError(f"experiment name {name!r}: must match [a-z0-9_-]+")
     path = directory / f"{name}.toml"
