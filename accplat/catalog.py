@@ -48,9 +48,11 @@ def user_dir() -> Path | None:
     return here if here.is_dir() else None
 
 
-def _same_dir(a: Path, b: Path) -> bool:
-    """Whether two folders are one (a clone's ./experiments and the package data symlinked to it)."""
-    return a.resolve() == b.resolve()
+def folders() -> tuple[Path, Path | None]:
+    """The shipped folder and the user folder, or None for the latter when there is none or it is the shipped
+    folder itself (a clone's ./experiments, which the package data links to)."""
+    shipped, user = shipped_dir(), user_dir()
+    return shipped, (None if user is None or user.resolve() == shipped else user)
 
 
 def primary_dir() -> Path:
@@ -74,10 +76,9 @@ def names_in(directory: Path) -> list[str]:
 def entries() -> dict[str, Entry]:
     """Every experiment by name, shipped and user together; for a name in both, the user file wins and the entry
     names the shipped file it shadows."""
-    shipped = shipped_dir()
+    shipped, user = folders()
     found = {n: Entry(n, shipped / f"{n}.toml", SHIPPED) for n in names_in(shipped)}
-    user = user_dir()
-    if user is not None and not _same_dir(user, shipped):
+    if user is not None:
         for n in names_in(user):
             hidden = found[n].path if n in found else None
             found[n] = Entry(n, user / f"{n}.toml", USER, hidden)

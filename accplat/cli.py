@@ -127,9 +127,9 @@ def list_cmd():
         exp = load(entry.path, entry.name)
         note = f"  [{entry.path} replaces the shipped {entry.name}]" if entry.shadows else ""
         typer.echo(f"{entry.name:12s} {exp.kind:20s} {entry.origin:8s} {exp.title}{note}")
-    user, shipped = catalog.user_dir(), catalog.shipped_dir()
+    shipped, user = catalog.folders()
     typer.echo(f"shipped: {shipped}")
-    if user is not None and user.resolve() != shipped:
+    if user is not None:
         typer.echo(f"user:    {user.resolve()}")
 
 
