@@ -20,7 +20,8 @@ from .config import ConfigError
 
 app = typer.Typer(
     help=__doc__.split("\n\n")[0] + "\n\nExperiments are TOML files (one per figure) shipped with the package, "
-    "plus your own in ./experiments or $ACCPLAT_EXPERIMENTS; results are Parquet tables under results/<name>/<config-hash>.parquet, figures under results/figures/.",
+    "plus your own in ./experiments or $ACCPLAT_EXPERIMENTS; results are Parquet tables "
+    "under results/<name>/<config-hash>.parquet, figures under results/figures/.",
     no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 STATE = {"results": Path(os.environ.get("ACCPLAT_RESULTS", "results"))}
