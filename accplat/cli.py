@@ -169,7 +169,13 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
 @app.command()
 @user_errors
 def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to an .rrd file.")],
-         set_: SetOption = None):
+         set_: SetOption = None,
+         screenshot: Annotated[Optional[Path], typer.Option(
+             "--screenshot", help="Render the recording in the headless Rerun viewer (software Vulkan) to this "
+                                  "PNG instead of opening a window.")] = None,
+         time_s: Annotated[Optional[float], typer.Option(
+             "--time", help="With --screenshot: the time cursor [s] (default: just after the first tab's first "
+                            "collision, else the end of its run).")] = None):
     """Open an experiment's Rerun recording (results/NAME/<hash>.rrd) in the Rerun viewer.
 
     Where no viewer can start (no display), prints the command to run on a machine that has one.
@@ -187,6 +193,11 @@ def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to
             fail(f"no recording for {name} with this config; run `accplat run {name}` first")
     elif not path.is_file():
         fail(f"{path}: no such file")
+    if screenshot is not None:
+        _screenshot(path, screenshot, time_s)
+        return
+    if time_s is not None:
+        fail("--time: only with --screenshot")
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(viewer).exists() or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
                                          or sys.platform in ("darwin", "win32")):
@@ -194,6 +205,29 @@ def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to
         return
     subprocess.Popen([viewer, str(path)])
     typer.echo(f"opened {path} in the Rerun viewer")
+
+
+def _screenshot(rrd: Path, out: Path, time_s: float | None) -> None:
+    """`view --screenshot`: check the arguments, render through the headless viewer, say where it went."""
+    from . import viewer
+
+    if out.suffix.lower() != ".png":
+        fail(f"--screenshot {out}: must end in .png")
+    if not out.parent.is_dir():
+        fail(f"--screenshot {out}: directory {out.parent} does not exist")
+    if time_s is not None and not (time_s >= 0 and time_s < float("inf")):
+        fail(f"--time = {time_s}: allowed a finite time >= 0 [s]")
+    reason = viewer.unavailable()
+    if reason:
+        fail(f"no headless viewer here: {reason}", 1)
+    try:
+        cap = viewer.screenshot(rrd, out, time_s)
+    except viewer.ViewerError as e:
+        fail(f"viewer: {e}", 1)
+    except OSError as e:
+        fail(f"{e.filename or out}: {e.strerror or e}", 1)
+    typer.echo(f"screenshot -> {out} (t = {viewer.default_time(rrd) if time_s is None else time_s:g} s, "
+               f"{cap.seconds:.1f} s)")
 
 
 @app.command()
@@ -305,10 +339,9 @@ def simulate(
     if rrd is not None:
         from . import recording, store
 
-        [(label, traj)], _ = sweep.recorded_trajectories(exp, table, every=rrd_every)
+        runs, _ = sweep.recorded_trajectories(exp, table, every=rrd_every)
         h = config.config_hash(exp, store.code_version())
-        recording.write_recording(rrd, [recording.Run(label, traj)], name="simulate", config=exp.to_dict(),
-                                  config_hash=h)
+        recording.write_recording(rrd, runs, name="simulate", config=exp.to_dict(), config_hash=h)
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
                collision_vehicle=info["collision_vehicle"], min_headway=float(table["min_headway"].min()),
                **{name: table[col].tolist() for name, col in (

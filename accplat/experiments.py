@@ -72,8 +72,7 @@ def write_recording(exp: Experiment, table_path: Path, h: str) -> Path:
     from . import recording, sweep
 
     table, _ = store.read_table(table_path)
-    trajectories, pts = sweep.recorded_trajectories(exp, table)
-    runs = [recording.Run(label, traj) for label, traj in trajectories]
+    runs, pts = sweep.recorded_trajectories(exp, table)
     return recording.write_recording(recording_path(table_path), runs, name=exp.name, config=exp.to_dict(),
                                      config_hash=h, map_points=pts)
 

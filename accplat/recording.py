@@ -1,21 +1,31 @@
-"""Headless Rerun recordings (.rrd) of platoon time series, and a reader for them.
+"""Headless Rerun recordings (.rrd) of platoon runs, meant to be opened and watched, and a reader for them.
 
-A recording holds, for each run, one entity per quantity with all vehicles as separate series:
+A recording holds, for each run (`<label>` is the run's label reduced to characters an entity path takes
+unescaped, see `entity_label`; the original labels are kept in the properties):
 
     runs/<label>/velocity         v   (T, N)  "vehicle 1" ... "vehicle N"
     runs/<label>/acceleration     a   (T, N)
     runs/<label>/headway          H   (T, N)
     runs/<label>/position         x   (T, N)
     runs/<label>/leader_velocity  v_lead (T,) one series, "leader"
-    map                           optional Points2D of a figure's map, coloured by verdict
+    runs/<label>/headway_zero     the line H = 0 (Eq. 3.1's collision level) across the run
+    runs/<label>/road/vehicles    Boxes2D: vehicle n spans [x_n - D, x_n] relative to the leader's front,
+                                  coloured by acceleration (diverging, saturating at +-a_max), labelled n
+    runs/<label>/road/leader      the leader's box (amber), fixed at [-D, 0]
+    runs/<label>/road/collision   a marker at the first collision (from its time on), when there is one
+    runs/<label>/events           TextLog: the first collision; the moments |a| reaches a_max (if asked)
+    runs/<label>/saturation       those moments as points on the acceleration plot
+    runs/<label>/about            TextDocument: the run's parameters and its first collision
+    map, map_key                  optional Points2D of a figure's map (hover shows parameters and verdict)
+                                  and a key of its verdict classes
 
-on one timeline "time" (a duration, seconds of simulated time). Each quantity goes in with one
-`send_columns` call, never a per-step loop. `<label>` is the run's label reduced to characters an entity
-path takes unescaped (see `entity_label`); the original labels are kept in the properties.
+on one timeline "time" (a duration, seconds of simulated time). Every time series goes in with one
+`send_columns` call, never a per-step loop.
 
 The resolved config (canonical JSON) and its hash are stored as the recording property "accplat"
-(entity /__properties/accplat); `read_properties` gets them back. A default blueprint (one tab per run:
-velocity, acceleration, headway plots; the map beside them when there is one) travels in the same file.
+(entity /__properties/accplat); `read_properties` gets them back. A default blueprint (one tab per run: road
+view, parameters, events, and velocity/acceleration/headway plots over the whole run; the map beside them)
+travels in the same file.
 
 The file is written to a temp file in the target directory, checked to read back, then renamed into place
 (`store.atomic_write_bytes`), so no partial .rrd ever sits under the final name.
@@ -48,12 +58,51 @@ PLOTTED = ("velocity", "acceleration", "headway")  # the default blueprint's plo
 SCALARS = "Scalars:scalars"
 COLLISION_RGB = (220, 40, 40)
 SAFE_RGB = (150, 150, 150)
+MARKER_RGB = (255, 0, 255)  # the collision marker and saturation points: outside the acceleration scale
+LEADER_RGB = (255, 176, 0)
+# Diverging acceleration scale (ColorBrewer RdBu end and middle colours): -a_max red, 0 near-white, +a_max blue.
+BRAKE_RGB, ZERO_RGB, ACCEL_RGB = (178, 24, 43), (247, 247, 247), (33, 102, 172)
+CLASS_RGB = (SAFE_RGB, COLLISION_RGB, (70, 140, 230), LEADER_RGB, (60, 170, 90))  # map classes, in order
+SATURATED = 1 - 1e-9  # |a| >= a_max * SATURATED counts as at the limit (the clip leaves a = +-a_max exactly)
+
+
+@dataclass(frozen=True)
+class Collision:
+    """A run's first collision (Eq. 3.1: H_n <= threshold): when, which follower (1-based), how deep."""
+
+    time: float
+    vehicle: int
+    headway: float
 
 
 @dataclass(frozen=True)
 class Run:
-    label: str  # e.g. "alpha=2.00,k=0.830 (safe)"; used (sanitised) in entity paths
+    """One run to record. The caller says what the run is (`params`, shown in its text panel) and how it
+    ended (`collision`, None if it did not collide): the recording does not guess either from the samples.
+
+    a_max sets the colour scale of the road view (saturating at +-a_max) and the saturation events; D is the
+    length of a vehicle's box. `saturation` logs the moments a vehicle's |a| reaches a_max (Figs. 3, 9)."""
+
+    label: str  # e.g. "alpha=2.00,k=0.830 (safe)"; used (sanitised) in entity paths and as the tab name
     traj: dict  # as returned by accplat.simulate.run_trajectory
+    params: dict
+    collision: Collision | None
+    a_max: float
+    D: float
+    saturation: bool = False
+
+
+def first_collision(traj: dict, threshold: float = 0.0) -> Collision | None:
+    """The first recorded sample with some H_n <= threshold (Eq. 3.1), and the lowest such n. On a
+    trajectory sampled every k-th step this is the first collision to within k steps."""
+    H = np.asarray(traj["H"])
+    hit = H <= threshold
+    rows = np.flatnonzero(hit.any(axis=1))
+    if rows.size == 0:
+        return None
+    r = int(rows[0])
+    n = int(np.argmax(hit[r]))
+    return Collision(time=float(traj["t"][r]), vehicle=n + 1, headway=float(H[r, n]))
 
 
 def entity_label(label: str) -> str:
@@ -65,10 +114,12 @@ def entity_label(label: str) -> str:
 
 
 def run_entity(label: str, quantity: str) -> str:
+    """The entity path of one quantity of one run, e.g. "runs/alpha_2.00_k_0.830_safe/velocity"."""
     return f"runs/{entity_label(label)}/{quantity}"
 
 
 def _json_default(obj):
+    """JSON for the numpy scalars, arrays and paths a config may hold."""
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):
@@ -79,10 +130,11 @@ def _json_default(obj):
 
 
 def _time_column(t: np.ndarray):
+    """The "time" index column for `send_columns`, in integer nanoseconds."""
     import rerun as rr
 
     # rerun's own float path truncates t * 1e9 (0.29 s -> 289999999 ns); round to the nearest ns instead.
-    return rr.TimeColumn(TIMELINE, duration=np.rint(t * 1e9).astype("timedelta64[ns]"))
+    return rr.TimeColumn(TIMELINE, duration=np.rint(np.asarray(t, dtype=np.float64) * 1e9).astype("timedelta64[ns]"))
 
 
 def _checked_runs(runs: list[Run]) -> list[tuple[Run, str, np.ndarray, int]]:
@@ -105,90 +157,297 @@ def _checked_runs(runs: list[Run]) -> list[tuple[Run, str, np.ndarray, int]]:
             if np.shape(run.traj[key]) != (t.size, n):
                 raise ValueError(f"run {run.label!r}: {key} has shape {np.shape(run.traj[key])}, expected "
                                  f"{(t.size, n)}")
-        if np.shape(run.traj["v_lead"]) != (t.size,):
-            raise ValueError(f"run {run.label!r}: v_lead has shape {np.shape(run.traj['v_lead'])}, expected "
-                             f"{(t.size,)}")
+        for key in ("v_lead", "x_lead"):
+            if np.shape(run.traj[key]) != (t.size,):
+                raise ValueError(f"run {run.label!r}: {key} has shape {np.shape(run.traj[key])}, expected "
+                                 f"{(t.size,)}")
+        if not (run.a_max > 0 and run.D >= 0):
+            raise ValueError(f"run {run.label!r}: a_max = {run.a_max}, D = {run.D}: need a_max > 0, D >= 0")
+        c = run.collision
+        if c is not None and not (1 <= c.vehicle <= n and t[0] <= c.time <= t[-1]):
+            raise ValueError(f"run {run.label!r}: collision {c} outside vehicles 1..{n} or times "
+                             f"{t[0]:g}..{t[-1]:g} s")
         out.append((run, part, t, n))
     return out
 
 
-def _map_arrays(map_points: dict) -> tuple[np.ndarray, np.ndarray, str, str]:
+# --- colours and road geometry (pure functions) ----------------------------------------------------------
+
+def acceleration_colors(a: np.ndarray, a_max: float) -> np.ndarray:
+    """RGB (uint8, shape a.shape + (3,)) on the diverging scale: -a_max red, 0 near-white, +a_max blue,
+    linear in between, saturating beyond +-a_max."""
+    u = np.clip(np.asarray(a, dtype=np.float64) / a_max, -1.0, 1.0)[..., None]
+    zero, brake, accel = (np.array(c, dtype=np.float64) for c in (ZERO_RGB, BRAKE_RGB, ACCEL_RGB))
+    rgb = np.where(u < 0, zero + (-u) * (brake - zero), zero + u * (accel - zero))
+    return np.rint(rgb).astype(np.uint8)
+
+
+def relative_positions(traj: dict) -> np.ndarray:
+    """Front positions relative to the leader's front, x_n - x_l (T, N), <= 0 while nobody overtakes."""
+    return np.asarray(traj["x"], dtype=np.float64) - np.asarray(traj["x_lead"], dtype=np.float64)[:, None]
+
+
+def _box_length(D: float) -> float:
+    # D = 0 (point vehicles) would draw nothing: keep a sliver visible
+    return max(D, 0.5)
+
+
+def road_geometry(traj: dict, D: float) -> dict:
+    """The road view's extent, from the whole run so that the platoon stays on screen: x from the rearmost
+    box to the leader's front (padded), the boxes' height w (scaled with the extent so a long platoon's
+    boxes stay visible), and the view's y range (+y is down in Rerun's 2D view)."""
+    length = _box_length(D)
+    x_lo = float(min(relative_positions(traj).min(), 0.0)) - length
+    x_hi = float(max(relative_positions(traj).max(), 0.0))
+    span = max(x_hi - x_lo, 1.0)
+    w = float(np.clip(span / 100, 1.5, 8.0))
+    pad = 0.03 * span
+    return dict(x_range=(x_lo - pad, x_hi + pad), y_range=(-2.0 * w, 4.0 * w), w=w, x_lo=x_lo, x_hi=x_hi)
+
+
+def saturation_events(traj: dict, a_max: float) -> list[tuple[float, int, float]]:
+    """(time, vehicle (1-based), a) each time a vehicle's |a| reaches a_max from below (Eq. 2.3's clip
+    taking over), on the recorded samples, in time order."""
+    a = np.asarray(traj["a"], dtype=np.float64)
+    at_limit = np.abs(a) >= a_max * SATURATED
+    entering = at_limit & ~np.vstack([np.zeros((1, a.shape[1]), bool), at_limit[:-1]])
+    rows, cols = np.nonzero(entering)
+    order = np.lexsort((cols, rows))
+    t = np.asarray(traj["t"], dtype=np.float64)
+    return [(float(t[r]), int(c) + 1, float(a[r, c])) for r, c in zip(rows[order], cols[order])]
+
+
+def _fmt(value) -> str:
+    """A parameter value for the text panel: numbers in %g, anything else as is."""
+    return f"{value:g}" if isinstance(value, (int, float, np.number)) and not isinstance(value, bool) else str(value)
+
+
+def collision_text(c: Collision | None) -> str:
+    """One line about a run's first collision."""
+    if c is None:
+        return "no collision"
+    return f"first collision: vehicle {c.vehicle} at t = {c.time:.2f} s, headway {c.headway:.3g} m"
+
+
+def about_markdown(run: Run, n: int) -> str:
+    """The run's text panel: its parameters, its first collision, and how to read the road view."""
+    rows = "\n".join(f"| {k} | {_fmt(v)} |" for k, v in run.params.items())
+    return (f"### {run.label}\n\n| parameter | value |\n|---|---|\n{rows}\n\n**{collision_text(run.collision)}**\n\n"
+            f"Road view: {n} followers behind the leader (amber, front at 0), positions relative to the "
+            f"leader's front; each box is one vehicle, D = {run.D:g} m long, labelled by its number and coloured "
+            f"by its acceleration: red −a_max, white 0, blue +a_max (a_max = {run.a_max:g} m/s², the scale "
+            f"saturates there). Magenta: the first collision. Plots show the whole run; the gray line in the "
+            f"headway plot is H = 0.")
+
+
+def _map_arrays(map_points: dict) -> tuple[np.ndarray, np.ndarray, str, str, list]:
+    """(xy (P, 2), class id per point, x label, y label, [(class name, rgb)]) of a map, checked."""
     x = np.asarray(map_points["x"], dtype=np.float64).ravel()
     y = np.asarray(map_points["y"], dtype=np.float64).ravel()
-    verdict = np.asarray(map_points["verdict"]).ravel().astype(bool)
+    verdict = np.asarray(map_points["verdict"]).ravel().astype(np.int64)
     if not x.size == y.size == verdict.size:
         raise ValueError(f"map_points: x, y, verdict differ in length ({x.size}, {y.size}, {verdict.size})")
-    return np.column_stack([x, y]), verdict, str(map_points.get("x_label", "x")), str(map_points.get("y_label", "y"))
+    names = [str(c) for c in map_points.get("classes") or ("no collision", "collision")]
+    if len(names) > len(CLASS_RGB):
+        raise ValueError(f"map_points: at most {len(CLASS_RGB)} classes, got {len(names)}")
+    classes = list(zip(names, CLASS_RGB))
+    if verdict.size and (verdict.min() < 0 or verdict.max() >= len(classes)):
+        raise ValueError(f"map_points: verdict values must be class indices 0..{len(classes) - 1}")
+    return (np.column_stack([x, y]), verdict, str(map_points.get("x_label", "x")), str(map_points.get("y_label", "y")),
+            classes)
 
 
-def blueprint(run_labels: list[str], map_points: dict | None = None):
-    """The default layout: a tab per run with velocity (and the leader's), acceleration and headway plots
-    stacked; the map (when given) on the left, framed on its points. Rerun's 2D view draws +y downwards
-    (image convention, not configurable in 0.41), so the view's title says which way each axis runs."""
+def _bounds(xy: np.ndarray):
+    """2-D view bounds framing the points with a 5 % margin."""
     import rerun.blueprint as rrb
 
-    tabs = []
-    for label in run_labels:
-        base = f"/runs/{entity_label(label)}"
-        views = []
-        for quantity in PLOTTED:
-            title = dict((q, title) for q, _, title in QUANTITIES)[quantity]
-            contents = [f"{base}/{quantity}"] + ([f"{base}/leader_velocity"] if quantity == "velocity" else [])
-            views.append(rrb.TimeSeriesView(origin=base, contents=contents, name=title))
-        tabs.append(rrb.Vertical(*views, name=label))
-    runs = rrb.Tabs(*tabs, name="runs")
+    lo, hi = (xy.min(axis=0), xy.max(axis=0)) if xy.size else (np.zeros(2), np.ones(2))
+    pad = np.where(hi > lo, 0.05 * (hi - lo), 0.5)
+    return rrb.VisualBounds2D(x_range=[lo[0] - pad[0], hi[0] + pad[0]], y_range=[lo[1] - pad[1], hi[1] + pad[1]])
+
+
+def _run_tab(run: Run, part: str):
+    """A run's tab: road view beside its parameters and events, then velocity, acceleration and headway
+    plots, each over the whole run (the default would show ~60 s around the cursor)."""
+    import rerun.blueprint as rrb
+
+    base = f"/runs/{part}"
+    whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    extra = {"velocity": [f"{base}/leader_velocity"], "acceleration": [f"{base}/saturation"],
+             "headway": [f"{base}/headway_zero"]}
+    titles = {q: title for q, _, title in QUANTITIES}
+    t = np.asarray(run.traj["t"], dtype=np.float64)
+    # the data range (time_ranges) and the x axis (view_range) both span the run, start to end
+    axis = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=float(t[0])),
+                                                 end=rrb.TimeRangeBoundary.absolute(seconds=float(t[-1]))))
+    plots = [rrb.TimeSeriesView(origin=base, contents=[f"{base}/{q}"] + extra[q], name=titles[q], time_ranges=whole,
+                                axis_x=axis) for q in PLOTTED]
+    g = road_geometry(run.traj, run.D)
+    road = rrb.Spatial2DView(origin=f"{base}/road", name="road: position relative to the leader [m]",
+                             visual_bounds=rrb.VisualBounds2D(x_range=list(g["x_range"]), y_range=list(g["y_range"])))
+    side = rrb.Vertical(rrb.TextDocumentView(origin=f"{base}/about", name="parameters"),
+                        rrb.TextLogView(origin=f"{base}/events", name="events"), row_shares=[3, 2])
+    return rrb.Vertical(rrb.Horizontal(road, side, column_shares=[3, 1]), *plots, row_shares=[3, 2, 2, 2],
+                        name=run.label)
+
+
+def blueprint(runs: list[Run], map_points: dict | None = None):
+    """The default layout: a tab per run (`_run_tab`); the map (when given) on the left, framed on its
+    points, with its key below. Rerun's 2D view draws +y downwards (image convention, not configurable in
+    0.41), so the map view's title says which way each axis runs. The blueprint and selection panels start
+    collapsed (the views get the room; hovering still shows a point's values), the time panel as a bar."""
+    import rerun.blueprint as rrb
+
+    tabs = rrb.Tabs(*[_run_tab(run, entity_label(run.label)) for run in runs], name="runs")
     if map_points is not None:
-        xy, _, x_label, y_label = _map_arrays(map_points)
-        lo, hi = (xy.min(axis=0), xy.max(axis=0)) if xy.size else (np.zeros(2), np.ones(2))
-        pad = np.where(hi > lo, 0.05 * (hi - lo), 0.5)
-        bounds = rrb.VisualBounds2D(x_range=[lo[0] - pad[0], hi[0] + pad[0]], y_range=[lo[1] - pad[1], hi[1] + pad[1]])
-        view = rrb.Spatial2DView(origin="/map", name=f"map: {x_label} →, {y_label} ↓", visual_bounds=bounds)
-        layout = rrb.Horizontal(view, runs, column_shares=[1, 2])
+        xy, _, x_label, y_label, classes = _map_arrays(map_points)
+        view = rrb.Spatial2DView(origin="/map", name=f"map: {x_label} →, {y_label} ↓", visual_bounds=_bounds(xy))
+        key = rrb.Spatial2DView(origin="/map_key", name="map key", visual_bounds=rrb.VisualBounds2D(
+            x_range=[-0.5, 8.0], y_range=[-0.7, len(classes) - 0.3]))
+        layout = rrb.Horizontal(rrb.Vertical(view, key, row_shares=[5, 1]), tabs, column_shares=[1, 2])
     else:
-        layout = runs
-    return rrb.Blueprint(layout, collapse_panels=False)
+        layout = tabs
+    return rrb.Blueprint(layout, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+                         rrb.TimePanel(state="collapsed"))
+
+
+def _send_series(rec, entity: str, t: np.ndarray, values: np.ndarray, names: list[str], style=None) -> None:
+    """One entity of scalar series: its names (and style) static, all rows in one send_columns call."""
+    import rerun as rr
+
+    rec.log(entity, style or rr.SeriesLines(names=names), static=True, strict=True)
+    rec.send_columns(entity, indexes=[_time_column(t)], strict=True,
+                     columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values, dtype=np.float64)))
+
+
+def _send_road(rec, base: str, run: Run, t: np.ndarray, n: int) -> None:
+    """The road view of one run: the followers' boxes (moving, coloured by acceleration), the leader's box,
+    the lane edges, a colour key, and the collision marker from the collision on."""
+    import rerun as rr
+
+    g, length, w = road_geometry(run.traj, run.D), _box_length(run.D), road_geometry(run.traj, run.D)["w"]
+    front = relative_positions(run.traj)
+    centers = np.stack([front - length / 2, np.zeros_like(front)], axis=-1).reshape(-1, 2).astype(np.float32)
+    colors = acceleration_colors(run.traj["a"], run.a_max).reshape(-1, 3)
+    entity = f"{base}/road/vehicles"
+    # Boxes2D draws outlines only: an outline of half-width r around a box shrunk by r fills it (no hole
+    # is left across the box's shorter side, since its half-size - r < r).
+    r = 0.3 * min(length, w)
+    rec.log(entity, rr.Boxes2D.from_fields(half_sizes=np.tile([length / 2 - r, w / 2 - r], (n, 1)), radii=[r] * n,
+                                           labels=[str(i) for i in range(1, n + 1)], show_labels=True,
+                                           draw_order=20.0), static=True, strict=True)
+    rec.send_columns(entity, indexes=[_time_column(t)], strict=True,
+                     columns=rr.Boxes2D.columns(centers=centers, colors=colors).partition([n] * t.size))
+    rec.log(f"{base}/road/leader", rr.Boxes2D(centers=[[-length / 2, 0.0]], half_sizes=[[length / 2 - r, w / 2 - r]],
+                                              radii=[r], colors=[LEADER_RGB], labels=["leader"], show_labels=True,
+                                              draw_order=20.0), static=True, strict=True)
+    x_lo, x_hi = g["x_range"]
+    edges = [[[x_lo, -w], [x_hi, -w]], [[x_lo, w], [x_hi, w]]]
+    rec.log(f"{base}/road/lane", rr.LineStrips2D(edges, colors=[(90, 90, 90)], draw_order=5.0), static=True,
+            strict=True)
+    # colour key under the road: -a_max ... +a_max in nine steps
+    steps = np.linspace(-run.a_max, run.a_max, 9)
+    kx = x_lo + (np.arange(steps.size) + 0.5) * (x_hi - x_lo) / 3 / steps.size
+    labels = [f"{v:+g} m/s²" if i in (0, steps.size - 1) else "a = 0" if i == steps.size // 2 else ""
+              for i, v in enumerate(steps)]
+    kw = (x_hi - x_lo) / 3 / steps.size
+    kr = 0.3 * min(kw, w)
+    rec.log(f"{base}/road/key", rr.Boxes2D(centers=np.column_stack([kx, np.full(steps.size, 3 * w)]),
+                                           half_sizes=[[kw / 2 - kr, w / 2 - kr]] * steps.size, radii=[kr] * steps.size,
+                                           colors=acceleration_colors(steps, run.a_max), labels=labels,
+                                           show_labels=True), static=True, strict=True)
+    c = run.collision
+    if c is not None:
+        r = min(int(np.searchsorted(t, c.time - 1e-9)), t.size - 1)  # the first sample at or after it
+        rec.send_columns(f"{base}/road/collision", indexes=[_time_column([c.time])], strict=True,
+                         columns=rr.Points2D.columns(
+                             positions=[[front[r, c.vehicle - 1], 0.0]], colors=[MARKER_RGB],
+                             radii=[rr.Radius.ui_points(9.0)], labels=[f"collision: vehicle {c.vehicle}"],
+                             show_labels=[True], draw_order=[30.0]))
+
+
+def _send_events(rec, base: str, run: Run, t: np.ndarray) -> None:
+    """The text log (collision, saturation moments) and the saturation points on the acceleration plot."""
+    import rerun as rr
+
+    events = []  # (time, level, text)
+    if run.collision is not None:
+        events.append((run.collision.time, "WARN", collision_text(run.collision)))
+    sat = saturation_events(run.traj, run.a_max) if run.saturation else []
+    for time, vehicle, a in sat:
+        side = "-a_max (braking limit)" if a < 0 else "+a_max (acceleration limit)"
+        events.append((time, "INFO", f"vehicle {vehicle} reaches {side} at t = {time:.2f} s"))
+    if events:
+        events.sort(key=lambda e: e[0])
+        rec.send_columns(f"{base}/events", indexes=[_time_column([e[0] for e in events])], strict=True,
+                         columns=rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]))
+    if sat:
+        style = rr.SeriesPoints(names=["|a| reaches a_max"], colors=[MARKER_RGB], markers=["cross"],
+                                marker_sizes=[6.0])
+        _send_series(rec, f"{base}/saturation", np.array([s[0] for s in sat]), np.array([s[2] for s in sat]),
+                     [], style)
+
+
+def _send_map(rec, map_points: dict) -> None:
+    """The map's points (colour and class by verdict; hover label and per-point values give the parameters
+    and verdict) and its key (one labelled point per class)."""
+    import rerun as rr
+
+    xy, verdict, x_label, y_label, classes = _map_arrays(map_points)
+    names = [classes[v][0] for v in verdict]
+    hover = [f"{x_label}={px:.6g}, {y_label}={py:.6g}: {name}" for (px, py), name in zip(xy, names)]
+    rgb = np.array([c[1] for c in classes], dtype=np.uint8)
+    rec.log("map", rr.AnnotationContext([(i, name, c) for i, (name, c) in enumerate(classes)]), static=True,
+            strict=True)
+    rec.log("map", rr.Points2D(xy, colors=rgb[verdict] if verdict.size else None, class_ids=verdict, labels=hover,
+                               show_labels=False, radii=rr.Radius.ui_points(4.0)), static=True, strict=True)
+    rec.log("map", rr.AnyValues(x_label=x_label, y_label=y_label), static=True, strict=True)
+    rec.log("map", rr.AnyValues(**{x_label: xy[:, 0], y_label: xy[:, 1], "verdict": names}), static=True, strict=True)
+    rec.log("map_key", rr.Points2D([[0.0, float(i)] for i in range(len(classes))], colors=rgb, labels=[
+        name for name, _ in classes], show_labels=True, radii=rr.Radius.ui_points(6.0)), static=True, strict=True)
+
+
+def _run_property(run: Run, part: str) -> dict:
+    """What the recording property says about one run."""
+    c = run.collision
+    return {"label": run.label, "entity": f"runs/{part}", "params": run.params, "end_time": float(run.traj["t"][-1]),
+            "collision": None if c is None else {"time": c.time, "vehicle": c.vehicle, "headway": c.headway}}
 
 
 def _write(tmp: Path, checked, *, name: str, config_json: str, config_hash: str, map_points: dict | None) -> None:
+    """Stream everything into the .rrd at `tmp` (a file sink, closed at the end)."""
     import rerun as rr
     from rerun.error_utils import RerunWarning
 
-    labels = [run.label for run, *_ in checked]
     rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=config_hash or None)
     if not rec.is_enabled():
         raise RuntimeError("Rerun logging is disabled (RERUN=off?): no recording can be written")
     with warnings.catch_warnings():
         # rerun reports bad data as a RerunWarning and logs nothing; here that must fail the write
         warnings.simplefilter("error", category=RerunWarning)
-        rec.save(tmp, default_blueprint=blueprint(labels, map_points))
+        rec.save(tmp, default_blueprint=blueprint([run for run, *_ in checked], map_points))
         try:
             rec.send_recording_name(name)
             rec.send_property(PROPERTY, rr.AnyValues(
                 name=name,
                 config=config_json,
                 config_hash=config_hash,
-                runs=json.dumps([{"label": run.label, "entity": f"runs/{part}"} for run, part, *_ in checked]),
+                runs=json.dumps([_run_property(run, part) for run, part, *_ in checked], default=_json_default),
             ))
             for run, part, t, n in checked:
-                times = [_time_column(t)]
+                base = f"runs/{part}"
                 names = [f"vehicle {i}" for i in range(1, n + 1)]
                 for quantity, key, _ in QUANTITIES:
-                    entity = f"runs/{part}/{quantity}"
-                    rec.log(entity, rr.SeriesLines(names=names), static=True, strict=True)
-                    values = np.ascontiguousarray(run.traj[key], dtype=np.float64)
-                    rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=values), strict=True)
-                entity = f"runs/{part}/leader_velocity"
-                rec.log(entity, rr.SeriesLines(names=["leader"]), static=True, strict=True)
-                rec.send_columns(entity, indexes=times, strict=True,
-                                 columns=rr.Scalars.columns(scalars=np.asarray(run.traj["v_lead"], dtype=np.float64)))
+                    _send_series(rec, f"{base}/{quantity}", t, run.traj[key], names)
+                _send_series(rec, f"{base}/leader_velocity", t, run.traj["v_lead"], ["leader"])
+                _send_series(rec, f"{base}/headway_zero", t[[0, -1]], np.zeros(2), [], rr.SeriesLines(
+                    names=["H = 0"], colors=[(160, 160, 160)], widths=[1.0]))
+                _send_road(rec, base, run, t, n)
+                _send_events(rec, base, run, t)
+                rec.log(f"{base}/about", rr.TextDocument(about_markdown(run, n), media_type=rr.MediaType.MARKDOWN),
+                        static=True, strict=True)
             if map_points is not None:
-                xy, verdict, x_label, y_label = _map_arrays(map_points)
-                colors = np.where(verdict[:, None], np.array(COLLISION_RGB, np.uint8), np.array(SAFE_RGB, np.uint8))
-                hover = [f"{x_label}={px:.6g}, {y_label}={py:.6g}: {'collision' if c else 'no collision'}"
-                         for (px, py), c in zip(xy, verdict)]
-                rec.log("map", rr.Points2D(xy, colors=colors, labels=hover, show_labels=False,
-                                           radii=rr.Radius.ui_points(4.0)), static=True, strict=True)
-                rec.log("map", rr.AnyValues(x_label=x_label, y_label=y_label), static=True, strict=True)
+                _send_map(rec, map_points)
         finally:
             rec.flush()
             rec.disconnect()  # closes the file sink: footer written, file complete
@@ -196,10 +455,11 @@ def _write(tmp: Path, checked, *, name: str, config_json: str, config_hash: str,
 
 def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, config_hash: str,
                     map_points: dict | None = None) -> Path:
-    """Write the runs' time series (and optionally a map) to the .rrd at `path`, atomically; return `path`.
+    """Write the runs (and optionally a map) to the .rrd at `path`, atomically; return `path`.
 
-    map_points: {"x", "y": arrays, "verdict": bool array (True = collision, red; False = none, gray),
-    "x_label", "y_label": axis names}.
+    map_points: {"x", "y": arrays, "verdict": a class index per point (bool: True = collision),
+    "x_label", "y_label": axis names, optional "classes": the class names indexed by verdict, coloured
+    CLASS_RGB in order (default ["no collision" (gray), "collision" (red)])}.
     """
     from rerun.chunk import RrdReader
 
@@ -222,6 +482,7 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
 
 
 def _entity(entity: str) -> str:
+    """An entity path in the store's spelling: one leading '/'."""
     return "/" + entity.strip("/")
 
 
@@ -255,6 +516,7 @@ def read_series(path: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _scalar(column) -> object:
+    """The first value of a property column, unwrapped from a one-element list."""
     value = column.to_pylist()[0]
     return value[0] if isinstance(value, list) and len(value) == 1 else value
 

@@ -403,7 +403,8 @@ def _record_collision_boundary(exp: Experiment, table: pd.DataFrame) -> RecordSp
             label = ",".join(f"{k}={v:.4f}" for k, v in values.items()) + f" ({side})"
             runs.append((label, dataclasses.replace(exp.model, **values), None))
     pts = dict(x=np.r_[ok[sw.column], ok[sw.column]], y=np.r_[ok[f"{sw.row}_collision"], ok[f"{sw.row}_safe"]],
-               verdict=np.r_[np.ones(len(ok), bool), np.zeros(len(ok), bool)], x_label=sw.column, y_label=sw.row)
+               verdict=np.r_[np.ones(len(ok), bool), np.zeros(len(ok), bool)], x_label=sw.column, y_label=sw.row,
+               classes=[f"lowest {sw.row} found safe", f"highest {sw.row} found to collide"])
     return runs, pts
 
 
@@ -431,8 +432,10 @@ def _record_stability_map(exp: Experiment, table: pd.DataFrame) -> RecordSpec:
                 values[sw.panel] = float(sw.panel_values[0])
             runs.append((",".join(f"{k}={v:.4f}" for k, v in values.items()) + f" ({side})",
                          dataclasses.replace(exp.model, **values), None))
-    pts = dict(x=first[sw.x].to_numpy(), y=first[sw.y].to_numpy(), verdict=first["collided"].to_numpy(),
-               x_label=sw.x, y_label=sw.y)
+    # 0: string stable, no collision; 1: collision; 2: no collision but not string stable
+    verdict = np.where(first["collided"], 1, np.where(first["string_stable"], 0, 2))
+    pts = dict(x=first[sw.x].to_numpy(), y=first[sw.y].to_numpy(), verdict=verdict, x_label=sw.x, y_label=sw.y,
+               classes=["string stable, no collision", "collision", "not string stable, no collision"])
     return runs, pts
 
 
@@ -456,8 +459,9 @@ def _record_perturbation_region(exp: Experiment, table: pd.DataFrame) -> RecordS
                 m = models[int(v)]
                 runs.append((f"tau={m.tau:g},td={m.td:g},xi={m.xi:g}: dx={dx:.3f},dv={dv:.3f} ({side})", m,
                              Perturbation(vehicle=1, dx=float(dx), dv=float(dv))))
-    pts = dict(x=table["dx"].to_numpy(), y=table["dv"].to_numpy(), verdict=(table["variant"] > 0).to_numpy(),
-               x_label="dx", y_label="dv")
+    pts = dict(x=table["dx"].to_numpy(), y=table["dv"].to_numpy(), verdict=table["variant"].to_numpy(),
+               x_label="dx", y_label="dv",
+               classes=[f"region edge, tau={m.tau:g}, td={m.td:g}, xi={m.xi:g}" for m in models])
     return runs, pts
 
 
@@ -471,16 +475,34 @@ RECORDS = {"collision_boundary": _record_collision_boundary, "brake_closed_form"
 
 
 def recorded_trajectories(exp: Experiment, table: pd.DataFrame, every: int = 10) -> tuple[list, dict | None]:
-    """Full trajectories (every `every`-th step) of the runs a kind records, with their labels."""
+    """The runs a kind records (accplat.recording.Run: full trajectory every `every`-th step, label, the
+    run's parameters and its first collision), and the map behind the figure."""
+    from .recording import Run, first_collision
+
     spec, pts = RECORDS[exp.kind](exp, table)
     if not spec:  # no boundary to straddle: record the experiment's base parameters
         spec = [("base parameters", exp.model, exp.perturbation)]
     _, a_lead = simulate.leader(exp)
     if isinstance(exp.sweep, PerturbationSweep):
         every = exp.sweep.every
-    out = [(label, simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
-                                           D=exp.model.D)) for label, model, pert in spec]
+    out = []
+    for label, model, pert in spec:
+        pert = pert or exp.perturbation
+        traj = simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
+                                       D=exp.model.D)
+        params = {**dataclasses.asdict(model), "leader": exp.leader.profile, "v0": exp.leader.v0,
+                  "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
+                  "recorded every": f"{every * exp.numerics.dt:g} s",
+                  "collision threshold": exp.numerics.collision_threshold}
+        # the first collision on the recorded samples (exact to within `every` steps)
+        out.append(Run(label, traj, params, first_collision(traj, exp.numerics.collision_threshold),
+                       a_max=model.a_max, D=exp.model.D, saturation=exp.kind in SATURATION_KINDS))
     return out, pts
+
+
+# Figures about the acceleration limit being reached (Fig. 3: vehicle 1 braking at -a_max; Fig. 9: vehicles 1
+# and 2 reaching a_max): their recordings log the moments a vehicle saturates.
+SATURATION_KINDS = ("brake_closed_form", "perturbation")
 
 
 RUNNERS = {"single": single, "stability_map": stability_map, "perturbation": perturbation,

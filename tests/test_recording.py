@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 
 from accplat import config, simulate, store
-from accplat.recording import (QUANTITIES, Run, entity_label, read_properties, read_series, run_entity,
-                               write_recording)
+from accplat.recording import (QUANTITIES, Collision, Run, acceleration_colors, entity_label, first_collision,
+                               read_properties, read_series, run_entity, saturation_events, write_recording)
 
 RrdReader = pytest.importorskip("rerun.chunk").RrdReader
 
-SAFE, UNSAFE = "alpha=2.00,k=0.830 (safe)", "alpha=2.00,k=0.300 (collision?)"
+SAFE, UNSAFE = "alpha=2.00,k=0.830 (safe)", "alpha=0.50,k=0.300, braking leader (collision)"
 
 
-def experiment(duration=20.0, **model):
-    return config.resolve({"kind": "single", "model": {"model": "simple", **model},
+def experiment(duration=20.0, leader=None, **model):
+    return config.resolve({"kind": "single", "model": {"model": "simple", **model}, "leader": leader or {},
                            "numerics": {"duration": duration}}, "t")
 
 
@@ -27,10 +27,17 @@ def trajectory(exp, every=1):
     return simulate.run_trajectory(simulate.platoon(exp), a_lead, exp.numerics, every=every, D=exp.model.D)
 
 
+def Run_(label, traj, collision=None, **kw):
+    """A Run with this module's parameters (a_max = 1, D = 5, as in `experiment`)."""
+    return Run(label, traj, {"alpha": 2.0}, collision, a_max=1.0, D=5.0, **kw)
+
+
 @pytest.fixture(scope="module")
 def two_runs():
-    exp_a, exp_b = experiment(alpha=2.0, k=0.83), experiment(alpha=2.0, k=0.3)
-    return exp_a, [Run(SAFE, trajectory(exp_a)), Run(UNSAFE, trajectory(exp_b, every=2))]
+    exp_a, exp_b = experiment(alpha=2.0, k=0.83), experiment(
+        50.0, {"profile": "brake-to-stop", "v0": 32.0}, alpha=0.5, k=0.3)
+    tr_b = trajectory(exp_b, every=2)
+    return exp_a, [Run_(SAFE, trajectory(exp_a)), Run_(UNSAFE, tr_b, first_collision(tr_b), saturation=True)]
 
 
 @pytest.fixture(scope="module")
@@ -127,9 +134,12 @@ def test_default_blueprint_is_in_the_file(recording):
         if "ViewBlueprint:class_identifier" in batch.schema.names:
             kinds += batch.column("ViewBlueprint:class_identifier").to_pylist()[0]
             origins += batch.column("ViewBlueprint:space_origin").to_pylist()[0]
-    assert sorted(kinds) == ["2D"] + ["TimeSeries"] * (3 * len(runs))
-    assert "/map" in origins
+    # per run: road (2D), parameters, events, three plots; the map and its key
+    assert sorted(kinds) == sorted(["2D", "2D"] + ["2D", "TextDocument", "TextLog"] * len(runs)
+                                   + ["TimeSeries"] * (3 * len(runs)))
+    assert {"/map", "/map_key"} <= set(origins)
     assert {f"/runs/{entity_label(r.label)}" for r in runs} <= set(origins)
+    assert {f"/runs/{entity_label(r.label)}/road" for r in runs} <= set(origins)
 
 
 def test_ten_vehicles_300_s_make_a_small_file(tmp_path):
@@ -138,7 +148,7 @@ def test_ten_vehicles_300_s_make_a_small_file(tmp_path):
     sizes = {}
     for every in (1, 10):  # every step (30001 rows), and every 10th (0.1 s, 3001 rows)
         tr = trajectory(exp, every=every)
-        path = write_recording(tmp_path / f"every{every}.rrd", [Run(SAFE, tr)], name="size", config=exp.to_dict(),
+        path = write_recording(tmp_path / f"every{every}.rrd", [Run_(SAFE, tr)], name="size", config=exp.to_dict(),
                                config_hash="size")
         sizes[every] = path.stat().st_size / 1e6
         np.testing.assert_array_equal(read_series(path, run_entity(SAFE, "velocity"))[1], tr["v"])
@@ -187,9 +197,9 @@ def test_bad_input_fails_before_any_file(tmp_path, two_runs):
     target = tmp_path / "bad.rrd"
     tr = dict(runs[0].traj, a=runs[0].traj["a"][:-1])
     with pytest.raises(ValueError, match="shape"):
-        write_recording(target, [Run("x", tr)], name="n", config={}, config_hash="h")
+        write_recording(target, [Run_("x", tr)], name="n", config={}, config_hash="h")
     with pytest.raises(ValueError, match="both map to"):
-        write_recording(target, [Run("a b", runs[0].traj), Run("a,b", runs[0].traj)], name="n", config={},
+        write_recording(target, [Run_("a b", runs[0].traj), Run_("a,b", runs[0].traj)], name="n", config={},
                         config_hash="h")
     with pytest.raises(ValueError, match="map_points"):
         write_recording(target, runs[:1], name="n", config={}, config_hash="h",
@@ -203,3 +213,107 @@ def test_importing_accplat_does_not_import_rerun():
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", code], check=True)
     assert time.perf_counter() - t0 < 30
+
+
+def temporal_column(path, entity, component):
+    """(times [s], per-row values) of a temporal component, all chunks, sorted by time."""
+    rows = []
+    for c in chunks(path, entity, is_static=False):
+        batch = c.to_record_batch()
+        if component in batch.schema.names:
+            times = batch.column("time").to_numpy(zero_copy_only=False).astype("timedelta64[ns]").astype(np.int64)
+            rows += list(zip(times / 1e9, batch.column(component).to_pylist()))
+    rows.sort(key=lambda r: r[0])
+    return [r[0] for r in rows], [r[1] for r in rows]
+
+
+def test_road_view_boxes_move_with_the_platoon_coloured_by_acceleration(recording):
+    path, runs, _, _ = recording
+    for run in runs:
+        entity = "/" + run_entity(run.label, "road/vehicles")
+        temporal = chunks(path, entity, is_static=False)
+        assert len(temporal) == 1 and temporal[0].num_rows == run.traj["t"].size  # one send_columns call
+        times, centers = temporal_column(path, entity, "Boxes2D:centers")
+        n = run.traj["x"].shape[1]
+        front = run.traj["x"] - run.traj["x_lead"][:, None]  # relative to the leader's front
+        np.testing.assert_allclose(np.array(centers)[:, :, 0], front - 2.5, atol=1e-3)  # float32, box centre
+        _, colors = temporal_column(path, entity, "Boxes2D:colors")
+        rgb = acceleration_colors(run.traj["a"], 1.0)
+        packed = (rgb[..., 0].astype(np.int64) << 24) | (rgb[..., 1].astype(np.int64) << 16) | \
+                 (rgb[..., 2].astype(np.int64) << 8) | 255
+        assert np.array_equal(np.array(colors, dtype=np.int64), packed)
+        assert static_column(path, entity, "Boxes2D:labels") == [str(i) for i in range(1, n + 1)]
+        assert static_column(path, "/" + run_entity(run.label, "road/leader"), "Boxes2D:labels") == ["leader"]
+
+
+def test_acceleration_scale_is_diverging_and_saturates():
+    c = acceleration_colors(np.array([-5.0, -1.0, 0.0, 1.0, 5.0]), 1.0)
+    assert (c[0] == c[1]).all() and (c[3] == c[4]).all()  # saturates at +-a_max
+    assert c[1][0] > c[1][2] and c[3][2] > c[3][0]  # red when braking, blue when accelerating
+    assert (c[2] > 240).all()  # near-white at rest
+    half = acceleration_colors(np.array([-0.5, 0.5]), 1.0)
+    assert c[1][2] < half[0][2] < c[2][2]  # linear in between
+
+
+def test_collision_is_a_log_entry_and_a_marker_at_its_time(recording):
+    path, runs, _, _ = recording
+    safe, unsafe = runs
+    c = unsafe.collision
+    assert c is not None and safe.collision is None
+    assert unsafe.traj["H"][np.searchsorted(unsafe.traj["t"], c.time), c.vehicle - 1] <= 0
+    times, text = temporal_column(path, "/" + run_entity(UNSAFE, "events"), "TextLog:text")
+    assert any(t == pytest.approx(c.time) and f"vehicle {c.vehicle}" in s[0] for t, s in zip(times, text))
+    times, pos = temporal_column(path, "/" + run_entity(UNSAFE, "road/collision"), "Points2D:positions")
+    assert times == [pytest.approx(c.time)] and len(pos[0]) == 1
+    assert chunks(path, "/" + run_entity(SAFE, "road/collision")) == []
+    props = read_properties(path)["runs"]
+    assert props[0]["collision"] is None
+    assert props[1]["collision"] == {"time": c.time, "vehicle": c.vehicle, "headway": c.headway}
+    assert props[1]["params"] == {"alpha": 2.0}
+
+
+def test_saturation_moments_only_where_asked(recording):
+    path, runs, _, _ = recording
+    safe, unsafe = runs
+    events = saturation_events(unsafe.traj, 1.0)
+    assert events and all(abs(a) >= 1.0 - 1e-9 for _, _, a in events)
+    t, v = read_series(path, run_entity(UNSAFE, "saturation"))
+    np.testing.assert_allclose(t, [e[0] for e in events], atol=1e-9)
+    np.testing.assert_allclose(v[:, 0], [e[2] for e in events])
+    with pytest.raises(KeyError):
+        read_series(path, run_entity(SAFE, "saturation"))  # saturation=False: nothing logged
+
+
+def test_first_collision_from_samples():
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    H = np.array([[5.0, 5.0], [1.0, 2.0], [0.5, -0.1], [-1.0, -2.0]])
+    assert first_collision({"t": t, "H": H}) == Collision(2.0, 2, -0.1)
+    assert first_collision({"t": t, "H": H}, threshold=0.5) == Collision(2.0, 1, 0.5)
+    assert first_collision({"t": t, "H": H + 10}) is None
+
+
+def test_map_points_carry_parameters_and_verdict_and_a_key(recording):
+    path, _, _, _ = recording
+    labels = static_column(path, "/map", "Points2D:labels")
+    assert labels[0] == "alpha=1, k=0.2: collision" and labels[1] == "alpha=2, k=0.4: no collision"
+    assert static_column(path, "/map", "Points2D:class_ids") == [1, 0, 1]
+    assert static_column(path, "/map", "verdict") == ["collision", "no collision", "collision"]
+    np.testing.assert_allclose(static_column(path, "/map", "alpha"), [1.0, 2.0, 3.0])
+    assert static_column(path, "/map_key", "Points2D:labels") == ["no collision", "collision"]
+
+
+def test_plots_span_the_whole_run_and_headway_has_its_zero_line(recording):
+    path, runs, _, _ = recording
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    ranges = []
+    for c in reader.stream(store=bp):
+        batch = c.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith("VisibleTimeRanges:ranges") or name.endswith("TimeAxis:view_range"):
+                ranges.append((name, batch.column(name).to_pylist()[0]))
+    assert sum(n.endswith("VisibleTimeRanges:ranges") for n, _ in ranges) == 3 * len(runs)
+    assert sum(n.endswith("TimeAxis:view_range") for n, _ in ranges) == 3 * len(runs)
+    for run in runs:
+        t, zero = read_series(path, run_entity(run.label, "headway_zero"))
+        assert list(t) == [run.traj["t"][0], run.traj["t"][-1]] and not zero.any()
