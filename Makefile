@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 .PHONY: reproduce test bench clean clean-results help
 
 help:
-	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables"
+	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables, then results/report.html"
 	@echo "make test        run the test suite"
 	@echo "make bench       measure the kernel against the baselines (writes results/bench.json)"
 	@echo "make clean       remove the virtual environment and generated results"
@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml
 
 reproduce: $(STAMP)
 	$(BIN)/accplat reproduce
+	$(BIN)/accplat report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -232,6 +232,31 @@ def _screenshot(rrd: Path, out: Path, time_s: float | None) -> None:
 
 @app.command()
 @user_errors
+def report(
+        screenshots: Annotated[bool, typer.Option(
+            "--screenshots/--no-screenshots", help="Include a headless-viewer screenshot of each recording "
+                                                   "(cached under results/screenshots/).")] = True,
+        readme: Annotated[Optional[Path], typer.Option(
+            "--readme", help="Also regenerate the verdict table between the markers in this README.")] = None):
+    """Write results/report.html from results/manifest.json (run `accplat reproduce` first): summary, and per
+    experiment the paper's statement, figure, verdict and evidence, resolution, recording screenshot, provenance."""
+    from . import report as rp
+
+    try:
+        entries = rp.load_manifest(STATE["results"])
+        out = rp.write_report(STATE["results"], screenshots=screenshots, log=typer.echo)
+        if readme is not None:
+            changed = rp.write_readme(readme, entries)
+            typer.echo(f"report: README verdict table {'updated' if changed else 'already up to date'} in {readme}")
+    except rp.ReportError as e:
+        fail(str(e))
+    except OSError as e:
+        fail(f"{e.filename or STATE['results']}: {e.strerror or e}", 1)
+    typer.echo(f"report -> {out}")
+
+
+@app.command()
+@user_errors
 def show(target: Annotated[str, typer.Argument(help="A .parquet result path, or an experiment name (its newest table).")]):
     """Print a stored result's config, hash and provenance (package version, code version, git commit, timings)."""
     from . import store

@@ -403,7 +403,7 @@ def _send_map(rec, map_points: dict) -> None:
                                show_labels=False, radii=rr.Radius.ui_points(4.0)), static=True, strict=True)
     rec.log("map", rr.AnyValues(x_label=x_label, y_label=y_label), static=True, strict=True)
     rec.log("map", rr.AnyValues(**{x_label: xy[:, 0], y_label: xy[:, 1], "verdict": names}), static=True, strict=True)
-    rec.log("map_key", rr.Points2D([[0.0, float(i)] for i in range(len(classes))], colors=rgb, labels=[
+    rec.log("map_key", rr.Points2D([[4.0, float(i)] for i in range(len(classes))], colors=rgb, labels=[
         name for name, _ in classes], show_labels=True, radii=rr.Radius.ui_points(6.0)), static=True, strict=True)
 
 

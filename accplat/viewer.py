@@ -73,7 +73,7 @@ class Capture:
     """A screenshot of the whole viewer, and of each visible view (keyed by its entity origin)."""
 
     png: bytes
-    views: dict  # origin (e.g. "/runs/<label>/road") -> (view class, PNG bytes)
+    views: list  # (origin, e.g. "/runs/<label>/road", view class, name, PNG bytes) per view on the tab shown
     time: float | None  # the time cursor [s], None = as the viewer chose
     seconds: float  # how long the capture took, from open
 
@@ -176,17 +176,23 @@ class Viewer:
             self.client.close("all")
         self.client.open(str(rrd))
         self._loaded(begin + TIMEOUT_S)
+        # The viewer keeps one active blueprint per application id: a second accplat recording would be shown
+        # in the first one's layout. Use the recording's own default blueprint instead.
+        self.client.run_command("recording.reset_blueprint_to_default")
         if time_s is not None:
             self.client.set_time(TIMELINE, duration=float(time_s), play_state="paused")
         else:
             self.client.set_time(TIMELINE, play_state="paused")
         time.sleep(max(0.0, self.started + SETTLE_S - time.monotonic()))
         png = self._stable(time.monotonic() + TIMEOUT_S)
-        shots = {}
+        shots = []
         if views:
             for view in self.client.get_state().views:
                 if view.visible:
-                    shots[view.origin] = (view.view_class, self.client.take_screenshot(view.view_id))
+                    try:
+                        shots.append((view.origin, view.view_class, view.name, self.client.take_screenshot(view.view_id)))
+                    except ConnectionError:  # "not found": a view on a tab not shown cannot be captured
+                        continue
         return Capture(png, shots, time_s, time.monotonic() - begin)
 
 
