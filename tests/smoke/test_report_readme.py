@@ -1,0 +1,17 @@
+"""The README's verdict table is the one `accplat report` renders from the data: they cannot disagree."""
+
+from pathlib import Path
+
+from accplat import claims, experiments, report
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def test_readme_verdicts_match_the_shipped_experiments(figure_table):
+    entries = []
+    for name in experiments.available():
+        table, meta, _ = figure_table(name)
+        entries.append(dict(name=name, claim=claims.verdict(name, table, meta)))
+    expected = report.readme_block(entries)
+    assert report.readme_block_in(README.read_text(encoding="utf-8")) == expected, (
+        "README verdicts are stale: run `accplat reproduce && accplat report --readme README.md`")
