@@ -40,4 +40,4 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
         row = table.iloc[int(np.argmin(np.abs(table["alpha"] - target)))]
         runs.append((f"alpha={row['alpha']:.3f},k=k_min={row['k_min']:.4f}",
                      dataclasses.replace(exp.model, alpha=float(row["alpha"]), k=float(row["k_min"])), None))
-    return Recorded(runs)
+    return Recorded(runs, saturation=True)  # Fig. 3 is about vehicle 1 braking at -a_max

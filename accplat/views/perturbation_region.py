@@ -50,6 +50,7 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
                 m = models[int(v)]
                 runs.append((f"tau={m.tau:g},td={m.td:g},xi={m.xi:g}: dx={dx:.3f},dv={dv:.3f} ({side})", m,
                              Perturbation(vehicle=1, dx=float(dx), dv=float(dv))))
-    pts = dict(x=table["dx"].to_numpy(), y=table["dv"].to_numpy(), verdict=(table["variant"] > 0).to_numpy(),
-               x_label="dx", y_label="dv")
+    pts = dict(x=table["dx"].to_numpy(), y=table["dv"].to_numpy(), verdict=table["variant"].to_numpy(),
+               x_label="dx", y_label="dv",
+               classes=[f"region edge, tau={m.tau:g}, td={m.td:g}, xi={m.xi:g}" for m in models])
     return Recorded(runs, pts)
