@@ -2,7 +2,9 @@
 
 from pathlib import Path
 
-from accplat import claims, experiments, report
+from accplat import experiments, report
+
+from .conftest import claim
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -11,7 +13,7 @@ def test_readme_verdicts_match_the_shipped_experiments(figure_table):
     entries = []
     for name in experiments.available():
         table, meta, _ = figure_table(name)
-        entries.append(dict(name=name, claim=claims.verdict(name, table, meta)))
+        entries.append(dict(name=name, claim=claim(name, table, meta)))
     expected = report.readme_block(entries)
     assert report.readme_block_in(README.read_text(encoding="utf-8")) == expected, (
         "README verdicts are stale: run `accplat reproduce && accplat report --readme README.md`")
