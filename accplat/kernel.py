@@ -152,6 +152,31 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     return status, event_t, event_n
 
 
+@njit(**JIT)
+def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+              history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
+              peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """Run r of a batch through `_run_one`; write its status, event and summaries into row r of the outputs."""
+    n_veh = H0.shape[1]
+    H = H0[r].copy()
+    v = v0[r].copy()
+    a = a0[r].copy()
+    stats = np.empty((5, n_veh))
+    no_rows = np.empty((0, n_veh))
+    no_row = np.empty(0)
+    st, t, n = _run_one(params[r], delay_steps[r], H, v, a, v_lead0[r], a_lead, dt, semi_implicit, speed_floor,
+                        threshold, history_initial, stop_at_collision, stats, 0, no_rows, no_rows, no_rows,
+                        no_row, no_row)
+    status[r], event_time[r], event_vehicle[r] = st, t, n
+    min_headway[r, :] = stats[0]
+    min_headway_time[r, :] = stats[1]
+    peak_abs_a[r, :] = stats[2]
+    min_speed[r, :] = stats[3]
+    max_speed[r, :] = stats[4]
+    final_speed[r, :] = v
+    final_headway[r, :] = H
+
+
 @njit(parallel=True, **JIT)
 def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
                threshold, history_initial, stop_at_collision,
@@ -160,26 +185,271 @@ def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implic
     """Run R independent platoons (prange across runs, never across vehicles); write per-run and
     per-vehicle summaries into the output arrays. event_time / event_vehicle: first collision (or
     divergence) time and 0-based vehicle, -1 if none."""
-    n_runs, n_veh = H0.shape
-    for r in prange(n_runs):
-        H = H0[r].copy()
-        v = v0[r].copy()
-        a = a0[r].copy()
-        stats = np.empty((5, n_veh))
-        no_rows = np.empty((0, n_veh))
-        no_row = np.empty(0)
-        st, t, n = _run_one(params[r], delay_steps[r], H, v, a, v_lead0[r], a_lead, dt, semi_implicit, speed_floor,
-                            threshold, history_initial, stop_at_collision, stats, 0, no_rows, no_rows, no_rows,
-                            no_row, no_row)
-        status[r], event_time[r], event_vehicle[r] = st, t, n
-        min_headway[r, :] = stats[0]
-        min_headway_time[r, :] = stats[1]
-        peak_abs_a[r, :] = stats[2]
-        min_speed[r, :] = stats[3]
-        max_speed[r, :] = stats[4]
-        final_speed[r, :] = v
-        final_headway[r, :] = H
+    for r in prange(H0.shape[0]):
+        _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+                  history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
+# ----------------------------------------------------------------------------------------------------------
+# The lanes path: many runs advanced together, runs innermost.
+#
+# A chunk of LANES runs advances one time step at a time with its state shaped (vehicle, field, lane), so the
+# innermost loop is over independent runs and LLVM turns it into vector instructions (AVX2/AVX-512), which
+# `_run_one`'s loop over coupled vehicles cannot be. Per run, every floating-point operation is `_run_one`'s, in
+# the same order, so the numbers are the same bits. The runs of a chunk share the delay steps nd and the model
+# branch (MODE_*), so the branch and the ring slots are the same in every lane.
+
+LANES = 32  # runs per chunk, a compile-time constant (see the README's speed section for the measurement)
+
+# The branches of `_run_one`'s command step; with tau > 0 and nd = 0 the delay line is skipped, since
+# _run_one reads back the command it has just written.
+MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
+
+# A chunk's arrays are flat, lane fastest, and indexed with np.uint64 offsets in the hot loop: numba adds a
+# negative-index wraparound to signed indices, which hides the access pattern from LLVM, and with everything
+# the loop writes in one array, at compile-time offsets, LLVM proves that nothing overlaps (with a dozen
+# separate arrays it would need too many run-time alias checks and leaves the loop scalar).
+#
+# lp[row * LANES + lane]: what `_run_one` derives from p before its time loop, and the collision threshold
+# (-inf once a lane's first collision is recorded, so that it is recorded once).
+LP_ALPHA, LP_K, LP_INV_H, LP_V_MAX, LP_A_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(9)
+N_LANE_PARAMS = 9
+# st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V and F_V_OLD only), 1..N the
+# followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt. The delay line ring[slot, follower,
+# lane] is a separate array, copied to F_DELAYED (a_d(t - t_d)) before each step and from F_COMMAND (a_d(t))
+# after it, so that the hot loop touches st and lp only.
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_MIN_H_T, F_PEAK_A, F_MIN_V, F_MAX_V, F_DELAYED, F_COMMAND = range(11)
+N_FIELDS = 11
+BLOCK = N_FIELDS * LANES  # one vehicle's fields
+_U = np.uint64
+_LANES, _BLOCK = _U(LANES), _U(BLOCK)
+_H, _V, _V_OLD, _A, _MIN_H, _MIN_H_T, _PEAK_A, _MIN_V, _MAX_V, _DELAYED, _COMMAND = (
+    _U(f * LANES) for f in range(N_FIELDS))
+_ALPHA, _K, _INV_H, _V_MAX, _A_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(N_LANE_PARAMS))
+
+
+def run_mode(tau, nd):
+    """The MODE_* branch of runs with lag tau and delay steps nd (arrays)."""
+    tau, nd = np.asarray(tau), np.asarray(nd)
+    return np.where(tau > 0.0, np.where(nd > 0, MODE_LAG, MODE_LAG_NO_DELAY),
+                    np.where(nd > 0, MODE_DELAY, MODE_INSTANT))
+
+
+@njit(inline="always", **JIT)
+def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
+    """One follower, one step, every lane: `_run_one`'s command (Eqs. 2.2-2.3, 5.1-5.2), kinematics and
+    summaries fused in one loop over lanes. `me` is the follower's offset in st (the vehicle ahead is the block
+    before; its F_V_OLD and F_V are its speeds at t and t + dt), an np.uint64. The summaries are updated
+    even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run through it. Returns the
+    number of lanes with an event (a non-finite state, or H <= threshold), which the caller sorts out. Inlined
+    with a constant `mode`, so each branch compiles to its own loop."""
+    ahead = me - _BLOCK
+    events = 0
+    for l in range(_LANES):
+        v_i = st[me + _V + l]
+        h_i = st[me + _H + l]
+        v_ahead, v_ahead_new = st[ahead + _V_OLD + l], st[ahead + _V + l]
+        a_max = lp[_A_MAX + l]
+        A = lp[_ALPHA + l] * (_clip(h_i * lp[_INV_H + l], 0.0, lp[_V_MAX + l]) - v_i) + \
+            lp[_K + l] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
+        if mode == MODE_INSTANT:
+            a_i = _clip(A * lp[_INV_1XI + l], -a_max, a_max)
+            a_next = a_i
+        elif mode == MODE_DELAY:
+            a_i = st[me + _DELAYED + l]  # a_n(t) = a_dn(t - t_d)
+            st[me + _COMMAND + l] = _clip(A - lp[_XI + l] * a_i, -a_max, a_max)  # Eq. 5.2
+            a_next = a_i
+        elif mode == MODE_LAG:
+            a_i = st[me + _A + l]
+            st[me + _COMMAND + l] = _clip(A - lp[_XI + l] * a_i, -a_max, a_max)  # Eq. 5.2
+            a_next = a_i + (st[me + _DELAYED + l] - a_i) * lp[_DT_TAU + l]  # Eq. 5.1, Euler
+        else:
+            a_i = st[me + _A + l]
+            a_next = a_i + (_clip(A - lp[_XI + l] * a_i, -a_max, a_max) - a_i) * lp[_DT_TAU + l]  # Eqs. 5.1-5.2
+        st[me + _A + l] = a_next
+        v_new = v_i + a_i * dt
+        if speed_floor and v_new < 0.0:
+            v_new = 0.0
+        # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
+        h_new = h_i + ((v_ahead_new if semi_implicit else v_ahead) - (v_new if semi_implicit else v_i)) * dt
+        st[me + _V_OLD + l] = v_i
+        st[me + _V + l] = v_new
+        st[me + _H + l] = h_new
+        st[me + _PEAK_A + l] = max(st[me + _PEAK_A + l], abs(a_i))
+        # loaded unconditionally: a load inside a conditional expression becomes a (slow) masked one
+        min_h, min_h_t = st[me + _MIN_H + l], st[me + _MIN_H_T + l]
+        lower = h_new < min_h
+        st[me + _MIN_H + l] = h_new if lower else min_h
+        st[me + _MIN_H_T + l] = t if lower else min_h_t
+        st[me + _MIN_V + l] = min(st[me + _MIN_V + l], v_new)
+        st[me + _MAX_V + l] = max(st[me + _MAX_V + l], v_new)
+        # a sum is finite only if every term is: one test for NaN/inf in H, v, a
+        events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + l])
+    return events
+
+
+@njit(**JIT)
+def _lanes_write(st3, l, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
+                 peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """Copy lane l's status, summaries and state into run r's entries of the outputs (its values are final)."""
+    status[r], event_time[r], event_vehicle[r] = st_l, t_l, n_l
+    for i in range(st3.shape[0] - 1):
+        s = st3[i + 1]
+        min_headway[r, i], min_headway_time[r, i], peak_abs_a[r, i] = s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l]
+        min_speed[r, i], max_speed[r, i] = s[F_MIN_V, l], s[F_MAX_V, l]
+        final_speed[r, i], final_headway[r, i] = s[F_V, l], s[F_H, l]
+
+
+@njit(**JIT)
+def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+                 history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                 min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode) together, one
+    per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat the first run; their
+    outputs are dropped. A run that stops (divergence, or a collision with stop_at_collision) has its outputs
+    written at once and its lane is parked on a harmless state (zero gains, at rest), so it raises no further
+    events; the chunk ends when every lane has stopped."""
+    n_real = runs.shape[0]
+    n_veh = H0.shape[1]
+    n_steps = a_lead.shape[0]
+    nd = delay_steps[runs[0]]
+    tau = params[runs[0], PARAM_TAU]
+    mode = (MODE_LAG if nd > 0 else MODE_LAG_NO_DELAY) if tau > 0.0 else (MODE_DELAY if nd > 0 else MODE_INSTANT)
+    n_ring = nd + 1
+    lp_flat = np.empty(N_LANE_PARAMS * LANES)
+    st_flat = np.zeros((n_veh + 1) * BLOCK)
+    lp = lp_flat.reshape((N_LANE_PARAMS, LANES))  # the same memory, indexed by row and lane outside the hot loop
+    st = st_flat.reshape((n_veh + 1, N_FIELDS, LANES))
+    ring = np.zeros((n_ring, n_veh, LANES))  # delay line of commands a_d; zero history = equilibrium
+    lane_status = np.full(LANES, STATUS_OK)
+    lane_t = np.full(LANES, -1.0)
+    lane_n = np.full(LANES, -1)
+    done = np.zeros(LANES, dtype=np.bool_)
+    n_done = 0
+    for l in range(LANES):
+        r = runs[l] if l < n_real else runs[0]
+        p = params[r]
+        lp[LP_ALPHA, l], lp[LP_K, l], lp[LP_V_MAX, l], lp[LP_A_MAX, l] = (p[PARAM_ALPHA], p[PARAM_K],
+                                                                          p[PARAM_V_MAX], p[PARAM_A_MAX])
+        lp[LP_XI, l], lp[LP_THR, l] = p[PARAM_XI], threshold
+        lp[LP_INV_H, l] = 1.0 / p[PARAM_H]
+        lp[LP_INV_1XI, l] = 1.0 / (1.0 + p[PARAM_XI])
+        lp[LP_DT_TAU, l] = dt / tau if tau > 0.0 else 0.0
+        st[0, F_V, l] = v_lead0[r]
+        v_front = v_lead0[r]
+        for i in range(n_veh):
+            s = st[i + 1]
+            s[F_H, l], s[F_V, l], s[F_A, l] = H0[r, i], v0[r, i], a0[r, i]
+            if history_initial and nd > 0:  # as _run_one: the command of the initial state fills the delay line
+                A = lp[LP_ALPHA, l] * (_clip(H0[r, i] * lp[LP_INV_H, l], 0.0, lp[LP_V_MAX, l]) - v0[r, i]) + \
+                    lp[LP_K, l] * (v_front - v0[r, i])
+                ring[:, i, l] = _clip(A - lp[LP_XI, l] * a0[r, i], -lp[LP_A_MAX, l], lp[LP_A_MAX, l])
+                v_front = v0[r, i]
+            s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l] = H0[r, i], 0.0, abs(a0[r, i])
+            s[F_MIN_V, l], s[F_MAX_V, l] = v0[r, i], v0[r, i]
+            if H0[r, i] <= threshold and lane_status[l] == STATUS_OK:
+                lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, 0.0, i
+                lp[LP_THR, l] = -np.inf
+        if lane_status[l] != STATUS_OK and stop_at_collision:
+            done[l] = True
+            n_done += 1
+            if l < n_real:
+                _lanes_write(st, l, r, lane_status[l], lane_t[l], lane_n[l], status, event_time, event_vehicle,
+                             min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
+                             final_headway)
+    parked = n_done > 0
+    for step in range(n_steps):
+        if n_done == LANES:
+            break
+        if parked:  # stopped lanes: zero gains and state, so they stay finite and quiet whatever the leader does
+            for l in range(LANES):
+                if done[l]:
+                    lp[LP_ALPHA, l], lp[LP_K, l], lp[LP_INV_H, l], lp[LP_A_MAX, l] = 0.0, 0.0, 0.0, 0.0
+                    lp[LP_THR, l] = -np.inf
+                    st[1:, F_H, l], st[1:, F_V, l], st[1:, F_A, l], ring[:, :, l] = 0.0, 0.0, 0.0, 0.0
+            parked = False
+        t = (step + 1) * dt
+        if nd > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
+            st[1:, F_DELAYED, :] = ring[(step + 1) % n_ring]
+        for l in range(LANES):
+            new_lead = st[0, F_V, l] + a_lead[step] * dt
+            if speed_floor and new_lead < 0.0:
+                new_lead = 0.0
+            st[0, F_V_OLD, l] = st[0, F_V, l]
+            st[0, F_V, l] = new_lead
+        for i in range(n_veh):
+            me = _U(i + 1) * _BLOCK
+            if mode == MODE_INSTANT:
+                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+            elif mode == MODE_DELAY:
+                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+            elif mode == MODE_LAG:
+                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+            else:
+                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+            if events == 0:
+                continue
+            s = st[i + 1]
+            for l in range(LANES):  # rare: which lanes, and what happened (in _run_one's order of checks)
+                if done[l]:
+                    continue
+                stop = False
+                diverged = not np.isfinite(s[F_H, l] + s[F_V, l] + s[F_A, l])
+                if diverged:  # rare and final: _run_one gives this run's outputs (the lane's summaries took a
+                    stop = True  # non-finite step, which _run_one's never do)
+                    if l < n_real:
+                        _run_into(runs[l], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
+                                  speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
+                                  event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
+                                  final_speed, final_headway)
+                elif s[F_H, l] <= lp[LP_THR, l]:
+                    lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, t, i
+                    lp[LP_THR, l] = -np.inf
+                    stop = stop_at_collision
+                if stop:  # the vehicles behind i keep their state at t, as in _run_one
+                    done[l] = True
+                    n_done += 1
+                    parked = True
+                    if l < n_real and not diverged:
+                        _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time,
+                                     event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed,
+                                     max_speed, final_speed, final_headway)
+        if nd > 0:
+            ring[step % n_ring] = st[1:, F_COMMAND, :]
+    for l in range(n_real):
+        if not done[l]:
+            _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time, event_vehicle,
+                         min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
+
+
+@njit(parallel=True, **JIT)
+def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
+               speed_floor, threshold, history_initial, stop_at_collision, status, event_time, event_vehicle,
+               min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """`_run_batch` through the lanes path, the same outputs bit for bit: chunk c is the runs
+    order[chunk_lo[c]:chunk_hi[c]] (see `lane_chunks`), one chunk per thread (prange across chunks)."""
+    for c in prange(chunk_lo.shape[0]):
+        _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt,
+                     semi_implicit, speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
+                     event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
+                     final_headway)
+
+
+def lane_chunks(tau, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group runs by (nd, mode) and cut each group into chunks of at most `lanes` runs.
+
+    Returns (order, lo, hi): chunk c is the runs order[lo[c]:hi[c]], which share delay steps and branch. The
+    sort is stable, so runs keep their batch order within a group."""
+    nd = np.asarray(delay_steps, dtype=np.int64)
+    mode = run_mode(tau, nd)
+    order = np.lexsort((mode, nd)).astype(np.int64)
+    new_group = np.r_[True, (np.diff(nd[order]) != 0) | (np.diff(mode[order]) != 0)] if order.size else []
+    starts = np.flatnonzero(new_group)
+    ends = np.r_[starts[1:], order.size].astype(np.int64)
+    lo = [np.arange(s, e, lanes, dtype=np.int64) for s, e in zip(starts, ends)]
+    hi = [np.minimum(x + lanes, e) for x, e in zip(lo, ends)]
+    empty = np.empty(0, dtype=np.int64)
+    return order, np.concatenate(lo) if lo else empty, np.concatenate(hi) if hi else empty
 
 @njit(**JIT)
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
