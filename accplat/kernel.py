@@ -190,6 +190,17 @@ def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implic
                   history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
                   min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
+
+@njit(parallel=True, **JIT)
+def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+              history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
+              peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """`_run_batch` for the runs `runs` (indices into the batch) only, one per thread."""
+    for j in prange(runs.shape[0]):
+        _run_into(runs[j], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
+                  threshold, history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
+
 # ----------------------------------------------------------------------------------------------------------
 # The lanes path: many runs advanced together, runs innermost.
 #
@@ -334,7 +345,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         lp[LP_XI, l], lp[LP_THR, l] = p[PARAM_XI], threshold
         lp[LP_INV_H, l] = 1.0 / p[PARAM_H]
         lp[LP_INV_1XI, l] = 1.0 / (1.0 + p[PARAM_XI])
-        lp[LP_DT_TAU, l] = dt / tau if tau > 0.0 else 0.0
+        lp[LP_DT_TAU, l] = dt / p[PARAM_TAU] if tau > 0.0 else 0.0  # tau > 0 in every lane of the chunk or in none
         st[0, F_V, l] = v_lead0[r]
         v_front = v_lead0[r]
         for i in range(n_veh):
@@ -452,12 +463,19 @@ def lane_chunks(tau, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.nd
     return order, np.concatenate(lo) if lo else empty, np.concatenate(hi) if hi else empty
 
 @njit(**JIT)
-def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
-                    history_initial, every, out_H, out_v, out_a, out_v_lead, out_x_lead):
+def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+                    history_initial, every, out_H, out_v, out_a, out_v_lead, out_x_lead, summary):
     """One run; record H, v, a of every follower and the leader's speed and position (x_lead(0) = 0)
     every `every` steps, t = 0 first, through the same `_run_one` as the batch (no collision stop).
-    Followers' positions follow from H (Eq. 4.14). Returns the number of rows written."""
+    Followers' positions follow from H (Eq. 4.14). summary (7, N) receives the batch's per-vehicle
+    summaries (min H, its time, peak |a|, min v, max v, final v, final H). Returns (rows written, status,
+    event time, 0-based event vehicle) as `_run_one` (-1.0, -1 if no event)."""
+    H, v = H0.copy(), v0.copy()
     stats = np.empty((5, H0.shape[0]))
-    _run_one(params, delay_steps, H0.copy(), v0.copy(), a0.copy(), v_lead0, a_lead, dt, semi_implicit,
-             speed_floor, -np.inf, history_initial, False, stats, every, out_H, out_v, out_a, out_v_lead, out_x_lead)
-    return a_lead.shape[0] // every + 1
+    status, t, n = _run_one(params, delay_steps, H, v, a0.copy(), v_lead0, a_lead, dt, semi_implicit, speed_floor,
+                            threshold, history_initial, False, stats, every, out_H, out_v, out_a, out_v_lead,
+                            out_x_lead)
+    summary[:5, :] = stats
+    summary[5, :] = v
+    summary[6, :] = H
+    return a_lead.shape[0] // every + 1, status, t, n

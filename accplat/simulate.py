@@ -68,12 +68,28 @@ def _options(num: Numerics) -> tuple[bool, bool, bool]:
     return num.update_order == "semi_implicit", bool(num.speed_floor), num.delay_history == "initial"
 
 
+def _outputs(status: np.ndarray, event_time: np.ndarray, event_vehicle: np.ndarray) -> dict[str, np.ndarray]:
+    """The per-run entries of a result: status, collided, diverged, collision_time, collision_vehicle."""
+    return dict(status=status, collided=status == kernel.STATUS_COLLIDED, diverged=status == kernel.STATUS_DIVERGED,
+                collision_time=np.where(status == kernel.STATUS_COLLIDED, event_time, np.nan),
+                collision_vehicle=np.where(status == kernel.STATUS_COLLIDED, event_vehicle + 1, 0))
+
+
+# A chunk of lanes costs LANES runs' work whatever its number of real runs; below this many, the scalar kernel
+# is cheaper (see the README's speed section). Both give the same bits.
+MIN_LANES_RUNS = kernel.LANES // 4
+
+
 def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
               stop_at_collision: bool = False, chunk: int = 512) -> dict[str, np.ndarray]:
     """Run many platoons (same size, same leader acceleration) in parallel; return summary arrays.
 
     Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
     0 if none). Per run and vehicle (R, N): the BATCH_FIELDS.
+
+    Runs sharing delay steps and model branch go through the lanes kernel (`kernel._run_lanes`) in chunks of
+    kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through the scalar one. Per run the
+    numbers are the same bits either way.
     """
     R = len(platoons)
     N = platoons[0].H0.size
@@ -90,21 +106,30 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     out = {name: np.empty((R, N)) for name in BATCH_FIELDS}
     semi, floor, hist = _options(num)
     a_lead = np.ascontiguousarray(a_lead, dtype=np.float64)
-    # Chunks of runs: the kernel holds the GIL-free loop for a chunk at a time, so Ctrl-C and progress are
-    # seen between chunks rather than after the whole batch. Runs are independent: chunking changes nothing.
-    for lo in range(0, R, chunk):
-        sl = slice(lo, min(R, lo + chunk))
-        kernel._run_batch(params[sl], nd[sl], H0[sl], v0[sl], a0[sl], v_lead0[sl], a_lead, float(num.dt), semi, floor,
-                          float(num.collision_threshold), hist, bool(stop_at_collision), status[sl], event_time[sl],
-                          event_vehicle[sl], *(out[name][sl] for name in BATCH_FIELDS))
-    out.update(status=status, collided=status == kernel.STATUS_COLLIDED, diverged=status == kernel.STATUS_DIVERGED,
-               collision_time=np.where(status == kernel.STATUS_COLLIDED, event_time, np.nan),
-               collision_vehicle=np.where(status == kernel.STATUS_COLLIDED, event_vehicle + 1, 0))
+    args = (params, nd, H0, v0, a0, v_lead0, a_lead, float(num.dt), semi, floor, float(num.collision_threshold),
+            hist, bool(stop_at_collision))
+    outputs = (status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
+    order, lo, hi = kernel.lane_chunks(params[:, kernel.PARAM_TAU], nd)
+    wide = hi - lo >= MIN_LANES_RUNS
+    # Calls of about `chunk` runs: the kernel holds the GIL-free loop for a call at a time, so Ctrl-C and
+    # progress are seen between calls rather than after the whole batch. Runs are independent: this changes
+    # nothing in the numbers.
+    lo_w, hi_w = lo[wide], hi[wide]
+    per_call = max(1, chunk // kernel.LANES)
+    for c in range(0, lo_w.size, per_call):
+        kernel._run_lanes(order, lo_w[c:c + per_call], hi_w[c:c + per_call], *args, *outputs)
+    narrow = np.concatenate([order[a:b] for a, b in zip(lo[~wide], hi[~wide])]) if (~wide).any() else order[:0]
+    for c in range(0, narrow.size, chunk):
+        kernel._run_runs(narrow[c:c + chunk], *args, *outputs)
+    out.update(_outputs(status, event_time, event_vehicle))
     return out
 
 
 def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1, D: float = 0.0) -> dict:
-    """Full time series of one run, every `every`-th step: t, H, v, a, x (N columns) and the leader's v, x."""
+    """Full time series of one run, every `every`-th step: t, H, v, a, x (N columns) and the leader's v, x;
+    and what `run_batch` reports for the run (collisions at num.collision_threshold, never stopping): status,
+    collided, diverged, collision_time (NaN if none), collision_vehicle (1-based, 0 if none) and the
+    BATCH_FIELDS as (N,) arrays."""
     if every < 1:
         raise ValueError("every must be >= 1")
     steps = a_lead.size
@@ -112,12 +137,18 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
     N = p.H0.size
     H, v, a = np.empty((rows, N)), np.empty((rows, N)), np.empty((rows, N))
     v_lead, x_lead = np.empty(rows), np.empty(rows)
+    summary = np.empty((len(BATCH_FIELDS), N))
     semi, floor, hist = _options(num)
-    n = kernel._run_trajectory(np.ascontiguousarray(p.params, dtype=np.float64), np.int64(p.delay_steps),
-                               np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
-                               np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0),
-                               np.ascontiguousarray(a_lead, dtype=np.float64), float(num.dt), semi, floor, hist,
-                               np.int64(every), H, v, a, v_lead, x_lead)
+    n, status, event_time, event_vehicle = kernel._run_trajectory(
+        np.ascontiguousarray(p.params, dtype=np.float64), np.int64(p.delay_steps),
+        np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
+        np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0), np.ascontiguousarray(a_lead, dtype=np.float64),
+        float(num.dt), semi, floor, float(num.collision_threshold), hist, np.int64(every), H, v, a, v_lead, x_lead,
+        summary)
     assert n == rows
     x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
-    return dict(t=np.arange(rows) * every * num.dt, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead)
+    result = dict(t=np.arange(rows) * every * num.dt, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead)
+    result.update({key: value[0] for key, value in _outputs(np.array([status]), np.array([event_time]),
+                                                            np.array([event_vehicle])).items()})
+    result.update(zip(BATCH_FIELDS, summary))
+    return result

@@ -1,0 +1,197 @@
+"""The lanes batch kernel against the scalar one, bit for bit, on random batches (and against the naive platoon)."""
+
+import numpy as np
+import pytest
+
+import naive
+from accplat import kernel, simulate
+from accplat.config import Numerics
+
+N_VEH = 6
+FIELDS = ("status", "event_time", "event_vehicle", *simulate.BATCH_FIELDS)
+
+
+def random_batch(rng, R, general=True, huge_gain_share=0.0, bad_start_share=0.0):
+    """R random runs: params (R, 7), delay steps (R,) in 0..4, perturbed equilibrium starts; some runs with a
+    huge gain, no acceleration limit and a huge speed (they diverge, whether speeds are floored or not), some
+    starting with a headway <= 0."""
+    params = np.empty((R, kernel.N_PARAMS))
+    params[:, kernel.PARAM_ALPHA] = rng.uniform(0.2, 4.0, R)
+    params[:, kernel.PARAM_K] = rng.uniform(0.0, 2.0, R)
+    params[:, kernel.PARAM_H] = rng.uniform(0.5, 2.0, R)
+    params[:, kernel.PARAM_A_MAX] = rng.choice([0.5, 1.0, 3.0, np.inf], R)
+    params[:, kernel.PARAM_V_MAX] = rng.uniform(15.0, 40.0, R)
+    if general:
+        params[:, kernel.PARAM_TAU] = rng.choice([0.0, 0.05, 0.3], R)
+        params[:, kernel.PARAM_XI] = rng.choice([0.0, 0.5, 0.75], R)
+        nd = rng.integers(0, 5, R)
+    else:
+        params[:, kernel.PARAM_TAU] = params[:, kernel.PARAM_XI] = 0.0
+        nd = np.zeros(R, dtype=np.int64)
+    huge = rng.random(R) < huge_gain_share
+    params[huge, kernel.PARAM_ALPHA] = 500.0
+    params[huge, kernel.PARAM_A_MAX] = np.inf
+    v0 = rng.uniform(5.0, 25.0, (R, 1)) + rng.normal(0.0, 1.0, (R, N_VEH))
+    H0 = params[:, kernel.PARAM_H, None] * np.minimum(v0, params[:, kernel.PARAM_V_MAX, None]) + \
+        rng.normal(0.0, 2.0, (R, N_VEH))
+    H0[rng.random(R) < bad_start_share, rng.integers(0, N_VEH)] = -0.5
+    v0[huge, rng.integers(0, N_VEH)] = 1e306  # the huge gain then overflows to inf within a few steps
+    a0 = rng.normal(0.0, 0.3, (R, N_VEH))
+    v_lead0 = v0[:, 0] + rng.normal(0.0, 1.0, R)
+    return params, nd.astype(np.int64), H0, v0, a0, v_lead0
+
+
+def random_leader(rng, steps, dt=0.01):
+    """Piecewise-constant accelerations in [-3, 1] m/s^2: hard braking (to a stop, where the floor matters)."""
+    a = np.empty(steps)
+    i = 0
+    while i < steps:
+        n = int(rng.integers(50, 800))
+        a[i:i + n] = rng.choice([-3.0, -1.0, 0.0, 1.0])
+        i += n
+    return a
+
+
+def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, hist=False, stop=False, lanes=None):
+    """All outputs of the scalar kernel (`_run_batch`) or the lanes kernel (`_run_lanes`, every chunk however
+    few runs it has) on one batch."""
+    params, nd, H0, v0, a0, v_lead0 = batch
+    R = H0.shape[0]
+    out = [np.full(R, -7, dtype=np.int64), np.full(R, -7.0), np.full(R, -7, dtype=np.int64)] + \
+        [np.full((R, N_VEH), -7.0) for _ in simulate.BATCH_FIELDS]
+    args = (params, nd, H0, v0, a0, v_lead0, a_lead, dt, semi, floor, threshold, hist, stop)
+    if kind == "scalar":
+        kernel._run_batch(*args, *out)
+    else:
+        order, lo, hi = kernel.lane_chunks(params[:, kernel.PARAM_TAU], nd, lanes or kernel.LANES)
+        kernel._run_lanes(order, lo, hi, *args, *out)
+    return dict(zip(FIELDS, out))
+
+
+def assert_same(got, want):
+    for name in FIELDS:
+        assert np.array_equal(got[name], want[name], equal_nan=True), name
+
+
+OPTIONS = [dict(), dict(semi=True), dict(floor=False), dict(hist=True), dict(threshold=-1e-3),
+           dict(threshold=0.5, stop=True), dict(stop=True), dict(semi=True, hist=True, stop=True, floor=False)]
+
+
+@pytest.mark.parametrize("case", range(len(OPTIONS)),
+                         ids=[",".join(f"{k}={v}" for k, v in o.items()) or "defaults" for o in OPTIONS])
+@pytest.mark.parametrize("general", [False, True], ids=["simple", "general"])
+def test_lanes_match_scalar_bit_for_bit(general, case):
+    """Random mixed batches (delays 0-4 steps, lags incl. 0, huge gains that diverge, starts in collision,
+    hard braking that makes runs collide at different times): every output is the scalar kernel's, bit for
+    bit; R = 75 is not a multiple of LANES, so the last chunk of a group is padded."""
+    options = OPTIONS[case]
+    rng = np.random.default_rng(10 * case + general)
+    batch = random_batch(rng, 75, general=general, huge_gain_share=0.15, bad_start_share=0.05)
+    a_lead = random_leader(rng, 2500)
+    want = run("scalar", batch, a_lead, **options)
+    got = run("lanes", batch, a_lead, **options)
+    assert_same(got, want)
+    # the batch exercises what it claims to
+    assert (want["status"] == kernel.STATUS_DIVERGED).any()
+    assert (want["status"] == kernel.STATUS_COLLIDED).any()
+    if options.get("floor", True):  # without the floor, vehicles reverse into each other: every run collides
+        assert (want["status"] == kernel.STATUS_OK).any()
+    if general:
+        assert len(np.unique(batch[1])) > 1 and set(kernel.run_mode(batch[0][:, kernel.PARAM_TAU], batch[1])) == {
+            kernel.MODE_INSTANT, kernel.MODE_DELAY, kernel.MODE_LAG, kernel.MODE_LAG_NO_DELAY}
+
+
+def test_stop_at_collision_freezes_only_the_collided_lanes():
+    """With stop_at_collision, runs that collide early stop (their summaries final at the collision) while
+    their neighbours in the same chunk run on to the end; the outputs are the scalar kernel's."""
+    rng = np.random.default_rng(7)
+    batch = random_batch(rng, kernel.LANES, general=False)
+    a_lead = random_leader(rng, 3000)
+    want = run("scalar", batch, a_lead, stop=True, threshold=2.0)
+    got = run("lanes", batch, a_lead, stop=True, threshold=2.0)
+    assert_same(got, want)
+    collided = want["status"] == kernel.STATUS_COLLIDED
+    assert 0 < collided.sum() < kernel.LANES
+    free = run("scalar", batch, a_lead, stop=False, threshold=2.0)
+    # a stopped run's final state is its state at the collision, not at the end
+    assert not np.array_equal(free["final_speed"][collided], want["final_speed"][collided])
+
+
+@pytest.mark.parametrize("R", [1, 2, 31, 33, 64, 65])
+@pytest.mark.parametrize("lanes", [kernel.LANES, 5])
+def test_batch_sizes_and_chunk_sizes(R, lanes):
+    """Batches of 1 and around multiples of the chunk, and chunks of fewer runs than LANES."""
+    rng = np.random.default_rng(R * 100 + lanes)
+    batch = random_batch(rng, R, general=True, huge_gain_share=0.05)
+    a_lead = random_leader(rng, 1500)
+    assert_same(run("lanes", batch, a_lead, lanes=lanes, stop=True), run("scalar", batch, a_lead, stop=True))
+
+
+def test_lane_chunks_group_by_delay_and_branch():
+    tau = np.array([0.0, 0.3, 0.0, 0.3, 0.0, 0.0, 0.3])
+    nd = np.array([0, 0, 2, 2, 0, 2, 0])
+    order, lo, hi = kernel.lane_chunks(tau, nd, lanes=2)
+    chunks = [order[a:b].tolist() for a, b in zip(lo, hi)]
+    assert sorted(sum(chunks, [])) == list(range(7))
+    for c in chunks:
+        assert len({(nd[r], kernel.run_mode(tau[r], nd[r]).item()) for r in c}) == 1
+        assert 1 <= len(c) <= 2
+    assert [0, 4] in chunks and [1, 6] in chunks and [2, 5] in chunks and [3] in chunks
+
+
+def test_run_batch_takes_the_lanes_path_and_gives_the_scalar_numbers(monkeypatch):
+    """simulate.run_batch sends full chunks through the lanes kernel (its numbers are the scalar kernel's)."""
+    rng = np.random.default_rng(3)
+    params, nd, H0, v0, a0, v_lead0 = random_batch(rng, 80, general=True)
+    plats = [simulate.Platoon(params[r], int(nd[r]), H0[r], v0[r], a0[r], float(v_lead0[r])) for r in range(80)]
+    a_lead = random_leader(rng, 1000)
+    num = Numerics()
+    calls = []
+    real = kernel._run_lanes
+    monkeypatch.setattr(kernel, "_run_lanes", lambda *a: calls.append(len(a[1])) or real(*a))
+    res = simulate.run_batch(plats, a_lead, num, stop_at_collision=True)
+    assert sum(calls) > 0
+    want = run("scalar", (params, nd, H0, v0, a0, v_lead0), a_lead, dt=num.dt, threshold=num.collision_threshold,
+               stop=True)
+    for name in ("status", *simulate.BATCH_FIELDS):
+        assert np.array_equal(res[name], want[name], equal_nan=True), name
+    collided = want["status"] == kernel.STATUS_COLLIDED
+    assert np.array_equal(res["collision_time"][collided], want["event_time"][collided])
+    assert np.isnan(res["collision_time"][~collided]).all()
+
+
+def test_lanes_final_state_matches_the_naive_platoon():
+    """The lanes kernel against the slow position-based reference of tests/naive.py: final headways and speeds
+    of a chunk of general-model runs (lags and delays of several lengths)."""
+    rng = np.random.default_rng(11)
+    R, dt, D = 12, 0.01, 5.0
+    params, nd, H0, v0, a0, v_lead0 = random_batch(rng, R, general=True)
+    params[:, kernel.PARAM_A_MAX] = 1.0
+    H0 = np.abs(H0) + 5.0  # no collisions: the naive platoon knows nothing of them
+    a0[:] = 0.0
+    a_lead = random_leader(rng, 1500) / 3.0
+    got = run("lanes", (params, nd, H0, v0, a0, v_lead0), a_lead, dt=dt, threshold=-np.inf)
+    for r in range(R):
+        p = params[r]
+        x0 = -np.cumsum(H0[r] + D)
+        H, v, _ = naive.simulate(p[kernel.PARAM_ALPHA], p[kernel.PARAM_K], p[kernel.PARAM_H], p[kernel.PARAM_A_MAX],
+                                 p[kernel.PARAM_V_MAX], p[kernel.PARAM_TAU], int(nd[r]), p[kernel.PARAM_XI],
+                                 list(x0), list(v0[r]), list(a0[r]), 0.0, v_lead0[r], list(a_lead), dt, D=D)
+        np.testing.assert_allclose(got["final_headway"][r], H[-1], atol=1e-8)
+        np.testing.assert_allclose(got["final_speed"][r], v[-1], atol=1e-9)
+        np.testing.assert_allclose(got["min_speed"][r], np.min(v, axis=0), atol=1e-9)
+
+
+def test_trajectory_reports_what_the_batch_reports():
+    """run_trajectory's status, collision and per-vehicle summaries are run_batch's for the same run."""
+    rng = np.random.default_rng(5)
+    params, nd, H0, v0, a0, v_lead0 = random_batch(rng, 6, general=True)
+    a_lead = random_leader(rng, 2000) / 3.0
+    num = Numerics(collision_threshold=0.0)
+    plats = [simulate.Platoon(params[r], int(nd[r]), H0[r], v0[r], a0[r], float(v_lead0[r])) for r in range(6)]
+    batch = simulate.run_batch(plats, a_lead, num)
+    assert batch["collided"].any() and not batch["collided"].all()
+    for r, p in enumerate(plats):
+        tr = simulate.run_trajectory(p, a_lead, num, every=7)
+        for key in ("status", "collided", "diverged", "collision_time", "collision_vehicle", *simulate.BATCH_FIELDS):
+            assert np.array_equal(tr[key], batch[key][r], equal_nan=True), key
