@@ -6,8 +6,9 @@
   which compiles or loads the numba cache, excluded and reported in the notes), for the simple model and the
   general model (tau = t_d = 0.3 s, xi = 0.75), alpha = 2, k = 1, h = 1, 10 followers, 300 s at dt = 0.01 s
   behind the square-wave leader of Fig. 1: one platoon on one core, a batch of 1000 platoons on one core,
-  the same batch on all cores. Timed through the public `accplat.simulate.run_batch`, so the (small) cost of
-  its argument packing is included;
+  the same batch on all cores. Timed through the public `accplat.simulate.run_batch` (the lanes kernel for
+  the batch, the scalar one for one platoon), so the (small) cost of its argument packing is included; the
+  batch also through the scalar kernel (`kernel._run_batch`, one platoon per thread) for comparison;
 * the baselines of `accplat.baselines` (simple model): NumPy for one platoon and for the batch, the pure-Python
   loop for one platoon, on fewer steps where that would take long (scaled to vehicle-steps per second; the
   notes say how many steps), and SUMO's ACC car-following model where `libsumo` is importable (a speed
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import baselines, config, leaders, simulate, store
+from . import baselines, config, kernel, leaders, simulate, store
 from .config import Perturbation
 
 DT = 0.01
@@ -62,7 +63,7 @@ SIZES = {
 SUBPROCESS_TIMEOUT_S = 3600.0
 SUMO_LABEL = "speed reference only: a different control law"
 
-TARGETS = dict(simple_per_core=2e8, general_per_core=1e8, parallel_2_cores=1.8, numpy_one_platoon=100.0,
+TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, numpy_one_platoon=100.0,
                numpy_batch=5.0, help_s=1.0)
 
 # Imports the kernel and runs one tiny batch and one trajectory: what every first command pays.
@@ -248,6 +249,18 @@ def _env(**extra) -> dict:
 # The measurements
 
 
+def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: config.Numerics) -> None:
+    """The batch through the scalar kernel (`kernel._run_batch`, one platoon per thread), packed as run_batch
+    packs it: the reference the lanes path is measured against."""
+    R, N = len(platoons), platoons[0].H0.size
+    stacked = stack(platoons)
+    semi, floor, hist = simulate._options(num)
+    outputs = (np.empty(R, dtype=np.int64), np.empty(R), np.empty(R, dtype=np.int64),
+               *(np.empty((R, N)) for _ in simulate.BATCH_FIELDS))
+    kernel._run_batch(*(np.ascontiguousarray(x) for x in stacked), np.ascontiguousarray(a_lead), float(num.dt), semi,
+                      floor, float(num.collision_threshold), hist, False, *outputs)
+
+
 def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
     import numba
 
@@ -264,9 +277,13 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
         out["one_platoon"] = VEHICLES * FULL_STEPS / secs
         secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats)
         out["batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
+        secs = _median_seconds(lambda: _scalar_batch(batch, a_batch, num), repeats, warmup=True)
+        out["scalar_batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
     with _threads(all_threads), _cpu_probe() as load:
         secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats, warmup=True)
         out["batch_all_cores"] = len(batch) * VEHICLES * a_batch.size / secs
+        secs = _median_seconds(lambda: _scalar_batch(batch, a_batch, num), repeats, warmup=True)
+        out["scalar_batch_all_cores"] = len(batch) * VEHICLES * a_batch.size / secs
     if load["ours"] < 0.9 * all_threads:
         others = "" if load["others"] is None else f", other processes {load['others']:.2f} CPUs"
         notes.append(f"kernel {model}, batch on {all_threads} threads: this process got only {load['ours']:.2f} "
@@ -570,10 +587,9 @@ def targets(result: dict) -> list[tuple[str, str, bool | None]]:
 
     rows = []
     for model, key in (("simple", "simple_per_core"), ("general", "general_per_core")):
-        vals = [k[model]["one_platoon"], k[model]["batch_one_core"]]
-        low = None if None in vals else min(vals)
-        rows.append((f"kernel {model} >= {TARGETS[key]:.0e} vehicle-steps/s per core (one platoon and batch)",
-                     f"{_num(vals[0])} / {_num(vals[1])}", check(low, TARGETS[key])))
+        val = k[model]["batch_one_core"]
+        rows.append((f"kernel {model} >= {TARGETS[key]:.0e} vehicle-steps/s per core (lanes, batch of 1000)",
+                     _num(val), check(val, TARGETS[key])))
     for model in MODELS:
         s = r[f"parallel_speedup_{model}"]
         rows.append((f"batch speed-up on 2 cores >= {TARGETS['parallel_2_cores']}x ({model})",
@@ -606,9 +622,12 @@ def format_table(result: dict) -> str:
              f"  {'kernel vs SUMO ACC, one platoon (*)':{w}} {_num(r['kernel_vs_sumo_one_platoon'], 'x'):>12}",
              "",
              f"throughput, vehicle-steps/s {'':{w - 28}} {'simple':>12} {'general':>12}"]
-    for key, label in (("one_platoon", "kernel, one platoon, 1 core"), ("batch_one_core", "kernel, batch, 1 core"),
-                       ("batch_all_cores", f"kernel, batch, {m.get('numba_threads')} cores")):
-        lines.append(f"  {label:{w}} {_num(k['simple'][key]):>12} {_num(k['general'][key]):>12}")
+    for key, label in (("one_platoon", "kernel, one platoon, 1 core"),
+                       ("batch_one_core", "kernel, batch (lanes), 1 core"),
+                       ("batch_all_cores", f"kernel, batch (lanes), {m.get('numba_threads')} cores"),
+                       ("scalar_batch_one_core", "kernel, batch (scalar), 1 core"),
+                       ("scalar_batch_all_cores", f"kernel, batch (scalar), {m.get('numba_threads')} cores")):
+        lines.append(f"  {label:{w}} {_num(k['simple'].get(key)):>12} {_num(k['general'].get(key)):>12}")
     lines.append(f"  {'parallel speed-up':{w}} {_num(r['parallel_speedup_simple'], 'x'):>12} "
                  f"{_num(r['parallel_speedup_general'], 'x'):>12}")
     for key, label in (("numpy_one_platoon", "numpy, one platoon"), ("numpy_batch", "numpy, batch"),

@@ -101,7 +101,8 @@ def test_run_bench_quick_writes_json(tmp_path):
     assert on_disk == result
     assert set(result) == {"kernel", "baselines", "ratios", "jit", "reproduce", "machine", "notes"}
     for model in ("simple", "general"):
-        assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_all_cores"}
+        assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_all_cores",
+                                                "scalar_batch_one_core", "scalar_batch_all_cores"}
         assert all(v > 0 for v in result["kernel"][model].values())
     assert set(result["baselines"]) == {"numpy_one_platoon", "numpy_batch", "python_one_platoon", "sumo_one_platoon"}
     assert all(result["baselines"][key] > 0 for key in ("numpy_one_platoon", "numpy_batch", "python_one_platoon"))
