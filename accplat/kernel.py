@@ -1,9 +1,10 @@
 """The numba platoon kernel: forward Euler at a fixed update time, for both of the paper's models.
 
 One fused time loop (`_run_one`) serves both models: the simple model (Eqs. 2.1-2.3) is the general
-model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Two entry points call it: `_run_batch` (summaries of many
-parameter sets, `prange` across independent runs, never across vehicles) and `_run_trajectory` (full,
-decimated time series of one run), so both see exactly the same numbers. Nothing here allocates inside a
+model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch` / `_run_runs` (summaries of many
+parameter sets, `prange` across independent runs, never across vehicles), `_run_trajectory` (full, decimated
+time series of one run), and `_run_lanes`, the lanes path below, which repeats `_run_one`'s operations with
+chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates inside a
 time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
 and allocate. (With a helper call per step it ran at 1.1e8 vehicle-steps/s per core; fused, 1.5-1.7e8. Of what is
 left, the per-step summaries (min/max speed, peak |a|, NaN check) take about a quarter.)
