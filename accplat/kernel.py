@@ -6,8 +6,7 @@ parameter sets, `prange` across independent runs, never across vehicles), `_run_
 time series of one run), and `_run_lanes`, the lanes path below, which repeats `_run_one`'s operations with
 chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates inside a
 time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
-and allocate. (With a helper call per step it ran at 1.1e8 vehicle-steps/s per core; fused, 1.5-1.7e8. Of what is
-left, the per-step summaries (min/max speed, peak |a|, NaN check) take about a quarter.)
+and allocate. (Measured speeds are in the README's speed section.)
 
 State of vehicle n (1-based in the paper, 0-based here) at step t:
     H[n]  headway H_n = x_{n-1} - x_n - D (Eq. 4.14).  We integrate H itself, dH_n/dt = v_{n-1} - v_n,
@@ -17,9 +16,9 @@ State of vehicle n (1-based in the paper, 0-based here) at step t:
     v[n]  speed;   a[n]  actual acceleration (a state variable only when tau > 0).
 The leader (n = 0 in the paper) is its speed v_lead, driven by a per-step acceleration array.
 
-Per-run parameter columns (PARAM_* indices into the float parameter matrix):
+Per-run parameter columns (PARAM_* indices into the float parameter matrix, declared in accplat.params):
     alpha, k, h, a_max, v_max, tau, xi      (t_d enters as an integer number of steps, `delay_steps`)
-Shared options (same for the whole batch; modelling choices the paper leaves open, see NOTES.md):
+Shared options (same for the whole batch; modelling choices the paper leaves open, docs/modelling-choices.md):
     semi_implicit   False: explicit Euler, x and v advance with the values at t (default, "explicit").
                     True: v advances first and H uses the new speeds ("semi_implicit").
     speed_floor     True: a speed that would go negative is set to 0 (a vehicle stops, it never reverses).
@@ -31,11 +30,13 @@ Shared options (same for the whole batch; modelling choices the paper leaves ope
 import numpy as np
 from numba import njit, prange
 
-# Bump when the numerics change in a way that changes numbers (part of every result's cache key).
-KERNEL_VERSION = "2"
+from .params import COLUMN, KERNEL_COLUMNS
 
-PARAM_ALPHA, PARAM_K, PARAM_H, PARAM_A_MAX, PARAM_V_MAX, PARAM_TAU, PARAM_XI = range(7)
-N_PARAMS = 7
+# The parameter matrix's columns, in the order accplat.params declares them (numba freezes these globals as
+# compile-time constants).
+PARAM_ALPHA, PARAM_K, PARAM_H, PARAM_A_MAX, PARAM_V_MAX, PARAM_TAU, PARAM_XI = (
+    COLUMN[name] for name in ("alpha", "k", "h", "a_max", "v_max", "tau", "xi"))
+N_PARAMS = len(KERNEL_COLUMNS)
 
 # Collision / failure status codes of a run.
 STATUS_OK, STATUS_COLLIDED, STATUS_DIVERGED = 0, 1, 2
@@ -47,6 +48,7 @@ JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 @njit(**JIT)
 def _clip(x, lo, hi):
+    """x limited to [lo, hi]."""
     return min(max(x, lo), hi)
 
 

@@ -12,14 +12,15 @@ import numpy as np
 from . import kernel
 from .config import Experiment, Model, Numerics, Perturbation, check_timing
 from .leaders import leader_arrays
+from .params import KERNEL_COLUMNS
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
                 "final_speed", "final_headway")
 
 
 def param_row(model: Model) -> np.ndarray:
-    """One row of the kernel's parameter matrix (column order: kernel.PARAM_*)."""
-    return np.array([model.alpha, model.k, model.h, model.a_max, model.v_max, model.tau, model.xi])
+    """One row of the kernel's parameter matrix, in the column order params.KERNEL_COLUMNS declares."""
+    return np.array([getattr(model, name) for name in KERNEL_COLUMNS], dtype=np.float64)
 
 
 def equilibrium(model: Model, v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
