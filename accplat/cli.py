@@ -399,9 +399,13 @@ def simulate(
         if rrd_every < 1:
             fail(f"--rrd-every = {rrd_every}: allowed >= 1")
     experiments.check_work(exp, yes)
-    table, info = KINDS["single"].run(exp)
-    if rrd is not None:
-        experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every)
+    single = KINDS["single"]
+    if rrd is None:
+        table, info = single.run(exp)
+    else:  # one run gives both the summary and the recorded time series
+        traj = single.trajectory(exp, every=rrd_every)
+        table, info = single.summary(exp, traj)
+        experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every, known={"run": traj})
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
                collision_vehicle=info["collision_vehicle"], min_headway=float(table["min_headway"].min()),
                **{name: table[col].tolist() for name, col in (

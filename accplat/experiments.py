@@ -58,13 +58,14 @@ def recording_path(table: Path) -> Path:
     return table.with_suffix(".rrd")
 
 
-def recorded_runs(exp: Experiment, table, every: int = 10) -> tuple[list, dict | None]:
+def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = None) -> tuple[list, dict | None]:
     """The runs the kind's view records (accplat.recording.Run: the full trajectory every `every`-th step, its
-    label, its parameters and its first collision), and the map behind the figure."""
+    label, its parameters and its first collision, from the kernel), and the map behind the figure. `known` maps
+    a run's label to a trajectory already computed at this `every`, which is then not simulated again."""
     import dataclasses
 
-    from . import simulate
-    from .recording import Run, first_collision
+    from . import recording, simulate
+    from .recording import Run
     from .views import VIEWS
 
     spec = VIEWS[exp.kind].record(exp, table)
@@ -74,23 +75,22 @@ def recorded_runs(exp: Experiment, table, every: int = 10) -> tuple[list, dict |
     out = []
     for label, model, pert in runs:
         pert = pert or exp.perturbation
-        traj = simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
-                                       D=exp.model.D)
+        traj = (known or {}).get(label) or simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead,
+                                                                    exp.numerics, every=every, D=exp.model.D)
         params = {**dataclasses.asdict(model), "leader": exp.leader.profile, "v0": exp.leader.v0,
                   "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
                   "recorded every": f"{every * exp.numerics.dt:g} s",
                   "collision threshold": exp.numerics.collision_threshold}
-        # the first collision on the recorded samples (exact to within `every` steps)
-        out.append(Run(label, traj, params, first_collision(traj, exp.numerics.collision_threshold),
+        out.append(Run(label, traj, params, recording.kernel_collision(traj),
                        a_max=model.a_max, D=exp.model.D, saturation=spec.saturation))
     return out, spec.points
 
 
-def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10) -> Path:
+def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10, known: dict | None = None) -> Path:
     """The Rerun recording of a table (in memory): the runs that matter for this figure, and its map."""
     from . import recording
 
-    runs, pts = recorded_runs(exp, table, every)
+    runs, pts = recorded_runs(exp, table, every, known)
     return recording.write_recording(path, runs, name=exp.name, config=exp.to_dict(), config_hash=h, map_points=pts)
 
 

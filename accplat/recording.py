@@ -68,7 +68,8 @@ SATURATED = 1 - 1e-9  # |a| >= a_max * SATURATED counts as at the limit (the cli
 
 @dataclass(frozen=True)
 class Collision:
-    """A run's first collision (Eq. 3.1: H_n <= threshold): when, which follower (1-based), how deep."""
+    """A run's first collision (Eq. 3.1: H_n <= threshold): when, which follower (1-based), how deep (its
+    smallest headway)."""
 
     time: float
     vehicle: int
@@ -92,17 +93,13 @@ class Run:
     saturation: bool = False
 
 
-def first_collision(traj: dict, threshold: float = 0.0) -> Collision | None:
-    """The first recorded sample with some H_n <= threshold (Eq. 3.1), and the lowest such n. On a
-    trajectory sampled every k-th step this is the first collision to within k steps."""
-    H = np.asarray(traj["H"])
-    hit = H <= threshold
-    rows = np.flatnonzero(hit.any(axis=1))
-    if rows.size == 0:
+def kernel_collision(traj: dict) -> Collision | None:
+    """A trajectory's first collision as the kernel found it at every step (accplat.simulate.run_trajectory:
+    time and 1-based vehicle), with that vehicle's smallest headway in the run as its depth; None if none."""
+    if not traj["collided"]:
         return None
-    r = int(rows[0])
-    n = int(np.argmax(hit[r]))
-    return Collision(time=float(traj["t"][r]), vehicle=n + 1, headway=float(H[r, n]))
+    n = int(traj["collision_vehicle"])
+    return Collision(time=float(traj["collision_time"]), vehicle=n, headway=float(traj["min_headway"][n - 1]))
 
 
 def entity_label(label: str) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from accplat import config, simulate, store
-from accplat.recording import (QUANTITIES, Collision, Run, acceleration_colors, entity_label, first_collision,
+from accplat.recording import (QUANTITIES, Collision, Run, acceleration_colors, entity_label, kernel_collision,
                                read_properties, read_series, run_entity, saturation_events, write_recording)
 
 RrdReader = pytest.importorskip("rerun.chunk").RrdReader
@@ -37,7 +37,7 @@ def two_runs():
     exp_a, exp_b = experiment(alpha=2.0, k=0.83), experiment(
         50.0, {"profile": "brake-to-stop", "v0": 32.0}, alpha=0.5, k=0.3)
     tr_b = trajectory(exp_b, every=2)
-    return exp_a, [Run_(SAFE, trajectory(exp_a)), Run_(UNSAFE, tr_b, first_collision(tr_b), saturation=True)]
+    return exp_a, [Run_(SAFE, trajectory(exp_a)), Run_(UNSAFE, tr_b, kernel_collision(tr_b), saturation=True)]
 
 
 @pytest.fixture(scope="module")
@@ -284,13 +284,19 @@ def test_saturation_moments_only_where_asked(recording):
         read_series(path, run_entity(SAFE, "saturation"))  # saturation=False: nothing logged
 
 
-def test_first_collision_from_samples():
-    t = np.array([0.0, 1.0, 2.0, 3.0])
-    H = np.array([[5.0, 5.0], [1.0, 2.0], [0.5, -0.1], [-1.0, -2.0]])
-    assert first_collision({"t": t, "H": H}) == Collision(2.0, 2, -0.1)
-    assert first_collision({"t": t, "H": H}, threshold=0.5) == Collision(2.0, 1, 0.5)
-    assert first_collision({"t": t, "H": H + 10}) is None
-
+def test_the_recorded_collision_is_the_kernels():
+    """The collision a recording marks is the kernel's (every step, not the recorded samples), with its depth."""
+    exp = config.resolve({"kind": "single", "model": {"alpha": 0.5, "k": 0.3, "vehicles": 3},
+                          "leader": {"profile": "brake-to-stop", "v0": 32.0}, "numerics": {"duration": 100.0}}, "c")
+    _, a_lead = simulate.leader(exp)
+    p = simulate.platoon(exp)
+    tr = simulate.run_trajectory(p, a_lead, exp.numerics, every=50)
+    batch = simulate.run_batch([p], a_lead, exp.numerics)
+    c = kernel_collision(tr)
+    assert c.time == batch["collision_time"][0] and c.vehicle == batch["collision_vehicle"][0]
+    assert c.headway == batch["min_headway"][0, c.vehicle - 1] <= 0
+    assert kernel_collision(simulate.run_trajectory(simulate.platoon(config.resolve({"kind": "single"}, "s")),
+                                                    0 * a_lead, exp.numerics, every=50)) is None
 
 def test_map_points_carry_parameters_and_verdict_and_a_key(recording):
     path, _, _, _ = recording

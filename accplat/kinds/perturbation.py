@@ -42,7 +42,7 @@ def planned_runs(exp: Experiment) -> int:
     """The run itself, and per direction the scan and the halvings of one scan step."""
     sw: Sweep = exp.sweep
     step = sw.critical_dv_max / (CRITICAL_SCAN_POINTS - 1)
-    return 2 + 2 * (CRITICAL_SCAN_POINTS + search.bisection_steps(step, sw.critical_resolution) + 1)
+    return 1 + 2 * (CRITICAL_SCAN_POINTS + search.bisection_steps(step, sw.critical_resolution) + 1)
 
 
 def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float) -> tuple[float, int]:
@@ -73,25 +73,24 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     m = exp.model
     _, a_lead = simulate.leader(exp)
     p = simulate.platoon(exp)
-    tr = simulate.run_trajectory(p, a_lead, exp.numerics, every=sw.every, D=m.D)
-    full = executors.run_batch([p], a_lead, exp.numerics)
+    tr = simulate.run_trajectory(p, a_lead, exp.numerics, every=sw.every, D=m.D)  # with the run's summaries
     progress(1, 3)
     T, N = tr["v"].shape
     v0 = exp.leader.v0
-    peak = full["peak_abs_a"][0]
+    peak = tr["peak_abs_a"]
     table = pd.DataFrame({
         "t": np.repeat(tr["t"], N), "vehicle": np.tile(np.arange(1, N + 1), T),
         "v": tr["v"].ravel(), "a": tr["a"].ravel(), "H": tr["H"].ravel(),
         "peak_abs_a": np.tile(peak, T),
         "reaches_a_max": np.tile(peak >= m.a_max * (1 - 1e-9), T),
-        "max_abs_dv": np.tile(np.abs(np.concatenate([tr["v"], full["min_speed"], full["max_speed"]]) - v0).max(axis=0),
-                              T),
+        "max_abs_dv": np.tile(np.abs(np.concatenate([tr["v"], tr["min_speed"][None], tr["max_speed"][None]]) - v0)
+                              .max(axis=0), T),
     })
     up, runs_up = _critical_dv(exp, +1.0, sw.critical_dv_max, sw.critical_resolution)
     progress(2, 3)
     down, runs_down = _critical_dv(exp, -1.0, sw.critical_dv_max, sw.critical_resolution)
     progress(3, 3)
-    info = dict(kernel_runs=2 + runs_up + runs_down, collided=bool(full["collided"][0]),
+    info = dict(kernel_runs=1 + runs_up + runs_down, collided=bool(tr["collided"]),
                 critical_v1_above=v0 + up if up == up else None, critical_v1_below=v0 - down if down == down else None,
                 critical_resolution=sw.critical_resolution)
     return table, info

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import executors, simulate
+from .. import simulate
 from ..config import Experiment
 from .common import Progress, no_progress
 
@@ -31,14 +31,25 @@ def planned_runs(exp: Experiment) -> int:
     return 1
 
 
-def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
-    """One platoon: per-vehicle summary (vehicle 1 first)."""
+def trajectory(exp: Experiment, every: int) -> dict:
+    """The platoon's time series every `every`-th step, with its status and per-vehicle summaries."""
     _, a_lead = simulate.leader(exp)
-    res = executors.run_batch([simulate.platoon(exp)], a_lead, exp.numerics)
-    progress(1, 1)
+    return simulate.run_trajectory(simulate.platoon(exp), a_lead, exp.numerics, every=every, D=exp.model.D)
+
+
+def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
+    """The per-vehicle table (vehicle 1 first) and the run's outcome, from a trajectory's summaries."""
     table = pd.DataFrame({"vehicle": np.arange(1, exp.model.vehicles + 1),
-                          **{name: res[name][0] for name in simulate.BATCH_FIELDS}})
-    info = dict(kernel_runs=1, collided=bool(res["collided"][0]), diverged=bool(res["diverged"][0]),
-                collision_time=None if np.isnan(res["collision_time"][0]) else float(res["collision_time"][0]),
-                collision_vehicle=int(res["collision_vehicle"][0]) or None)
+                          **{name: traj[name] for name in simulate.BATCH_FIELDS}})
+    info = dict(kernel_runs=1, collided=bool(traj["collided"]), diverged=bool(traj["diverged"]),
+                collision_time=None if np.isnan(traj["collision_time"]) else float(traj["collision_time"]),
+                collision_vehicle=int(traj["collision_vehicle"]) or None)
+    return table, info
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """One platoon: per-vehicle summary (vehicle 1 first). No time series is kept (one row at t = 0 and one at the
+    end), so this is the batch's run on the scalar path, the same numbers bit for bit."""
+    table, info = summary(exp, trajectory(exp, every=max(1, round(exp.numerics.duration / exp.numerics.dt))))
+    progress(1, 1)
     return table, info
