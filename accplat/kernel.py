@@ -232,12 +232,12 @@ N_LANE_PARAMS = 9
 # followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt. The delay line ring[slot, follower,
 # lane] is a separate array, copied to F_DELAYED (a_d(t - t_d)) before each step and from F_COMMAND (a_d(t))
 # after it, so that the hot loop touches st and lp only.
-F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_MIN_H_T, F_PEAK_A, F_MIN_V, F_MAX_V, F_DELAYED, F_COMMAND = range(11)
-N_FIELDS = 11
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND = range(8)
+N_FIELDS = 8
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
 _LANES, _BLOCK = _U(LANES), _U(BLOCK)
-_H, _V, _V_OLD, _A, _MIN_H, _MIN_H_T, _PEAK_A, _MIN_V, _MAX_V, _DELAYED, _COMMAND = (
+_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND = (
     _U(f * LANES) for f in range(N_FIELDS))
 _ALPHA, _K, _INV_H, _V_MAX, _A_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(N_LANE_PARAMS))
 
@@ -280,7 +280,8 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
         else:
             a_i = st[me + _A + l]
             a_next = a_i + (_clip(A - lp[_XI + l] * a_i, -a_max, a_max) - a_i) * lp[_DT_TAU + l]  # Eqs. 5.1-5.2
-        st[me + _A + l] = a_next
+        if mode != MODE_INSTANT:  # without lag or delay a is no state: nothing reads it back
+            st[me + _A + l] = a_next
         v_new = v_i + a_i * dt
         if speed_floor and v_new < 0.0:
             v_new = 0.0
@@ -289,14 +290,11 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
         st[me + _V_OLD + l] = v_i
         st[me + _V + l] = v_new
         st[me + _H + l] = h_new
+        # Only the summaries a sweep reads (accplat.simulate.SWEEP_FIELDS): each one more costs a load and a
+        # store per vehicle-step, which is what bounds this loop. min() keeps the old value unless h_new is
+        # smaller, as _run_one's `if h < min`.
         st[me + _PEAK_A + l] = max(st[me + _PEAK_A + l], abs(a_i))
-        # loaded unconditionally: a load inside a conditional expression becomes a (slow) masked one
-        min_h, min_h_t = st[me + _MIN_H + l], st[me + _MIN_H_T + l]
-        lower = h_new < min_h
-        st[me + _MIN_H + l] = h_new if lower else min_h
-        st[me + _MIN_H_T + l] = t if lower else min_h_t
-        st[me + _MIN_V + l] = min(st[me + _MIN_V + l], v_new)
-        st[me + _MAX_V + l] = max(st[me + _MAX_V + l], v_new)
+        st[me + _MIN_H + l] = min(st[me + _MIN_H + l], h_new)
         # a sum is finite only if every term is: one test for NaN/inf in H, v, a
         events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + l])
     return events
@@ -305,12 +303,13 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
 @njit(**JIT)
 def _lanes_write(st3, l, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
                  peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """Copy lane l's status, summaries and state into run r's entries of the outputs (its values are final)."""
+    """Copy lane l's status, summaries and state into run r's entries of the outputs (its values are final).
+    The lanes keep only the sweep's summaries (min H, peak |a|); min_headway_time, min_speed and max_speed
+    are left as they are."""
     status[r], event_time[r], event_vehicle[r] = st_l, t_l, n_l
     for i in range(st3.shape[0] - 1):
         s = st3[i + 1]
-        min_headway[r, i], min_headway_time[r, i], peak_abs_a[r, i] = s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l]
-        min_speed[r, i], max_speed[r, i] = s[F_MIN_V, l], s[F_MAX_V, l]
+        min_headway[r, i], peak_abs_a[r, i] = s[F_MIN_H, l], s[F_PEAK_A, l]
         final_speed[r, i], final_headway[r, i] = s[F_V, l], s[F_H, l]
 
 
@@ -359,8 +358,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                     lp[LP_K, l] * (v_front - v0[r, i])
                 ring[:, i, l] = _clip(A - lp[LP_XI, l] * a0[r, i], -lp[LP_A_MAX, l], lp[LP_A_MAX, l])
                 v_front = v0[r, i]
-            s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l] = H0[r, i], 0.0, abs(a0[r, i])
-            s[F_MIN_V, l], s[F_MAX_V, l] = v0[r, i], v0[r, i]
+            s[F_MIN_H, l], s[F_PEAK_A, l] = H0[r, i], abs(a0[r, i])
             if H0[r, i] <= threshold and lane_status[l] == STATUS_OK:
                 lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, 0.0, i
                 lp[LP_THR, l] = -np.inf

@@ -16,6 +16,9 @@ from .params import KERNEL_COLUMNS
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
                 "final_speed", "final_headway")
+# What run_batch returns per run and vehicle: the summaries every sweep reads. The lanes kernel keeps no others
+# (each one costs a load and a store per vehicle-step); run_trajectory gives all of BATCH_FIELDS for one run.
+SWEEP_FIELDS = ("min_headway", "peak_abs_a", "final_speed", "final_headway")
 
 
 def param_row(model: Model) -> np.ndarray:
@@ -86,7 +89,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     """Run many platoons (same size, same leader acceleration) in parallel; return summary arrays.
 
     Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
-    0 if none). Per run and vehicle (R, N): the BATCH_FIELDS.
+    0 if none). Per run and vehicle (R, N): the SWEEP_FIELDS.
 
     Runs sharing delay steps and model branch go through the lanes kernel (`kernel._run_lanes`) in chunks of
     kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through the scalar one. Per run the
@@ -122,6 +125,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     narrow = np.concatenate([order[a:b] for a, b in zip(lo[~wide], hi[~wide])]) if (~wide).any() else order[:0]
     for c in range(0, narrow.size, chunk):
         kernel._run_runs(narrow[c:c + chunk], *args, *outputs)
+    out = {name: out[name] for name in SWEEP_FIELDS}  # the scalar kernel fills the others; the lanes do not
     out.update(_outputs(status, event_time, event_vehicle))
     return out
 

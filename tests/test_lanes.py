@@ -8,7 +8,8 @@ from accplat import kernel, simulate
 from accplat.config import Numerics
 
 N_VEH = 6
-FIELDS = ("status", "event_time", "event_vehicle", *simulate.BATCH_FIELDS)
+FIELDS = ("status", "event_time", "event_vehicle", *simulate.BATCH_FIELDS)  # the kernels' output arguments
+COMPARED = ("status", "event_time", "event_vehicle", *simulate.SWEEP_FIELDS)  # what the lanes path computes
 
 
 def random_batch(rng, R, general=True, huge_gain_share=0.0, bad_start_share=0.0):
@@ -69,7 +70,7 @@ def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, his
 
 
 def assert_same(got, want):
-    for name in FIELDS:
+    for name in COMPARED:
         assert np.array_equal(got[name], want[name], equal_nan=True), name
 
 
@@ -153,8 +154,9 @@ def test_run_batch_takes_the_lanes_path_and_gives_the_scalar_numbers(monkeypatch
     assert sum(calls) > 0
     want = run("scalar", (params, nd, H0, v0, a0, v_lead0), a_lead, dt=num.dt, threshold=num.collision_threshold,
                stop=True)
-    for name in ("status", *simulate.BATCH_FIELDS):
+    for name in ("status", *simulate.SWEEP_FIELDS):
         assert np.array_equal(res[name], want[name], equal_nan=True), name
+    assert not set(simulate.BATCH_FIELDS) - set(simulate.SWEEP_FIELDS) & set(res)  # not computed, not returned
     collided = want["status"] == kernel.STATUS_COLLIDED
     assert np.array_equal(res["collision_time"][collided], want["event_time"][collided])
     assert np.isnan(res["collision_time"][~collided]).all()
@@ -179,7 +181,7 @@ def test_lanes_final_state_matches_the_naive_platoon():
                                  list(x0), list(v0[r]), list(a0[r]), 0.0, v_lead0[r], list(a_lead), dt, D=D)
         np.testing.assert_allclose(got["final_headway"][r], H[-1], atol=1e-8)
         np.testing.assert_allclose(got["final_speed"][r], v[-1], atol=1e-9)
-        np.testing.assert_allclose(got["min_speed"][r], np.min(v, axis=0), atol=1e-9)
+        np.testing.assert_allclose(got["min_headway"][r], np.min(H, axis=0), atol=1e-8)
 
 
 def test_trajectory_reports_what_the_batch_reports():
@@ -193,5 +195,5 @@ def test_trajectory_reports_what_the_batch_reports():
     assert batch["collided"].any() and not batch["collided"].all()
     for r, p in enumerate(plats):
         tr = simulate.run_trajectory(p, a_lead, num, every=7)
-        for key in ("status", "collided", "diverged", "collision_time", "collision_vehicle", *simulate.BATCH_FIELDS):
+        for key in ("status", "collided", "diverged", "collision_time", "collision_vehicle", *simulate.SWEEP_FIELDS):
             assert np.array_equal(tr[key], batch[key][r], equal_nan=True), key

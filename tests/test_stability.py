@@ -131,8 +131,8 @@ def test_string_stability_verdict_matches_a_long_linear_platoon(xi, stable):
     exp = config.resolve({"kind": "single", "model": dict(model="general", alpha=2.0, k=1.0, tau=0.3, td=0.3, xi=xi,
                           vehicles=60, a_max=100.0, v_max=1000.0), "leader": dict(profile="steady", v0=20.0),
                           "numerics": dict(duration=120.0), "perturbation": dict(dv=0.01)}, "t")
-    res = simulate.run_batch([simulate.platoon(exp)], simulate.leader(exp)[1], exp.numerics)
-    dev = np.maximum(res["max_speed"][0] - 20.0, 20.0 - res["min_speed"][0])
+    res = simulate.run_trajectory(simulate.platoon(exp), simulate.leader(exp)[1], exp.numerics, every=12000)
+    dev = np.maximum(res["max_speed"] - 20.0, 20.0 - res["min_speed"])
     grows = dev[59] > dev[9]
     assert grows == (not stable), dev[[9, 59]]
 
