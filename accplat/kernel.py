@@ -280,8 +280,7 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
         else:
             a_i = st[me + _A + l]
             a_next = a_i + (_clip(A - lp[_XI + l] * a_i, -a_max, a_max) - a_i) * lp[_DT_TAU + l]  # Eqs. 5.1-5.2
-        if mode != MODE_INSTANT:  # without lag or delay a is no state: nothing reads it back
-            st[me + _A + l] = a_next
+        st[me + _A + l] = a_next
         v_new = v_i + a_i * dt
         if speed_floor and v_new < 0.0:
             v_new = 0.0
