@@ -17,6 +17,7 @@ from typing import Annotated, Optional
 import typer
 
 from .config import ConfigError
+from .errors import OutputError, describe
 
 app = typer.Typer(
     help=__doc__.split("\n\n")[0] + "\n\nExperiments are TOML files in experiments/ (one per figure); results are "
@@ -32,7 +33,8 @@ def fail(message: str, code: int = 2):
 
 
 def user_errors(fn):
-    """ConfigError -> one line and exit 2; Ctrl-C -> one line and exit 130. No tracebacks for either."""
+    """ConfigError -> one line and exit 2; a failed write or other OS error (path and reason) -> one line and
+    exit 1; Ctrl-C -> one line and exit 130. No tracebacks for any of them."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -40,6 +42,10 @@ def user_errors(fn):
             return fn(*args, **kwargs)
         except ConfigError as e:
             fail(str(e))
+        except OutputError as e:
+            fail(str(e), 1)
+        except OSError as e:
+            fail(describe(e), 1)
         except KeyboardInterrupt:
             fail("interrupted; nothing was written under a final name", 130)
 
@@ -51,6 +57,9 @@ def main(results_dir: Annotated[Path, typer.Option(
         "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"]):
     if results_dir.exists() and not results_dir.is_dir():
         fail(f"--results-dir {results_dir}: exists and is not a directory")
+    blocker = next((p for p in results_dir.absolute().parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None:  # e.g. /some/file/sub: it could never be created
+        fail(f"--results-dir {results_dir}: cannot be created, {blocker} is not a directory")
     STATE["results"] = results_dir
 
 
@@ -199,7 +208,8 @@ def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to
 @app.command()
 @user_errors
 def show(target: Annotated[str, typer.Argument(help="A .parquet result path, or an experiment name (its newest table).")]):
-    """Print a stored result's config, hash and provenance (package version, code version, git commit, timings)."""
+    """Print a stored result's config, hash and provenance (package version, code version, git commit, timings,
+    environment: Python and library versions, platform, CPU model and core count)."""
     from . import store
 
     path = Path(target)
@@ -218,6 +228,27 @@ def show(target: Annotated[str, typer.Argument(help="A .parquet result path, or 
     except Exception as e:  # noqa: BLE001 - any unreadable file is a user-facing error here
         fail(f"{path}: not an accplat result table ({type(e).__name__})")
     typer.echo(json.dumps({"path": str(path), **meta}, indent=2, sort_keys=True))
+
+
+@app.command()
+@user_errors
+def status(as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False):
+    """Say, for every experiment file, whether its stored table is current, stale (and what changed: config keys
+    or code version), missing or corrupt, and whether its figure and recording are older than its table.
+
+    Reads files only, never runs a kernel. Exit code 0 when everything is current, 1 otherwise.
+    """
+    from .status import format_status, status as status_of, up_to_date
+
+    records = status_of(STATE["results"])
+    ok = all(up_to_date(r) for r in records)
+    if as_json:
+        typer.echo(json.dumps(dict(results_dir=str(STATE["results"]), all_current=ok,
+                                   experiments=[dict(r, up_to_date=up_to_date(r)) for r in records]), indent=2))
+    else:
+        typer.echo(format_status(records))
+    if not ok:
+        raise typer.Exit(1)
 
 
 class ModelName(str, Enum):

@@ -134,7 +134,7 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     wall = time.perf_counter() - start
     meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(),
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
-                **info)
+                environment=store.environment(), **info)
     store.write_table(path, table, meta)
     rrd = write_recording(exp, path, h) if record else None
     return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note)
@@ -150,14 +150,15 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
                 table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(), data_sha256=meta["data_sha256"],
                 recording=str(result.recording) if result.recording else None,
                 figure=str(figure) if figure else None, wall_s=meta["timings"]["wall_s"],
-                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, table, meta))
+                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, table, meta),
+                environment=meta.get("environment"))  # the table's own (None for tables from before it was stored)
 
 
 def write_manifest(results_dir: Path, entries: list[dict]) -> Path:
     import json
 
     path = results_dir / "manifest.json"
-    text = json.dumps({"experiments": entries}, indent=2, sort_keys=True)
+    text = json.dumps({"experiments": entries, "environment": store.environment()}, indent=2, sort_keys=True)
     store.atomic_write_bytes(path, lambda tmp: tmp.write_text(text))
     return path
 

@@ -1,17 +1,21 @@
 """Parquet result tables with provenance in the file's metadata; atomic writes; cache lookup by hash.
 
 A table lives at <results>/<experiment>/<hash>.parquet. Its schema metadata key b"accplat" holds JSON:
-the resolved config, its hash, the package version, the code version, the git commit, and timings.
+the resolved config, its hash, the package version, the code version, the git commit, timings, and the
+environment it was computed in (`environment()`: Python and library versions, platform, CPU).
 """
 
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
 import os
+import platform
 import subprocess
 import tempfile
+from importlib import metadata
 from pathlib import Path
 
 import pandas as pd
@@ -19,6 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
+from .errors import OutputError, os_reason
 
 META_KEY = b"accplat"
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -27,6 +32,7 @@ NUMERIC_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "sw
 
 
 def code_version() -> str:
+    """accplat's version plus a hash of the numeric modules' source: the code part of every cache key."""
     h = hashlib.sha256(__version__.encode())
     for name in NUMERIC_MODULES:
         h.update((PACKAGE_DIR / name).read_bytes())
@@ -34,6 +40,7 @@ def code_version() -> str:
 
 
 def git_commit() -> str | None:
+    """The repository's HEAD commit (with "-dirty" for uncommitted edits), or None outside a git checkout."""
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True,
                              timeout=5)
@@ -46,7 +53,44 @@ def git_commit() -> str | None:
     return out.stdout.strip() + ("-dirty" if dirty else "")
 
 
+# The distributions whose versions can move the numbers or the files (recorded, never part of the cache key).
+ENVIRONMENT_PACKAGES = ("numpy", "numba", "llvmlite", "pandas", "pyarrow", "rerun-sdk")
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo), else what `platform` knows, else "unknown"."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _dist_version(name: str) -> str | None:
+    """The installed version of distribution `name`, or None where it is not installed."""
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+@functools.cache
+def environment() -> dict:
+    """What a result was computed with: Python, the numeric and I/O libraries, the platform and the CPU.
+
+    Stored in every table's metadata and in the manifest so that a number can be traced to its environment
+    months later; not part of the cache key (the lock file pins these; see the README, "Environment").
+    """
+    env = dict(python=platform.python_version(), platform=platform.platform(), cpu_model=cpu_model(),
+               cpu_count=os.cpu_count())
+    env.update({name.replace("-", "_"): _dist_version(name) for name in ENVIRONMENT_PACKAGES})
+    return env
+
+
 def table_path(results_dir: Path, name: str, config_hash: str) -> Path:
+    """Where the table of config `config_hash` of experiment `name` lives."""
     return results_dir / name / f"{config_hash}.parquet"
 
 
@@ -76,28 +120,57 @@ def clean_stale_temps(directory: Path) -> list[Path]:
     return removed
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux shows it (/proc/self/status); elsewhere
+    set and restored at once."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: Path, write) -> None:
     """Call write(tmp_path), then rename into place: a reader never sees a partial file under `path`.
 
     The temp file sits in the same directory (same file system, so the rename is atomic) and is locked for
     the whole write, which lets `clean_stale_temps` tell a dead writer's leftovers from a live one's. Two
     writers of the same target each use their own temp file; the last rename wins and both are whole.
+    The file gets the mode a plain open() would give it (0666 less the umask), not mkstemp's 0600.
+    Any OSError (no permission, a full disk, a file-size limit, a parent that is a file) becomes an
+    OutputError naming `path` (or the directory that could not be made) and the reason; the temp file is
+    removed and whatever was under `path` before stays as it was.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(e.filename or path.parent, f"cannot create directory: {os_reason(e)}") from None
     clean_stale_temps(path.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
+    except OSError as e:
+        raise OutputError(path, f"cannot write: {os_reason(e)}") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise OutputError(path, f"cannot write: {os_reason(e)}") from None
         raise
     finally:
         os.close(fd)
 
 
 def write_table(path: Path, table: pd.DataFrame, meta: dict) -> None:
+    """Write `table` to `path` (atomically) with `meta` and the data's checksum in the schema metadata."""
     meta = dict(meta, data_sha256=data_sha256(table))
     arrow = pa.Table.from_pandas(table, preserve_index=False)
     arrow = arrow.replace_schema_metadata({**(arrow.schema.metadata or {}),
@@ -106,11 +179,13 @@ def write_table(path: Path, table: pd.DataFrame, meta: dict) -> None:
 
 
 def read_meta(path: Path) -> dict:
+    """The provenance metadata of a stored table (reads the schema only)."""
     schema = pq.read_schema(path)
     return json.loads(schema.metadata[META_KEY])
 
 
 def read_table(path: Path) -> tuple[pd.DataFrame, dict]:
+    """A stored table and its provenance metadata."""
     arrow = pq.read_table(path)
     return arrow.to_pandas(), json.loads(arrow.schema.metadata[META_KEY])
 
@@ -147,6 +222,7 @@ def check_cached(path: Path, config_hash: str, config: dict | None = None) -> st
 
 
 def cached(path: Path, config_hash: str, config: dict | None = None) -> bool:
+    """Whether `path` is a usable cache hit (see `check_cached`)."""
     return check_cached(path, config_hash, config) is None
 
 
