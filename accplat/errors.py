@@ -6,6 +6,7 @@ prints them as `error: <path>: <reason>` and exits 1 instead of showing a traceb
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 from pathlib import Path
@@ -40,3 +41,32 @@ def describe(error: OSError) -> str:
     """One line for an OSError raised outside a write: its path (when it has one) and the reason."""
     reason = os_reason(error)
     return f"{error.filename}: {reason}" if error.filename else reason
+
+
+def reserve(path: Path, nbytes: int) -> None:
+    """Check that `nbytes` fit in the empty file at `path`: allocate them, then truncate back to empty.
+
+    Raises the OSError of a full disk, a quota or a file-size limit (ENOSPC, EDQUOT, EFBIG) before a writer
+    that handles them badly starts; skipped where the file system (or the OS) cannot preallocate.
+    """
+    if not hasattr(os, "posix_fallocate"):
+        return
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        try:
+            os.posix_fallocate(fd, 0, max(1, int(nbytes)))
+        except OSError as e:
+            if e.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+                raise
+        os.ftruncate(fd, 0)
+    finally:
+        os.close(fd)
+
+
+def probe_write(path: Path, nbytes: int = 1 << 16) -> None:
+    """Append `nbytes` zeros to `path` and sync: raises the OSError that a full disk, a quota or a file-size
+    limit gives, and nothing otherwise. For a writer that failed without saying why (rerun's file sink)."""
+    with open(path, "ab") as f:
+        f.write(bytes(nbytes))
+        f.flush()
+        os.fsync(f.fileno())

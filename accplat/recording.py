@@ -203,14 +203,28 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
     """
     from rerun.chunk import RrdReader
 
+    from .errors import probe_write, reserve
+
     path = Path(path)
     checked = _checked_runs(runs)
     if map_points is not None:
         _map_arrays(map_points)  # fail before any file exists
     config_json = json.dumps(config, sort_keys=True, default=_json_default)
+    # The file's uncompressed size: per run and sample, 4 quantities x n vehicles + the leader as float64, and
+    # per entity a time (8 bytes) and a row id (16 bytes); the map's points with their hover labels; headroom.
+    nbytes = sum(t.size * ((4 * n + 1) * 8 + 5 * 24) for _, _, t, n in checked) + len(config_json) + (1 << 16)
+    if map_points is not None:
+        nbytes += 128 * np.size(map_points["x"])
 
     def write(tmp: Path) -> None:
-        _write(tmp, checked, name=name, config_json=config_json, config_hash=config_hash, map_points=map_points)
+        # Rerun's file writer hangs in flush when the disk fills while it drains, and otherwise reports only
+        # "File-writer thread shut down prematurely": reserve the space first, and ask the OS why on a failure.
+        reserve(tmp, nbytes)
+        try:
+            _write(tmp, checked, name=name, config_json=config_json, config_hash=config_hash, map_points=map_points)
+        except RuntimeError:
+            probe_write(tmp)  # raises the OSError (ENOSPC, EFBIG, EDQUOT) behind the failure, if it was one
+            raise
         # Before the rename: the file must hold a recording and its footer (the chunk manifest, written when the
         # sink closes), which `RrdReader.store()` needs. Catches a sink that failed silently or is still open.
         reader = RrdReader(tmp)
