@@ -3,21 +3,39 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+LOCK   := requirements.lock
+# The lock tool, itself pinned; it runs from its own venv so that the project's venv holds exactly the lock.
+UV_VERSION ?= 0.13.15
+LOCK_VENV  := $(VENV)/lock-tool
+LOCK_FLAGS ?=
 
-.PHONY: reproduce test bench clean clean-results help
+.PHONY: reproduce test bench status lock clean clean-results help
 
 help:
 	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables"
 	@echo "make test        run the test suite"
 	@echo "make bench       measure the kernel against the baselines (writes results/bench.json)"
+	@echo "make status      which stored results are current, stale, missing or corrupt (exit 1 unless all current)"
+	@echo "make lock        re-resolve $(LOCK) from pyproject.toml (LOCK_FLAGS=--upgrade for the newest versions)"
 	@echo "make clean       remove the virtual environment and generated results"
 
-$(STAMP): pyproject.toml
+# Exact versions with hashes from the lock (pip and the build backend included), then the package itself
+# without resolving anything again.
+$(STAMP): pyproject.toml $(LOCK)
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 2; }
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet --require-hashes -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
+
+# Runtime + test dependencies of pyproject.toml, plus pip and setuptools (the venv's installer and build
+# backend), for every platform, with the hashes of every file. Keeps the current pins that still fit unless
+# LOCK_FLAGS says otherwise (--upgrade, --upgrade-package NAME).
+lock:
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 2; }
+	test -x $(LOCK_VENV)/bin/uv || { $(PYTHON) -m venv $(LOCK_VENV) && $(LOCK_VENV)/bin/python -m pip install --quiet uv==$(UV_VERSION); }
+	printf 'pip\nsetuptools>=68\n' | $(LOCK_VENV)/bin/uv pip compile pyproject.toml - --extra test --generate-hashes \
+		--universal --fork-strategy fewest --python-version 3.11 --custom-compile-command "make lock" --quiet $(LOCK_FLAGS) -o $(LOCK)
 
 reproduce: $(STAMP)
 	$(BIN)/accplat reproduce
@@ -27,6 +45,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/accplat bench
+
+status: $(STAMP)
+	$(BIN)/accplat status
 
 clean-results:
 	find results -mindepth 1 ! -name README.md -exec rm -rf {} +
