@@ -232,3 +232,35 @@ def test_failed_force_reproduce_keeps_the_last_good_results(exps, good, tmp_path
     assert store.read_meta(table)["data_sha256"] == store.read_meta(good["table"])["data_sha256"]
     manifest = json.loads(after["manifest.json"])
     assert manifest["experiments"][0]["data_sha256"] == store.read_meta(table)["data_sha256"]
+
+
+
+def test_permission_denied_is_one_line(exps, good, tmp_path):
+    # Root ignores permission bits; as root the child runs without the capabilities that let it (setpriv).
+    import shutil
+
+    prefix = []
+    if os.geteuid() == 0:
+        if not shutil.which("setpriv"):
+            pytest.skip("running as root without setpriv: permission bits cannot be enforced")
+        prefix = ["setpriv", "--bounding-set=-dac_override,-dac_read_search,-fowner"]
+    results = tmp_path / "results"
+    (results / "quick").mkdir(parents=True)
+    (results / "quick" / good["table"].name).write_bytes(good["table"].read_bytes())
+    for d in (results / "quick", results):
+        d.chmod(0o555)
+    try:
+        rc, out, err = accplat(exps, results, "plot", "quick", argv0=(*prefix, ACCPLAT))
+        assert rc == 1
+        one_line_error(err, results / "figures", os.strerror(13))  # "Permission denied"
+        assert "cannot create directory" in err and not (results / "figures").exists()
+        results.chmod(0o755)
+        (results / "figures").mkdir(mode=0o555)
+        rc, out, err = accplat(exps, results, "plot", "quick", argv0=(*prefix, ACCPLAT))
+        assert rc == 1
+        one_line_error(err, results / "figures" / "quick.png", os.strerror(13))
+        assert list((results / "figures").iterdir()) == []
+    finally:
+        for d in (results, results / "quick", results / "figures"):
+            if d.exists():
+                d.chmod(0o755)
