@@ -20,12 +20,14 @@ help:
 	@echo "make clean       remove the virtual environment and generated results"
 
 # Exact versions with hashes from the lock (pip and the build backend included), then the package itself
-# without resolving anything again.
+# without resolving anything again; `pip check` fails if pyproject.toml asks for something the lock lacks
+# (run `make lock`).
 $(STAMP): pyproject.toml $(LOCK)
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --require-hashes -r $(LOCK)
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	@touch $(STAMP)
 
 # Runtime + test dependencies of pyproject.toml, plus pip and setuptools (the venv's installer and build

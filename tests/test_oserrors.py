@@ -65,9 +65,9 @@ def limited(limit: int | None = None, umask: int | None = None):
     return setup
 
 
-def accplat(exps: Path, results: Path, *args, limit=None, umask=None, argv0=(ACCPLAT,)):
+def accplat(exps: Path, results: Path, *args, limit=None, umask=None, argv0=(ACCPLAT,), extra_env=None):
     """Run the CLI in a child process; return (exit code, stdout, stderr)."""
-    env = dict(os.environ, ACCPLAT_EXPERIMENTS=str(exps))
+    env = dict(os.environ, ACCPLAT_EXPERIMENTS=str(exps), **(extra_env or {}))
     p = subprocess.run([*argv0, "--results-dir", str(results), *args], env=env, capture_output=True, text=True,
                        timeout=600, preexec_fn=limited(limit, umask))
     return p.returncode, p.stdout, p.stderr
@@ -161,12 +161,13 @@ def test_simulate_recording_past_the_limit(exps, tmp_path):
 def test_bench_json_past_the_limit(exps, tmp_path):
     # The measurements are replaced (they take a minute); the write is bench's own, under the real CLI.
     script = textwrap.dedent("""
-        import resource, sys
+        import resource, signal
         from accplat import bench
         from accplat.cli import app
 
         def measured(quick, repeats, results_dir):
             payload = dict(kernel={}, notes=["x" * 20000])
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
             resource.setrlimit(resource.RLIMIT_FSIZE, (10000, 10000))
             bench._write_atomic(results_dir / "bench.json", payload)
             return payload
@@ -177,7 +178,6 @@ def test_bench_json_past_the_limit(exps, tmp_path):
     results = tmp_path / "results"
     results.mkdir()
     rc, out, err = accplat(exps, results, "bench", "--quick", argv0=(sys.executable, "-c", script))
-    # the limit is set inside the child, just before the write; SIGXFSZ is ignored by limited()
     assert rc == 1
     one_line_error(err, results / "bench.json")
     assert list(results.iterdir()) == []
@@ -264,3 +264,40 @@ def test_permission_denied_is_one_line(exps, good, tmp_path):
         for d in (results, results / "quick", results / "figures"):
             if d.exists():
                 d.chmod(0o755)
+
+
+def test_rerun_writer_failure_names_the_os_reason(exps, tmp_path):
+    # Without the reservation, rerun's own file writer hits the limit; its RuntimeError becomes the OS reason.
+    # RUST_LOG=off: rerun's Rust logger would add its own lines about the failure to stderr.
+    script = textwrap.dedent("""
+        from accplat import errors
+        from accplat.cli import app
+
+        errors.reserve = lambda path, nbytes: None
+        app(prog_name="accplat")
+    """)
+    results = tmp_path / "results"
+    rc, out, err = accplat(exps, results, "simulate", "--duration", "60", "--rrd", "one.rrd", limit=20_000,
+                           argv0=(sys.executable, "-c", script), extra_env={"RUST_LOG": "off"})
+    assert rc == 1
+    one_line_error(err, results / "one.rrd")
+    assert list(results.iterdir()) == []
+
+
+def test_full_disk_on_a_tiny_tmpfs(exps, good, tmp_path):
+    # ENOSPC itself, where a tmpfs can be mounted (root on Linux): the table fits, the recording does not.
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    room = size(good["table"]) + size(good["recording"]) // 2
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={room}", "tmpfs", str(mnt)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        results = mnt / "results"
+        rc, out, err = accplat(exps, results, "run", "quick")
+        assert rc == 1
+        one_line_error(err, results / "quick" / good["recording"].name, os.strerror(28))  # "No space left on device"
+        [table] = (results / "quick").iterdir()
+        assert store.cached(table, table.stem)
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)
