@@ -149,12 +149,12 @@ def atomic_write_bytes(path: Path, write) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise OutputError(e.filename or path.parent, f"cannot create directory: {os_reason(e)}") from None
+        raise OutputError(e.filename or path.parent, f"cannot create directory: {os_reason(e)}") from e
     clean_stale_temps(path.parent)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     except OSError as e:
-        raise OutputError(path, f"cannot write: {os_reason(e)}") from None
+        raise OutputError(path, f"cannot write: {os_reason(e)}") from e
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         write(Path(tmp))
@@ -163,7 +163,7 @@ def atomic_write_bytes(path: Path, write) -> None:
     except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
         if isinstance(e, OSError):
-            raise OutputError(path, f"cannot write: {os_reason(e)}") from None
+            raise OutputError(path, f"cannot write: {os_reason(e)}") from e
         raise
     finally:
         os.close(fd)
