@@ -9,11 +9,12 @@ UV_VERSION ?= 0.13.15
 LOCK_VENV  := $(VENV)/lock-tool
 LOCK_FLAGS ?=
 
-.PHONY: reproduce test bench status lock clean clean-results help
+.PHONY: reproduce test lint bench status lock clean clean-results help
 
 help:
 	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables, then results/report.html"
-	@echo "make test        run the test suite"
+	@echo "make test        lint (ruff) and run the test suite"
+	@echo "make lint        ruff over accplat/ and tests/ (settings in pyproject.toml)"
 	@echo "make bench       measure the kernel against the baselines (writes results/bench.json)"
 	@echo "make status      which stored results are current, stale, missing or corrupt (exit 1 unless all current)"
 	@echo "make lock        re-resolve $(LOCK) from pyproject.toml (LOCK_FLAGS=--upgrade for the newest versions)"
@@ -43,8 +44,11 @@ reproduce: $(STAMP)
 	$(BIN)/accplat reproduce
 	$(BIN)/accplat report
 
-test: $(STAMP)
+test: lint
 	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check accplat tests
 
 bench: $(STAMP)
 	$(BIN)/accplat bench

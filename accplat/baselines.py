@@ -3,7 +3,8 @@
 What a researcher would write without numba: the same model and the same numerics as `accplat.kernel`
 (forward Euler at a fixed update time, headways integrated as dH_n/dt = v_{n-1} - v_n, speeds floored at 0,
 a delay ring buffer of t_d/dt steps holding zeros before t = 0), with the operations in the kernel's order
-(commands from the state at t, then the kinematics; see `kernel._run_one`), so the results agree with the kernel to round-off:
+(commands from the state at t, then the kinematics; see `kernel._run_one`), so the results agree with the kernel
+to round-off:
 
     simple model (tau = t_d = 0):  a_n = clip(A_n / (1 + xi), -a_max, a_max)           (Eq. 2.1, xi = 0)
     general model:                 a_dn(t) = clip(A_n(t) - xi a_n(t), -a_max, a_max)   (Eq. 5.2)

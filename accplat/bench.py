@@ -330,12 +330,14 @@ def _sumo_files(folder: Path, v_lead0: float, road_m: float = 20000.0) -> tuple[
     net = folder / "road.net.xml"
     net.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
 <net version="1.9" junctionCornerDetail="5" limitTurnSpeed="5.50">
-    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,{road_m:.2f},0.00" origBoundary="0.00,0.00,{road_m:.2f},0.00" projParameter="!"/>
+    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,{road_m:.2f},0.00"
+              origBoundary="0.00,0.00,{road_m:.2f},0.00" projParameter="!"/>
     <edge id="road" from="start" to="end" priority="-1">
         <lane id="road_0" index="0" speed="40.00" length="{road_m:.2f}" shape="0.00,-1.60 {road_m:.2f},-1.60"/>
     </edge>
     <junction id="start" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes="" shape="0.00,0.00 0.00,-3.20"/>
-    <junction id="end" type="dead_end" x="{road_m:.2f}" y="0.00" incLanes="road_0" intLanes="" shape="{road_m:.2f},-3.20 {road_m:.2f},0.00"/>
+    <junction id="end" type="dead_end" x="{road_m:.2f}" y="0.00" incLanes="road_0" intLanes=""
+              shape="{road_m:.2f},-3.20 {road_m:.2f},0.00"/>
 </net>
 """)
     length, gap = 5.0, 1.0 * v_lead0  # D = 5 m; equilibrium headway h v = 16 m
@@ -349,8 +351,10 @@ def _sumo_files(folder: Path, v_lead0: float, road_m: float = 20000.0) -> tuple[
     routes = folder / "platoon.rou.xml"
     routes.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
 <routes>
-    <vType id="leader" accel="5" decel="5" emergencyDecel="9" sigma="0" length="{length}" minGap="0" maxSpeed="40" speedDev="0"/>
-    <vType id="acc" carFollowModel="ACC" accel="{A_MAX}" decel="{A_MAX}" emergencyDecel="9" sigma="0" tau="1.0" length="{length}" minGap="0" maxSpeed="32" speedDev="0"/>
+    <vType id="leader" accel="5" decel="5" emergencyDecel="9" sigma="0" length="{length}" minGap="0" maxSpeed="40"
+           speedDev="0"/>
+    <vType id="acc" carFollowModel="ACC" accel="{A_MAX}" decel="{A_MAX}" emergencyDecel="9" sigma="0" tau="1.0"
+           length="{length}" minGap="0" maxSpeed="32" speedDev="0"/>
     <route id="r" edges="road"/>
 {chr(10).join(vehicles)}
 </routes>

@@ -165,8 +165,10 @@ def new(name: Annotated[str, typer.Argument(help="The new experiment's name ([a-
 @user_errors
 def run(name: Annotated[str, typer.Argument(help="Experiment name, e.g. fig02 (see `accplat list`).")],
         set_: SetOption = None,
-        force: Annotated[bool, typer.Option("--force", help="Recompute even if a table for this config exists.")] = False,
-        yes: Annotated[bool, typer.Option("--yes", help="Allow a sweep above the work limit (2e10 vehicle-steps).")] = False,
+        force: Annotated[bool, typer.Option(
+            "--force", help="Recompute even if a table for this config exists.")] = False,
+        yes: Annotated[bool, typer.Option(
+            "--yes", help="Allow a sweep above the work limit (2e10 vehicle-steps).")] = False,
         scheduler: Annotated[Optional[str], typer.Option(
             "--scheduler", envvar="ACCPLAT_SCHEDULER",
             help="Run the sweep's kernel batches on a dask.distributed cluster at this address "
@@ -302,7 +304,8 @@ def report(
 
 @app.command()
 @user_errors
-def show(target: Annotated[str, typer.Argument(help="A .parquet result path, or an experiment name (its newest table).")]):
+def show(target: Annotated[str, typer.Argument(
+        help="A .parquet result path, or an experiment name (its newest table).")]):
     """Print a stored result's config, hash and provenance (package version, code version, git commit, timings,
     environment: Python and library versions, platform, CPU model and core count)."""
     from . import store
@@ -401,9 +404,9 @@ def simulate(
         Numerics.collision_threshold,
         delay_history: Annotated[str, typer.Option(help=_doc(Numerics, "delay_history"))] = Numerics.delay_history,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
-        rrd: Annotated[Optional[Path], typer.Option("--rrd", help="Also write the run's time series as a Rerun "
-                                                    "recording (.rrd) to this path, inside the results directory "
-                                                    "(relative paths are taken from it); open with `rerun PATH`.")] = None,
+        rrd: Annotated[Optional[Path], typer.Option(
+            "--rrd", help="Also write the run's time series as a Rerun recording (.rrd) to this path, inside the "
+                          "results directory (relative paths are taken from it); open with `rerun PATH`.")] = None,
         rrd_every: Annotated[int, typer.Option(help="Record every n-th step in --rrd.")] = 10,
         yes: Annotated[bool, typer.Option("--yes", help="Allow a run above 2e10 vehicle-steps.")] = False):
     """Run one platoon with every model parameter as an option and print what happened.

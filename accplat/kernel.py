@@ -259,57 +259,57 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
     with a constant `mode`, so each branch compiles to its own loop."""
     ahead = me - _BLOCK
     events = 0
-    for l in range(_LANES):
-        v_i = st[me + _V + l]
-        h_i = st[me + _H + l]
-        v_ahead, v_ahead_new = st[ahead + _V_OLD + l], st[ahead + _V + l]
-        a_max = lp[_A_MAX + l]
-        A = lp[_ALPHA + l] * (_clip(h_i * lp[_INV_H + l], 0.0, lp[_V_MAX + l]) - v_i) + \
-            lp[_K + l] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
+    for ln in range(_LANES):
+        v_i = st[me + _V + ln]
+        h_i = st[me + _H + ln]
+        v_ahead, v_ahead_new = st[ahead + _V_OLD + ln], st[ahead + _V + ln]
+        a_max = lp[_A_MAX + ln]
+        A = lp[_ALPHA + ln] * (_clip(h_i * lp[_INV_H + ln], 0.0, lp[_V_MAX + ln]) - v_i) + \
+            lp[_K + ln] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
         if mode == MODE_INSTANT:
-            a_i = _clip(A * lp[_INV_1XI + l], -a_max, a_max)
+            a_i = _clip(A * lp[_INV_1XI + ln], -a_max, a_max)
             a_next = a_i
         elif mode == MODE_DELAY:
-            a_i = st[me + _DELAYED + l]  # a_n(t) = a_dn(t - t_d)
-            st[me + _COMMAND + l] = _clip(A - lp[_XI + l] * a_i, -a_max, a_max)  # Eq. 5.2
+            a_i = st[me + _DELAYED + ln]  # a_n(t) = a_dn(t - t_d)
+            st[me + _COMMAND + ln] = _clip(A - lp[_XI + ln] * a_i, -a_max, a_max)  # Eq. 5.2
             a_next = a_i
         elif mode == MODE_LAG:
-            a_i = st[me + _A + l]
-            st[me + _COMMAND + l] = _clip(A - lp[_XI + l] * a_i, -a_max, a_max)  # Eq. 5.2
-            a_next = a_i + (st[me + _DELAYED + l] - a_i) * lp[_DT_TAU + l]  # Eq. 5.1, Euler
+            a_i = st[me + _A + ln]
+            st[me + _COMMAND + ln] = _clip(A - lp[_XI + ln] * a_i, -a_max, a_max)  # Eq. 5.2
+            a_next = a_i + (st[me + _DELAYED + ln] - a_i) * lp[_DT_TAU + ln]  # Eq. 5.1, Euler
         else:
-            a_i = st[me + _A + l]
-            a_next = a_i + (_clip(A - lp[_XI + l] * a_i, -a_max, a_max) - a_i) * lp[_DT_TAU + l]  # Eqs. 5.1-5.2
-        st[me + _A + l] = a_next
+            a_i = st[me + _A + ln]
+            a_next = a_i + (_clip(A - lp[_XI + ln] * a_i, -a_max, a_max) - a_i) * lp[_DT_TAU + ln]  # Eqs. 5.1-5.2
+        st[me + _A + ln] = a_next
         v_new = v_i + a_i * dt
         if speed_floor and v_new < 0.0:
             v_new = 0.0
         # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
         h_new = h_i + ((v_ahead_new if semi_implicit else v_ahead) - (v_new if semi_implicit else v_i)) * dt
-        st[me + _V_OLD + l] = v_i
-        st[me + _V + l] = v_new
-        st[me + _H + l] = h_new
+        st[me + _V_OLD + ln] = v_i
+        st[me + _V + ln] = v_new
+        st[me + _H + ln] = h_new
         # Only the summaries a sweep reads (accplat.simulate.SWEEP_FIELDS): each one more costs a load and a
         # store per vehicle-step, which is what bounds this loop. min() keeps the old value unless h_new is
         # smaller, as _run_one's `if h < min`.
-        st[me + _PEAK_A + l] = max(st[me + _PEAK_A + l], abs(a_i))
-        st[me + _MIN_H + l] = min(st[me + _MIN_H + l], h_new)
+        st[me + _PEAK_A + ln] = max(st[me + _PEAK_A + ln], abs(a_i))
+        st[me + _MIN_H + ln] = min(st[me + _MIN_H + ln], h_new)
         # a sum is finite only if every term is: one test for NaN/inf in H, v, a
-        events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + l])
+        events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + ln])
     return events
 
 
 @njit(**JIT)
-def _lanes_write(st3, l, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
+def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
                  peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """Copy lane l's status, summaries and state into run r's entries of the outputs (its values are final).
+    """Copy lane ln's status, summaries and state into run r's entries of the outputs (its values are final).
     The lanes keep only the sweep's summaries (min H, peak |a|); min_headway_time, min_speed and max_speed
     are left as they are."""
     status[r], event_time[r], event_vehicle[r] = st_l, t_l, n_l
     for i in range(st3.shape[0] - 1):
         s = st3[i + 1]
-        min_headway[r, i], peak_abs_a[r, i] = s[F_MIN_H, l], s[F_PEAK_A, l]
-        final_speed[r, i], final_headway[r, i] = s[F_V, l], s[F_H, l]
+        min_headway[r, i], peak_abs_a[r, i] = s[F_MIN_H, ln], s[F_PEAK_A, ln]
+        final_speed[r, i], final_headway[r, i] = s[F_V, ln], s[F_H, ln]
 
 
 @njit(**JIT)
@@ -338,34 +338,34 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     lane_n = np.full(LANES, -1)
     done = np.zeros(LANES, dtype=np.bool_)
     n_done = 0
-    for l in range(LANES):
-        r = runs[l] if l < n_real else runs[0]
+    for ln in range(LANES):
+        r = runs[ln] if ln < n_real else runs[0]
         p = params[r]
-        lp[LP_ALPHA, l], lp[LP_K, l], lp[LP_V_MAX, l], lp[LP_A_MAX, l] = (p[PARAM_ALPHA], p[PARAM_K],
+        lp[LP_ALPHA, ln], lp[LP_K, ln], lp[LP_V_MAX, ln], lp[LP_A_MAX, ln] = (p[PARAM_ALPHA], p[PARAM_K],
                                                                           p[PARAM_V_MAX], p[PARAM_A_MAX])
-        lp[LP_XI, l], lp[LP_THR, l] = p[PARAM_XI], threshold
-        lp[LP_INV_H, l] = 1.0 / p[PARAM_H]
-        lp[LP_INV_1XI, l] = 1.0 / (1.0 + p[PARAM_XI])
-        lp[LP_DT_TAU, l] = dt / p[PARAM_TAU] if tau > 0.0 else 0.0  # tau > 0 in every lane of the chunk or in none
-        st[0, F_V, l] = v_lead0[r]
+        lp[LP_XI, ln], lp[LP_THR, ln] = p[PARAM_XI], threshold
+        lp[LP_INV_H, ln] = 1.0 / p[PARAM_H]
+        lp[LP_INV_1XI, ln] = 1.0 / (1.0 + p[PARAM_XI])
+        lp[LP_DT_TAU, ln] = dt / p[PARAM_TAU] if tau > 0.0 else 0.0  # tau > 0 in every lane of the chunk or in none
+        st[0, F_V, ln] = v_lead0[r]
         v_front = v_lead0[r]
         for i in range(n_veh):
             s = st[i + 1]
-            s[F_H, l], s[F_V, l], s[F_A, l] = H0[r, i], v0[r, i], a0[r, i]
+            s[F_H, ln], s[F_V, ln], s[F_A, ln] = H0[r, i], v0[r, i], a0[r, i]
             if history_initial and nd > 0:  # as _run_one: the command of the initial state fills the delay line
-                A = lp[LP_ALPHA, l] * (_clip(H0[r, i] * lp[LP_INV_H, l], 0.0, lp[LP_V_MAX, l]) - v0[r, i]) + \
-                    lp[LP_K, l] * (v_front - v0[r, i])
-                ring[:, i, l] = _clip(A - lp[LP_XI, l] * a0[r, i], -lp[LP_A_MAX, l], lp[LP_A_MAX, l])
+                A = lp[LP_ALPHA, ln] * (_clip(H0[r, i] * lp[LP_INV_H, ln], 0.0, lp[LP_V_MAX, ln]) - v0[r, i]) + \
+                    lp[LP_K, ln] * (v_front - v0[r, i])
+                ring[:, i, ln] = _clip(A - lp[LP_XI, ln] * a0[r, i], -lp[LP_A_MAX, ln], lp[LP_A_MAX, ln])
                 v_front = v0[r, i]
-            s[F_MIN_H, l], s[F_PEAK_A, l] = H0[r, i], abs(a0[r, i])
-            if H0[r, i] <= threshold and lane_status[l] == STATUS_OK:
-                lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, 0.0, i
-                lp[LP_THR, l] = -np.inf
-        if lane_status[l] != STATUS_OK and stop_at_collision:
-            done[l] = True
+            s[F_MIN_H, ln], s[F_PEAK_A, ln] = H0[r, i], abs(a0[r, i])
+            if H0[r, i] <= threshold and lane_status[ln] == STATUS_OK:
+                lane_status[ln], lane_t[ln], lane_n[ln] = STATUS_COLLIDED, 0.0, i
+                lp[LP_THR, ln] = -np.inf
+        if lane_status[ln] != STATUS_OK and stop_at_collision:
+            done[ln] = True
             n_done += 1
-            if l < n_real:
-                _lanes_write(st, l, r, lane_status[l], lane_t[l], lane_n[l], status, event_time, event_vehicle,
+            if ln < n_real:
+                _lanes_write(st, ln, r, lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
                              min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
                              final_headway)
     parked = n_done > 0
@@ -373,21 +373,21 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         if n_done == LANES:
             break
         if parked:  # stopped lanes: zero gains and state, so they stay finite and quiet whatever the leader does
-            for l in range(LANES):
-                if done[l]:
-                    lp[LP_ALPHA, l], lp[LP_K, l], lp[LP_INV_H, l], lp[LP_A_MAX, l] = 0.0, 0.0, 0.0, 0.0
-                    lp[LP_THR, l] = -np.inf
-                    st[1:, F_H, l], st[1:, F_V, l], st[1:, F_A, l], ring[:, :, l] = 0.0, 0.0, 0.0, 0.0
+            for ln in range(LANES):
+                if done[ln]:
+                    lp[LP_ALPHA, ln], lp[LP_K, ln], lp[LP_INV_H, ln], lp[LP_A_MAX, ln] = 0.0, 0.0, 0.0, 0.0
+                    lp[LP_THR, ln] = -np.inf
+                    st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 0.0, 0.0, 0.0, 0.0
             parked = False
         t = (step + 1) * dt
         if nd > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
             st[1:, F_DELAYED, :] = ring[(step + 1) % n_ring]
-        for l in range(LANES):
-            new_lead = st[0, F_V, l] + a_lead[step] * dt
+        for ln in range(LANES):
+            new_lead = st[0, F_V, ln] + a_lead[step] * dt
             if speed_floor and new_lead < 0.0:
                 new_lead = 0.0
-            st[0, F_V_OLD, l] = st[0, F_V, l]
-            st[0, F_V, l] = new_lead
+            st[0, F_V_OLD, ln] = st[0, F_V, ln]
+            st[0, F_V, ln] = new_lead
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             if mode == MODE_INSTANT:
@@ -401,35 +401,35 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             if events == 0:
                 continue
             s = st[i + 1]
-            for l in range(LANES):  # rare: which lanes, and what happened (in _run_one's order of checks)
-                if done[l]:
+            for ln in range(LANES):  # rare: which lanes, and what happened (in _run_one's order of checks)
+                if done[ln]:
                     continue
                 stop = False
-                diverged = not np.isfinite(s[F_H, l] + s[F_V, l] + s[F_A, l])
+                diverged = not np.isfinite(s[F_H, ln] + s[F_V, ln] + s[F_A, ln])
                 if diverged:  # rare and final: _run_one gives this run's outputs (the lane's summaries took a
                     stop = True  # non-finite step, which _run_one's never do)
-                    if l < n_real:
-                        _run_into(runs[l], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
+                    if ln < n_real:
+                        _run_into(runs[ln], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
                                   speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
                                   event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
                                   final_speed, final_headway)
-                elif s[F_H, l] <= lp[LP_THR, l]:
-                    lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, t, i
-                    lp[LP_THR, l] = -np.inf
+                elif s[F_H, ln] <= lp[LP_THR, ln]:
+                    lane_status[ln], lane_t[ln], lane_n[ln] = STATUS_COLLIDED, t, i
+                    lp[LP_THR, ln] = -np.inf
                     stop = stop_at_collision
                 if stop:  # the vehicles behind i keep their state at t, as in _run_one
-                    done[l] = True
+                    done[ln] = True
                     n_done += 1
                     parked = True
-                    if l < n_real and not diverged:
-                        _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time,
+                    if ln < n_real and not diverged:
+                        _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time,
                                      event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed,
                                      max_speed, final_speed, final_headway)
         if nd > 0:
             ring[step % n_ring] = st[1:, F_COMMAND, :]
-    for l in range(n_real):
-        if not done[l]:
-            _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time, event_vehicle,
+    for ln in range(n_real):
+        if not done[ln]:
+            _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
                          min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
 

@@ -67,7 +67,8 @@ def readme_table(entries: list[dict]) -> str:
     rows = ["| experiment | the paper's claim | verdict | evidence (from the stored table) |", "|---|---|---|---|"]
     for e in entries:
         c = _claim(e)
-        rows.append(f"| {e['name']} | {_md_cell(c['claim'])} | {verdict_word(c['holds'])} | {_md_cell(c['evidence'])} |")
+        rows.append(f"| {e['name']} | {_md_cell(c['claim'])} | {verdict_word(c['holds'])} "
+                    f"| {_md_cell(c['evidence'])} |")
     return "\n".join(rows)
 
 

@@ -85,8 +85,6 @@ def output_state(output: Path, table: Path) -> str:
 
 def experiment_status(name: str, results_dir: Path, directory: Path | None = None) -> dict:
     """The status record of one experiment file (see the module docstring); reads files only."""
-    from .figures import FIGURES
-
     record = dict(name=name, state=None, table=None, detail=None, changes=[], figure=None, recording=None)
     try:
         exp = experiments.load_experiment(name, directory=directory)
@@ -99,12 +97,13 @@ def experiment_status(name: str, results_dir: Path, directory: Path | None = Non
     record["table"] = str(path)
     if problem is None:
         record.update(state="current", recording=output_state(experiments.recording_path(path), path))
-        if exp.kind in FIGURES:
+        if experiments.has_figure(exp):
             record["figure"] = output_state(experiments.figure_path(results_dir, name), path)
         return record
     if problem != "missing":
         return dict(record, state="corrupt", detail=problem)
-    older = sorted(p for p in (results_dir / name).glob("*.parquet") if p != path) if (results_dir / name).is_dir() else []
+    folder = results_dir / name
+    older = sorted(p for p in folder.glob("*.parquet") if p != path) if folder.is_dir() else []
     if not older:
         return dict(record, state="missing")
     newest = _newest_readable(older)

@@ -190,7 +190,8 @@ class Viewer:
             for view in self.client.get_state().views:
                 if view.visible:
                     try:
-                        shots.append((view.origin, view.view_class, view.name, self.client.take_screenshot(view.view_id)))
+                        shot = self.client.take_screenshot(view.view_id)
+                        shots.append((view.origin, view.view_class, view.name, shot))
                     except ConnectionError:  # "not found": a view on a tab not shown cannot be captured
                         continue
         return Capture(png, shots, time_s, time.monotonic() - begin)

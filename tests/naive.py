@@ -4,7 +4,6 @@ Positions, not headways, are the state here (x_n, with H_n = x_{n-1} - x_n - D),
 kernel's headway formulation is the same scheme. Forward Euler; the delay line is a plain list.
 """
 
-import math
 
 
 def clip(x, lo, hi):

@@ -178,7 +178,8 @@ def test_run_writes_a_recording_and_reproduce_a_manifest(env):
     [entry] = manifest["experiments"]
     import hashlib
 
-    assert entry["name"] == "tiny" and entry["table_sha256"] == hashlib.sha256(open(entry["table"], "rb").read()).hexdigest()
+    assert entry["name"] == "tiny"
+    assert entry["table_sha256"] == hashlib.sha256(open(entry["table"], "rb").read()).hexdigest()
     assert entry["figure"].endswith("tiny.png") and entry["recording"] == str(rrd[0])
     rrd[0].unlink()  # a missing recording is rebuilt from the cached table, without a rerun
     r = invoke("run", "tiny")

@@ -24,7 +24,8 @@ CASES = [
     dict(model=dict(model="simple", alpha=1.5, k=0.6), leader=dict(profile="brake-to-stop", v0=12.0)),
     dict(model=dict(model="general", alpha=2.0, k=1.0, tau=0.3, td=0.3, xi=0.75), leader=dict(profile="square-wave")),
     dict(model=dict(model="general", alpha=2.0, k=1.0, tau=0.0, td=0.2, xi=0.5), leader=dict(profile="square-wave")),
-    dict(model=dict(model="general", alpha=2.0, k=1.0, tau=0.5, td=0.0, xi=0.25), leader=dict(profile="brake-to-stop", v0=10.0)),
+    dict(model=dict(model="general", alpha=2.0, k=1.0, tau=0.5, td=0.0, xi=0.25),
+         leader=dict(profile="brake-to-stop", v0=10.0)),
     dict(model=dict(model="general", alpha=3.0, k=0.2, tau=0.0, td=0.0, xi=0.5), leader=dict(profile="square-wave")),
 ]
 
@@ -201,7 +202,8 @@ def test_delay_history_initial_holds_the_initial_command_before_t0():
     raw = dict(model=dict(model="general", tau=0.0, td=0.2, xi=0.0, vehicles=2), leader=dict(profile="steady", v0=20.0),
                perturbation=dict(dv=2.0), numerics=dict(duration=60.0))
     zero = trajectory(experiment(**raw))
-    init = trajectory(config.resolve({"kind": "single", **raw, "numerics": dict(duration=60.0, delay_history="initial")},
+    init = trajectory(config.resolve({"kind": "single", **raw,
+                                      "numerics": dict(duration=60.0, delay_history="initial")},
                                      "t"))
     assert np.all(zero["a"][:20, 0] == 0.0)  # nothing commanded before t_d = 0.2 s
     assert np.all(init["a"][:20, 0] < 0.0)  # the initial (braking) command acts from t = 0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from accplat import config, simulate, store
-from accplat.recording import (QUANTITIES, Collision, Run, acceleration_colors, entity_label, kernel_collision,
+from accplat.recording import (QUANTITIES, Run, acceleration_colors, entity_label, kernel_collision,
                                read_properties, read_series, run_entity, saturation_events, write_recording)
 
 RrdReader = pytest.importorskip("rerun.chunk").RrdReader

@@ -46,8 +46,10 @@ def exps(tmp_path):
     d = tmp_path / "experiments"
     d.mkdir()
     (d / "slow.toml").write_text(SLOW)
-    (d / "quick.toml").write_text(SLOW.replace("column_num = 60", "column_num = 4").replace("duration = 300.0", "duration = 60.0")
-                                  .replace("scan_step = 0.02", "scan_step = 0.1").replace("vehicles = 10", "vehicles = 3"))
+    (d / "quick.toml").write_text(SLOW.replace("column_num = 60", "column_num = 4")
+                                  .replace("duration = 300.0", "duration = 60.0")
+                                  .replace("scan_step = 0.02", "scan_step = 0.1")
+                                  .replace("vehicles = 10", "vehicles = 3"))
     return d
 
 
@@ -120,7 +122,8 @@ def data_hash(exps, results, threads):
 
 
 def test_same_config_same_data_across_processes_and_thread_counts(exps, tmp_path):
-    assert data_hash(exps, tmp_path / "a", 1) == data_hash(exps, tmp_path / "b", 2) == data_hash(exps, tmp_path / "a", 2)
+    first = data_hash(exps, tmp_path / "a", 1)
+    assert first == data_hash(exps, tmp_path / "b", 2) == data_hash(exps, tmp_path / "a", 2)
 
 
 def test_a_numeric_edit_changes_every_cache_key_and_a_view_edit_none(tmp_path, monkeypatch):
@@ -147,8 +150,8 @@ KEYS = {"model": ["model", "alpha", "k", "h", "a_max", "v_max", "tau", "td", "xi
         "sweep": ["column", "column_start", "column_stop", "column_num", "row", "row_min", "row_max", "scan_step",
                   "resolution", "x", "panel_values"]}
 VALUES = st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
-                   st.text(max_size=12), st.sampled_from(["simple", "general", "steady", "csv", "alpha", "k", "tau", "td",
-                                                          "xi", "round"]),
+                   st.text(max_size=12),
+                   st.sampled_from(["simple", "general", "steady", "csv", "alpha", "k", "tau", "td", "xi", "round"]),
                    st.lists(st.floats(-5, 5), max_size=3))
 
 
@@ -205,12 +208,15 @@ def overrides(draw):
     return out
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(sets=overrides())
 def test_cli_run_with_random_overrides_runs_or_fails_cleanly(tmp_path_factory, sets):
     exps = tmp_path_factory.mktemp("e")
-    (exps / "tiny.toml").write_text(SLOW.replace("column_num = 60", "column_num = 2").replace("duration = 300.0", "duration = 20.0")
-                                    .replace("scan_step = 0.02", "scan_step = 0.25").replace("vehicles = 10", "vehicles = 2"))
+    (exps / "tiny.toml").write_text(SLOW.replace("column_num = 60", "column_num = 2")
+                                    .replace("duration = 300.0", "duration = 20.0")
+                                    .replace("scan_step = 0.02", "scan_step = 0.25")
+                                    .replace("vehicles = 10", "vehicles = 2"))
     results = tmp_path_factory.mktemp("r")
     args = ["--results-dir", str(results), "run", "tiny"] + [x for s in sets for x in ("--set", s)]
     r = CliRunner().invoke(app, args, env={"ACCPLAT_EXPERIMENTS": str(exps)})

@@ -70,7 +70,8 @@ def test_internal_stability_matches_routh_hurwitz_at_zero_delay():
 def test_internal_stability_with_delay_matches_the_roots_of_a_pade_free_check():
     """With t_d > 0, compare with the growth of a small perturbation in the kernel (linear regime):
     a single follower behind a steady leader decays iff the loop is internally stable."""
-    cases = [(2.0, 1.0, 0.3, 0.3, 0.75), (2.0, 1.0, 0.3, 1.2, 0.75), (2.0, 1.0, 0.1, 0.5, 0.0), (2.0, 1.0, 0.5, 1.0, 0.0)]
+    cases = [(2.0, 1.0, 0.3, 0.3, 0.75), (2.0, 1.0, 0.3, 1.2, 0.75), (2.0, 1.0, 0.1, 0.5, 0.0),
+             (2.0, 1.0, 0.5, 1.0, 0.0)]
     for alpha, k, tau, td, xi in cases:
         exp = config.resolve({"kind": "single", "model": dict(model="general", alpha=alpha, k=k, tau=tau, td=td, xi=xi,
                               vehicles=1, a_max=100.0, v_max=1000.0), "leader": dict(profile="steady", v0=20.0),

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from .. import executors, simulate, stability
+from .. import stability
 from ..config import Experiment, integer, number
 from .common import Progress, axis, no_progress
 
@@ -41,6 +41,8 @@ def planned_runs(exp: Experiment) -> int:
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """At k = k_min(alpha), vehicle 1's H(t0) and v(t0) from Eqs. 4.15/4.17 and from the kernel."""
+    from .. import executors, simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     m, lead = exp.model, exp.leader
     alphas = axis(sw.alpha_start, sw.alpha_stop, sw.alpha_num)

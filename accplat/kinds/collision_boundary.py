@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import params, search, simulate
+from .. import params, search
 from ..config import ConfigError, Experiment, box_corners, choice, integer, number
 from .common import Progress, axis, no_progress, run_models, snap, unsafe
 
@@ -63,6 +63,8 @@ def planned_runs(exp: Experiment) -> int:
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Per column: the highest row value with a collision and the lowest one above it without."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     dt = exp.numerics.dt
     cols = snap(sw.column, axis(sw.column_start, sw.column_stop, sw.column_num), dt)

@@ -7,7 +7,6 @@ from typing import Callable
 
 import numpy as np
 
-from .. import executors, simulate
 from ..config import Experiment, legal_value
 
 Progress = Callable[[int, int], None]  # (runs done, runs planned)
@@ -29,6 +28,8 @@ def snap(param: str, values, dt: float) -> np.ndarray:
 
 def run_models(exp: Experiment, values: dict[str, np.ndarray], a_lead: np.ndarray, stop_at_collision: bool) -> dict:
     """One batch: run i is the experiment's model with parameter p set to values[p][i]."""
+    from .. import executors, simulate  # the numba kernel: loaded when a run starts
+
     n = len(next(iter(values.values())))
     models = [dataclasses.replace(exp.model, **{p: float(v[i]) for p, v in values.items()}) for i in range(n)]
     return executors.run_batch([simulate.platoon(exp, m) for m in models], a_lead, exp.numerics,

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import executors, search, simulate
+from .. import search
 from ..config import ConfigError, Experiment, choice, integer, number, numbers
 from .common import Progress, no_progress, unsafe
 
@@ -47,6 +47,8 @@ def planned_runs(exp: Experiment) -> int:
 
 def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float) -> tuple[float, int]:
     """Smallest |dv| of vehicle 1 (in direction `sign`) with a collision: scan, then bisect. NaN if none."""
+    from .. import executors, simulate  # the numba kernel: loaded when a run starts
+
     _, a_lead = simulate.leader(exp)
     limit = dv_max if sign > 0 else min(dv_max, exp.leader.v0)  # v1 = v0 + dv >= 0
 
@@ -69,6 +71,8 @@ def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float)
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """The time series of one perturbed platoon (every `every`-th step, long format), per-vehicle peak |a|
     (from every step), and the critical dv of vehicle 1 above and below v0."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     m = exp.model
     _, a_lead = simulate.leader(exp)

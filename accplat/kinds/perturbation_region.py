@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import executors, search, simulate
+from .. import search
 from ..config import ConfigError, Experiment, Model, Perturbation, integer, number, numbers
 from .common import Progress, no_progress, unsafe
 
@@ -61,6 +61,8 @@ def variants(exp: Experiment) -> list[Model]:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Per variant and ray, the largest perturbation (dx, dv) of vehicle 1 from which the platoon recovers
     (final speeds within recover_tol of v0) without a collision. Scan, then bisect the radius."""
+    from .. import executors, simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     v0 = exp.leader.v0
     _, a_lead = simulate.leader(exp)

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import simulate
 from ..config import Experiment
 from .common import Progress, no_progress
 
@@ -33,12 +32,16 @@ def planned_runs(exp: Experiment) -> int:
 
 def trajectory(exp: Experiment, every: int) -> dict:
     """The platoon's time series every `every`-th step, with its status and per-vehicle summaries."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     _, a_lead = simulate.leader(exp)
     return simulate.run_trajectory(simulate.platoon(exp), a_lead, exp.numerics, every=every, D=exp.model.D)
 
 
 def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
     """The per-vehicle table (vehicle 1 first) and the run's outcome, from a trajectory's summaries."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     table = pd.DataFrame({"vehicle": np.arange(1, exp.model.vehicles + 1),
                           **{name: traj[name] for name in simulate.BATCH_FIELDS}})
     info = dict(kernel_runs=1, collided=bool(traj["collided"]), diverged=bool(traj["diverged"]),

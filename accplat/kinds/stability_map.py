@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import params, search, simulate, stability
+from .. import params, search, stability
 from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number, numbers
 from .common import Progress, axis, no_progress, run_models, snap, unsafe
 
@@ -75,6 +75,8 @@ def planned_runs(exp: Experiment) -> int:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """The map's cells, then per column the boundary: the first (string-stable, if `boundary_in_stable`) cell
     along y with a collision, bisected against the safe cell below it."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     m, dt = exp.model, exp.numerics.dt
     xs = snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt)

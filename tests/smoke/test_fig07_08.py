@@ -16,7 +16,8 @@ def test_fig07_xi_075_region_is_small_and_closed(figure_table):
     taus, tds = (np.array([i[k] for i in ok[ok].index]) for k in (0, 1))
     sw = meta["config"]["sweep"]
     # enclosed by a closed curve: it touches no edge of the map
-    assert taus.min() > sw["x_start"] and taus.max() < sw["x_stop"] and tds.min() > sw["y_start"] and tds.max() < sw["y_stop"]
+    assert taus.min() > sw["x_start"] and taus.max() < sw["x_stop"]
+    assert tds.min() > sw["y_start"] and tds.max() < sw["y_stop"]
 
 
 def test_fig07_xi_0_stable_collision_free_region_does_not_overlap_xi_075(figure_table):
