@@ -139,6 +139,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
 
 
 def _clip(x, lo, hi):
+    """x limited to [lo, hi]."""
     return min(max(x, lo), hi)
 
 

@@ -82,6 +82,7 @@ _JIT_PROBE = (
 
 
 def experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
+    """The benchmark experiment: 10 vehicles behind the square-wave leader, `steps` steps of 0.01 s."""
     raw = dict(kind="single", model=dict(MODELS[model], vehicles=VEHICLES),
                leader=dict(profile="square-wave", v0=V0, period=PERIOD),
                numerics=dict(dt=DT, duration=steps * DT))
@@ -89,6 +90,7 @@ def experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
 
 
 def square_wave(steps: int = FULL_STEPS) -> tuple[float, np.ndarray]:
+    """The square-wave leader's initial speed and per-step accelerations."""
     return leaders.square_wave(V0, A_MAX, PERIOD, DT, steps)
 
 
@@ -120,6 +122,7 @@ def check_baselines(steps: int = 1000, n_batch: int = 4, rtol: float = 1e-9, ato
     worst = 0.0
 
     def compare(what: str, got, want) -> None:
+        """Fail loudly where a baseline and the kernel disagree beyond the tolerances."""
         nonlocal worst
         got, want = np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64)
         if got.shape != want.shape or not np.allclose(got, want, rtol=rtol, atol=atol):
@@ -172,6 +175,7 @@ def _median_seconds(fn, repeats: int, min_time: float = 0.0, warmup: bool = Fals
 
 @contextmanager
 def _threads(n: int):
+    """Run the block with numba on `n` threads, then restore the count."""
     import numba
 
     previous = numba.get_num_threads()
@@ -209,10 +213,12 @@ def _cpu_probe():
 
 
 def _ratio(a, b):
+    """a / b, or None where either is missing."""
     return None if a is None or b is None or b == 0 else a / b
 
 
 def _console_script() -> list[str]:
+    """The command that runs the installed `accplat` CLI in a child process."""
     script = Path(sys.executable).parent / "accplat"
     if script.is_file():
         return [str(script)]
@@ -240,6 +246,7 @@ def _run_child(args: list[str], env: dict | None = None, timeout: float = SUBPRO
 
 
 def _env(**extra) -> dict:
+    """The environment for a child process, with `extra` set."""
     env = dict(os.environ)
     env.update(extra)
     return env
@@ -262,6 +269,7 @@ def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: con
 
 
 def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
+    """Kernel throughput: one platoon, and the batch through the lanes and the scalar path, on 1 and all cores."""
     import numba
 
     exp = experiment(model)
@@ -293,6 +301,7 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
 
 
 def _baselines(sizes: dict, repeats: int, notes: list) -> dict:
+    """Throughput of the NumPy and pure-Python baselines (checked against the kernel first)."""
     exp = experiment("simple")
     _, a_full = square_wave(FULL_STEPS)
     p = simulate.platoon(exp)
@@ -403,6 +412,7 @@ def sumo_one_platoon(steps: int, repeats: int) -> tuple[float | None, str]:
 
 
 def _jit(repeats: int, notes: list) -> dict:
+    """numba cold compile time (empty cache, child process) and the start-up of `accplat --help` and a warm run."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="accplat-numba-") as cache:
         probe = [sys.executable, "-c", _JIT_PROBE]
@@ -456,17 +466,8 @@ def _reproduce(notes: list) -> dict:
                 peak_rss_mb=max(r["peak_rss_mb"] for r in runs.values()))
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def _machine(load_at_start: list | None = None) -> dict:
+    """What the numbers were measured on: CPUs, load, versions."""
     import numba
 
     try:
@@ -477,13 +478,14 @@ def _machine(load_at_start: list | None = None) -> dict:
         layer = numba.threading_layer()
     except ValueError:
         layer = None
-    return dict(cpu_count=os.cpu_count(), usable_cpus=usable, cpu_model=_cpu_model(), platform=platform.platform(),
+    return dict(cpu_count=os.cpu_count(), usable_cpus=usable, cpu_model=store.cpu_model(), platform=platform.platform(),
                 python=platform.python_version(), numpy=np.__version__, numba=numba.__version__,
                 numba_threads=int(numba.config.NUMBA_NUM_THREADS), threading_layer=layer,
                 load_average_at_start=load_at_start)
 
 
 def _write_atomic(path: Path, payload: dict) -> None:
+    """bench.json, written atomically."""
     text = json.dumps(payload, indent=2, sort_keys=False, allow_nan=False) + "\n"
     store.atomic_write_bytes(path, lambda tmp: tmp.write_text(text))
 
@@ -577,6 +579,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
 
 
 def _num(x, unit: str = "") -> str:
+    """A number for the table, with its unit; "-" where it is missing."""
     if x is None:
         return "n/a"
     return f"{x:.3g}{unit}"
@@ -587,6 +590,7 @@ def targets(result: dict) -> list[tuple[str, str, bool | None]]:
     k, r, j = result["kernel"], result["ratios"], result["jit"]
 
     def check(value, target):
+        """Whether a measured value meets its target (None where it was not measured)."""
         return None if value is None else value >= target
 
     rows = []
@@ -612,6 +616,7 @@ def targets(result: dict) -> list[tuple[str, str, bool | None]]:
 
 
 def format_table(result: dict) -> str:
+    """The benchmark as a text table, with the ratios and the targets."""
     k, b, r, j, rep, m = (result[key] for key in ("kernel", "baselines", "ratios", "jit", "reproduce", "machine"))
     w = 44
     lines = [f"accplat benchmark: {m.get('cpu_model')}, {m.get('cpu_count')} CPUs, python {m.get('python')}, "

@@ -185,7 +185,7 @@ def relative_positions(traj: dict) -> np.ndarray:
 
 
 def _box_length(D: float) -> float:
-    # D = 0 (point vehicles) would draw nothing: keep a sliver visible
+    """The length a vehicle box is drawn with: D, but at least 0.5 m (point vehicles would draw nothing)."""
     return max(D, 0.5)
 
 
@@ -476,6 +476,7 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
     def write(tmp: Path) -> None:
         # Rerun's file writer hangs in flush when the disk fills while it drains, and otherwise reports only
         # "File-writer thread shut down prematurely": reserve the space first, and ask the OS why on a failure.
+        """Write the recording into the temp file `tmp`."""
         reserve(tmp, nbytes)
         try:
             _write(tmp, checked, name=name, config_json=config_json, config_hash=config_hash, map_points=map_points)

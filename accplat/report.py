@@ -271,6 +271,7 @@ def page_screenshot(page: Path, out: Path, size: tuple[int, int] = (1400, 2000),
         shot = Path(profile) / "page.png"  # chromium picks the format from the extension
 
         def shoot(tmp: Path) -> None:
+            """Render the page in headless Chromium and copy the PNG into `tmp` (renamed into place after)."""
             args = [exe, "--headless=new", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
                     f"--user-data-dir={profile}", f"--window-size={size[0]},{size[1]}",
                     "--force-device-scale-factor=1", "--virtual-time-budget=5000", f"--screenshot={shot}",

@@ -56,6 +56,7 @@ class Platoon:
 
 
 def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None) -> Platoon:
+    """One kernel run of the experiment: its (or the given) model and perturbation, from equilibrium."""
     model = model or exp.model
     perturbation = perturbation or exp.perturbation
     nd = check_timing(model.tau, model.td, exp.numerics.dt, exp.numerics.delay_rounding)
@@ -65,10 +66,12 @@ def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbat
 
 
 def leader(exp: Experiment) -> tuple[float, np.ndarray]:
+    """The experiment's leader: initial speed and per-step accelerations."""
     return leader_arrays(exp.leader, exp.model.a_max, exp.numerics.duration, exp.numerics.dt)
 
 
 def _options(num: Numerics) -> tuple[bool, bool, bool]:
+    """The kernel's flags for the numerics options: semi-implicit order, speed floor, initial delay history."""
     return num.update_order == "semi_implicit", bool(num.speed_floor), num.delay_history == "initial"
 
 
