@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import signal
 import sys
 from enum import Enum
 from pathlib import Path
@@ -100,15 +101,44 @@ def _progress():
     return progress
 
 
+class _Interrupts:
+    """Ctrl-C remembered as well as raised. The KeyboardInterrupt Python raises can be lost when it lands inside
+    numba's compiler (seen: a SIGINT during the cold compile, and the sweep ran to the end); the flag is checked
+    again at every progress report, and every kind reports progress before its table is written."""
+
+    def __init__(self):
+        self.seen = False
+
+    def __enter__(self):
+        self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.seen = True
+        raise KeyboardInterrupt
+
+    def check(self):
+        """Raise KeyboardInterrupt if Ctrl-C came since the run started."""
+        if self.seen:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self.previous)
+
+
 def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, scheduler: str | None = None) -> tuple:
     """Load and run one experiment with a progress bar; return (experiment, RunResult)."""
     from . import experiments
 
     exp = experiments.load_experiment(name, overrides)
-    with _progress() as progress:
+
+    def report(done, total):
+        interrupts.check()
+        progress.update(task, completed=done, total=total)
+
+    with _Interrupts() as interrupts, _progress() as progress:
         task = progress.add_task(name, total=None)
-        result = experiments.run(exp, STATE["results"], force=force, yes=yes, scheduler=scheduler,
-                                 progress=lambda done, total: progress.update(task, completed=done, total=total))
+        result = experiments.run(exp, STATE["results"], force=force, yes=yes, scheduler=scheduler, progress=report)
     return exp, result
 
 
