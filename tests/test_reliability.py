@@ -66,11 +66,8 @@ def finals(results, name):
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_run_leaves_no_table_and_the_next_run_succeeds(exps, tmp_path, sig):
     results = tmp_path / "results"
-    # Compile the kernels first (numba's cache): a signal that lands inside numba's compiler can be swallowed
-    # there, and this test is about a signal inside the sweep.
-    assert cli(exps, tmp_path / "warm", "run", "quick").wait(timeout=300) == 0
     p = cli(exps, results, "run", "slow")
-    time.sleep(4.0)  # past start-up, inside the sweep
+    time.sleep(4.0)  # past start-up: inside the sweep, or inside numba's compiler where the cache is cold
     assert p.poll() is None, p.communicate()
     p.send_signal(sig)
     out, err = p.communicate(timeout=120)
