@@ -104,7 +104,8 @@ def _progress():
 class _Interrupts:
     """Ctrl-C remembered as well as raised. The KeyboardInterrupt Python raises can be lost when it lands inside
     numba's compiler (seen: a SIGINT during the cold compile, and the sweep ran to the end); the flag is checked
-    again at every progress report, and every kind reports progress before its table is written."""
+    again between kernel calls and at every progress report, and every kind reports progress before its table
+    is written."""
 
     def __init__(self):
         self.seen = False
@@ -136,7 +137,9 @@ def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, sc
         interrupts.check()
         progress.update(task, completed=done, total=total)
 
-    with _Interrupts() as interrupts, _progress() as progress:
+    from .executors import checking
+
+    with _Interrupts() as interrupts, checking(interrupts.check), _progress() as progress:
         task = progress.add_task(name, total=None)
         result = experiments.run(exp, STATE["results"], force=force, yes=yes, scheduler=scheduler, progress=report)
     return exp, result

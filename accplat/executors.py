@@ -19,14 +19,27 @@ from . import simulate
 from .config import ConfigError
 
 _current: contextvars.ContextVar = contextvars.ContextVar("accplat_executor", default=None)
+_between_calls: contextvars.ContextVar = contextvars.ContextVar("accplat_between_calls", default=None)
 
 
 def run_batch(platoons, a_lead, num, stop_at_collision: bool = False) -> dict:
     """Run one batch on the executor in use (in-process unless `use` set another)."""
     ex = _current.get()
     if ex is None:
-        return simulate.run_batch(platoons, a_lead, num, stop_at_collision=stop_at_collision)
+        return simulate.run_batch(platoons, a_lead, num, stop_at_collision=stop_at_collision,
+                                  between_calls=_between_calls.get())
     return ex.run_batch(platoons, a_lead, num, stop_at_collision)
+
+
+@contextlib.contextmanager
+def checking(check: Callable[[], None]):
+    """Call `check` between the kernel calls of every in-process batch within the block (the CLI's Ctrl-C
+    check: it raises KeyboardInterrupt within about a second of a Ctrl-C, whatever swallowed the first one)."""
+    token = _between_calls.set(check)
+    try:
+        yield
+    finally:
+        _between_calls.reset(token)
 
 
 @contextlib.contextmanager

@@ -88,7 +88,7 @@ MIN_LANES_RUNS = kernel.LANES // 4
 
 
 def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
-              stop_at_collision: bool = False, chunk: int = 512) -> dict[str, np.ndarray]:
+              stop_at_collision: bool = False, chunk: int = 512, between_calls=None) -> dict[str, np.ndarray]:
     """Run many platoons (same size, same leader acceleration) in parallel; return summary arrays.
 
     Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
@@ -125,9 +125,13 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     per_call = max(1, chunk // kernel.LANES)
     for c in range(0, lo_w.size, per_call):
         kernel._run_lanes(order, lo_w[c:c + per_call], hi_w[c:c + per_call], *args, *outputs)
+        if between_calls is not None:  # e.g. a Ctrl-C check (accplat.executors.checking)
+            between_calls()
     narrow = np.concatenate([order[a:b] for a, b in zip(lo[~wide], hi[~wide])]) if (~wide).any() else order[:0]
     for c in range(0, narrow.size, chunk):
         kernel._run_runs(narrow[c:c + chunk], *args, *outputs)
+        if between_calls is not None:
+            between_calls()
     out = {name: out[name] for name in SWEEP_FIELDS}  # the scalar kernel fills the others; the lanes do not
     out.update(_outputs(status, event_time, event_vehicle))
     return out
