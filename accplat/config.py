@@ -67,6 +67,7 @@ class Model:
     k: float = model_param("k")
     h: float = model_param("h")
     a_max: float = model_param("a_max")
+    b_max: float | None = model_param("b_max")  # None only before resolve, which sets it to a_max
     v_max: float = model_param("v_max")
     tau: float = model_param("tau")
     td: float = model_param("td")
@@ -114,6 +115,21 @@ SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbatio
 
 
 @dataclass(frozen=True)
+class Vehicles:
+    """One `[[vehicles]]` table of a mixed platoon: model parameters set for followers `first`..`last` (1-based,
+    inclusive) in place of the platoon's (and of any value a sweep gives the platoon). `values` holds
+    (key, value) pairs in params.PER_VEHICLE order."""
+
+    first: int
+    last: int
+    values: tuple[tuple[str, float], ...]
+
+    def as_toml(self) -> dict:
+        """The stored form, which parses back to the same override: from, to and the keys it sets."""
+        return {"from": self.first, "to": self.last, **dict(self.values)}
+
+
+@dataclass(frozen=True)
 class Experiment:
     name: str
     kind: str
@@ -125,10 +141,13 @@ class Experiment:
     title: str = ""
     caption: str = ""
     trace_sha256: str = ""  # content hash of a CSV leader trace, so editing the file changes the key
+    vehicles: tuple[Vehicles, ...] = ()  # per-vehicle overrides (a mixed platoon); () for a uniform platoon
 
     def to_dict(self) -> dict:
         """The whole experiment as plain data (as stored in a table's metadata)."""
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        d["vehicles"] = [v.as_toml() for v in self.vehicles]
+        return d
 
     def numeric_dict(self) -> dict:
         """Everything that changes a number: the part of the config that is hashed."""
@@ -230,12 +249,12 @@ def apply_overrides(raw: dict, overrides: list[str]) -> dict:
     raw = json.loads(json.dumps(raw))  # deep copy of plain TOML data
     for text in overrides:
         path, value = parse_override(text)
-        if len(path) == 1 and path[0] in ("title", "caption"):
+        if len(path) == 1 and path[0] in ("title", "caption", "vehicles"):
             raw[path[0]] = value
             continue
         if len(path) != 2 or path[0] not in (*SECTIONS, "sweep"):
             raise ConfigError(f"--set {text!r}: unknown key {'.'.join(path)}; use one of "
-                              f"{', '.join((*SECTIONS, 'sweep'))} followed by .key")
+                              f"{', '.join((*SECTIONS, 'sweep'))} followed by .key, or vehicles=[{{index=3, tau=0.5}}]")
         raw.setdefault(path[0], {})[path[1]] = value
     return raw
 
@@ -246,7 +265,7 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
 
     if not NAME_RE.match(name):
         raise ConfigError(f"name = {name!r}: must match [a-z0-9_-]+")
-    top_allowed = {"kind", "title", "caption", "sweep", *SECTIONS}
+    top_allowed = {"kind", "title", "caption", "sweep", "vehicles", *SECTIONS}
     unknown = sorted(set(raw) - top_allowed)
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown top-level key; allowed keys are {', '.join(sorted(top_allowed))}")
@@ -258,7 +277,7 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     for key in ("title", "caption"):
         if not isinstance(raw.get(key, ""), str):
             raise ConfigError(f"{key}: must be a string")
-    model, leader, num = sections["model"], sections["leader"], sections["numerics"]
+    model, leader, num = with_b_max(sections["model"]), sections["leader"], sections["numerics"]
     check_model(model, num)
     if leader.v0 > model.v_max:
         raise ConfigError(f"leader.v0 = {leader.v0!r} is out of range: allowed <= model.v_max = {model.v_max!r}")
@@ -271,9 +290,12 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     if leader.profile != "csv" and leader.v0 + pert.dv < 0:
         raise ConfigError(f"perturbation.dv = {pert.dv!r} is out of range: allowed >= -leader.v0 = {-leader.v0!r} "
                           "(no vehicle starts with a negative speed)")
+    b_given = isinstance(raw.get("model"), dict) and "b_max" in raw["model"]
+    overrides = parse_vehicles(raw.get("vehicles", []), model, num, b_given)
     leader, trace_sha = _resolve_trace(leader, model, base_dir)
     exp = Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num, perturbation=pert, sweep=sweep,
-                     title=raw.get("title", ""), caption=raw.get("caption", ""), trace_sha256=trace_sha)
+                     title=raw.get("title", ""), caption=raw.get("caption", ""), trace_sha256=trace_sha,
+                     vehicles=overrides)
     kinds.KINDS[kind].check(exp)
     check_corners(exp, kinds.KINDS[kind].corners(exp))
     return exp
@@ -284,9 +306,89 @@ def from_dict(d: dict) -> Experiment:
     from . import kinds
 
     sections = {s: build_section(cls, s, d[s]) for s, cls in SECTIONS.items()}
+    sections["model"] = with_b_max(sections["model"])
     sweep = build_section(kinds.KINDS[d["kind"]].Sweep, "sweep", d["sweep"])
+    overrides = parse_vehicles(d.get("vehicles", []), sections["model"], sections["numerics"], True)
     return Experiment(name=d["name"], kind=d["kind"], sweep=sweep, title=d.get("title", ""),
-                      caption=d.get("caption", ""), trace_sha256=d.get("trace_sha256", ""), **sections)
+                      caption=d.get("caption", ""), trace_sha256=d.get("trace_sha256", ""), vehicles=overrides,
+                      **sections)
+
+
+def with_b_max(model: Model) -> Model:
+    """The model with its braking limit stated: b_max unset means the paper's symmetric limit, b_max = a_max."""
+    return model if model.b_max is not None else dataclasses.replace(model, b_max=model.a_max)
+
+
+def _vehicle_number(where: str, value: Any, n: int) -> int:
+    """A follower's 1-based number, within the platoon of n."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{where} = {value!r}: must be an integer")
+    if not 1 <= value <= n:
+        raise ConfigError(f"{where} = {value!r} is out of range: allowed 1 to model.vehicles = {n}")
+    return value
+
+
+def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) -> tuple[Vehicles, ...]:
+    """The `[[vehicles]]` tables of a mixed platoon, each checked: `index`, or `from` and `to`, within the platoon
+    and overlapping no other table, plus at least one key of params.PER_VEHICLE, each in its range; and the vehicle
+    it makes a valid model (a simple model takes no tau, t_d or xi; dt and t_d as for the platoon).
+
+    Without a platoon-wide b_max (`b_given` false) a vehicle whose a_max is set gets b_max = that a_max too: the
+    default braking limit is each vehicle's own acceleration limit."""
+    if not isinstance(raw, (list, tuple)):
+        raise ConfigError("vehicles: must be an array of tables, e.g. [[vehicles]] index = 3  tau = 0.5")
+    allowed = ("index", "from", "to", *params.PER_VEHICLE)
+    out: list[Vehicles] = []
+    for j, item in enumerate(raw):
+        where = f"vehicles[{j}]"
+        if not isinstance(item, dict):
+            raise ConfigError(f"{where}: must be a table with index (or from, to) and model keys")
+        unknown = sorted(set(item) - set(allowed))
+        if unknown:
+            raise ConfigError(f"{where}.{unknown[0]}: unknown key; allowed keys are {', '.join(allowed)}")
+        if "index" in item and ("from" in item or "to" in item):
+            raise ConfigError(f"{where}: give index or from and to, not both")
+        if "index" in item:
+            first = last = _vehicle_number(f"{where}.index", item["index"], model.vehicles)
+        elif "from" in item and "to" in item:
+            first = _vehicle_number(f"{where}.from", item["from"], model.vehicles)
+            last = _vehicle_number(f"{where}.to", item["to"], model.vehicles)
+            if last < first:
+                raise ConfigError(f"{where}.to = {last}: allowed >= {where}.from = {first}")
+        else:
+            raise ConfigError(f"{where}: needs index, or from and to (1-based followers)")
+        given = build_section(Model, where, {key: item[key] for key in params.PER_VEHICLE if key in item})
+        values = {key: getattr(given, key) for key in params.PER_VEHICLE if key in item}
+        if not values:
+            raise ConfigError(f"{where}: sets no model key; allowed keys are {', '.join(params.PER_VEHICLE)}")
+        if not b_given and "a_max" in values and "b_max" not in values:
+            values = dict(values, b_max=values["a_max"])
+        for i, other in enumerate(out):
+            if first <= other.last and other.first <= last:
+                raise ConfigError(f"{where}: vehicles {first}-{last} overlap vehicles[{i}] ({other.first}-"
+                                  f"{other.last}); each vehicle is overridden at most once")
+        entry = Vehicles(first, last, tuple((key, values[key]) for key in params.PER_VEHICLE if key in values))
+        check_vehicle(where, dataclasses.replace(model, **values), num)
+        out.append(entry)
+    return tuple(out)
+
+
+def check_vehicle(where: str, model: Model, num: Numerics, delay_rounding: str | None = None) -> None:
+    """One overridden vehicle's model checked as the platoon's is, its errors prefixed with `where`."""
+    try:
+        check_model(model, num)
+        check_timing(model.tau, model.td, num.dt, delay_rounding or num.delay_rounding)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def vehicle_models(model: Model, overrides: tuple[Vehicles, ...]) -> list[Model]:
+    """The model of each follower, vehicle 1 first: the platoon's `model` with each override applied."""
+    models = [model] * model.vehicles
+    for o in overrides:
+        m = dataclasses.replace(model, **dict(o.values))
+        models[o.first - 1:o.last] = [m] * (o.last - o.first + 1)
+    return models
 
 
 def check_model(model: Model, num: Numerics) -> None:
@@ -349,6 +451,8 @@ def check_corners(exp: Experiment, corners: list[dict]) -> None:
             m = build_section(Model, "model", {**dataclasses.asdict(exp.model), **values})
             check_model(m, num)
             check_timing(m.tau, m.td, num.dt, "round")
+            for j, o in enumerate(exp.vehicles):
+                check_vehicle(f"vehicles[{j}]", dataclasses.replace(m, **dict(o.values)), num, "round")
         except ConfigError as e:
             raise ConfigError(f"sweep reaches {where}: {e}") from None
 
