@@ -227,3 +227,32 @@ def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
     H = np.real(H)
     return dict(t0=np.full(alpha.shape, t0), H_t0=H, v_t0=np.real(v), v_t0_eq417=np.real(v_printed),
                 v_bound=alpha * H / (h * gamma), omega_real=disc >= -1e-12 * (alpha + k) ** 2)
+
+
+def platoon_analysis(alpha, k, h, tau=0.0, td=0.0, xi=0.0, n_omega: int = 20000) -> dict:
+    """Linear analysis of a mixed platoon: parameters per follower (arrays of length N, vehicle 1 first; a number
+    is the same for every vehicle).
+
+    Below the clips the platoon is a cascade: vehicle n answers vehicle n - 1 through its own G_n, so the leader's
+    speed reaches vehicle n through the product G_1 ... G_n. The cascade is internally stable iff every vehicle's
+    loop is (its D_n has no root in Re s >= 0), and a disturbance of the leader's speed at frequency omega reaches
+    the last vehicle amplified by |prod_n G_n(i omega)|. Returns per vehicle: internally_stable, string_stable,
+    peak_gain (sup |G_n|, from `analyse`) and gain_to (sup over omega of |G_1 ... G_n|, on a geometric grid of
+    `n_omega` points from 1e-4 rad/s to the largest omega_end of the vehicles, where every |G_n| has fallen
+    below 0.4); and for the platoon: internally_stable_all, gain_to_last and omega_to_last (where it peaks).
+    """
+    arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in (alpha, k, h, tau, td, xi)))
+    a, kk, hh, ta, d, x = (np.ascontiguousarray(v) for v in arrays)
+    each = analyse(a, kk, hh, ta, d, x)
+    w_end = float(_omega_end(a, kk, hh, ta, d, x).max())
+    w = np.geomspace(1e-4, w_end, n_omega)
+    # |prod G| accumulated vehicle by vehicle: one row of the grid at a time keeps memory at O(n_omega)
+    product = np.ones(w.size)
+    gain_to = np.empty(a.size)
+    for n in range(a.size):
+        product = product * np.abs(transfer(w, a[n], kk[n], hh[n], ta[n], d[n], x[n]))
+        gain_to[n] = product.max()
+    j = int(np.argmax(product))
+    return dict(internally_stable=each["internally_stable"], string_stable=each["string_stable"],
+                peak_gain=each["peak_gain"], gain_to=gain_to, internally_stable_all=bool(each["internally_stable"].all()),
+                gain_to_last=float(product[j]), omega_to_last=float(w[j]))

@@ -12,31 +12,45 @@ def clip(x, lo, hi):
 
 
 def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, v_lead0, a_lead, dt,
-             semi_implicit=False, speed_floor=True, D=5.0):
-    """Returns lists per step (t = 0 first) of H, v, a for every follower."""
+             semi_implicit=False, speed_floor=True, D=5.0, b_max=None):
+    """Returns lists per step (t = 0 first) of H, v, a for every follower.
+
+    alpha, k, h, a_max, b_max, tau, td_steps and xi are each one number for the whole platoon or a list with one
+    value per follower (a mixed platoon). The command is clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); b_max None
+    means b_max = a_max, the paper's symmetric limit."""
     n = len(x0)
+
+    def per_vehicle(p):
+        """One value per follower."""
+        return list(p) if isinstance(p, (list, tuple)) else [p] * n
+
+    alpha, k, h, a_max, tau, td_steps, xi = map(per_vehicle, (alpha, k, h, a_max, tau, td_steps, xi))
+    b_max = a_max if b_max is None else per_vehicle(b_max)
     x, v, a = list(x0), list(v0), list(a0)
     xl, vl = x_lead0, v_lead0
-    history = [[0.0] * n for _ in range(td_steps)]  # a_d at t - t_d ... t - dt, zeros before t = 0
+    history = [[0.0] * td_steps[i] for i in range(n)]  # vehicle i's a_d at t - t_d ... t - dt, zeros before t = 0
     out_H, out_v, out_a = [], [], []
     for step in range(len(a_lead) + 1):
         front_x = [xl] + x[:-1]
         front_v = [vl] + v[:-1]
         H = [front_x[i] - x[i] - D for i in range(n)]
-        A = [alpha * (clip(H[i] / h, 0.0, v_max) - v[i]) + k * (front_v[i] - v[i]) for i in range(n)]  # Eq. 2.2
-        if tau == 0 and td_steps == 0:
-            a = [clip(A[i] / (1 + xi), -a_max, a_max) for i in range(n)]  # a = clip(A - xi a)
-            a_d = a
-        else:
-            if tau == 0:
-                a = list(history[0]) if td_steps else a
-            a_d = [clip(A[i] - xi * a[i], -a_max, a_max) for i in range(n)]  # Eq. 5.2
-        history.append(a_d)
-        delayed = history.pop(0) if td_steps else a_d  # a_d(t - t_d)
-        if tau == 0:
-            a_new = list(history[0]) if td_steps else a
-        else:
-            a_new = [a[i] + dt / tau * (delayed[i] - a[i]) for i in range(n)]  # Eq. 5.1
+        A = [alpha[i] * (clip(H[i] / h[i], 0.0, v_max) - v[i]) + k[i] * (front_v[i] - v[i]) for i in range(n)]  # 2.2
+        a_new = list(a)
+        for i in range(n):
+            lo, hi = -b_max[i], a_max[i]
+            if tau[i] == 0 and td_steps[i] == 0:
+                a[i] = clip(A[i] / (1 + xi[i]), lo, hi)  # a = clip(A - xi a), solved
+                a_new[i] = a[i]
+                continue
+            if tau[i] == 0:
+                a[i] = history[i][0]  # Eq. 5.1 with tau = 0: a(t) = a_d(t - t_d)
+            a_d = clip(A[i] - xi[i] * a[i], lo, hi)  # Eq. 5.2
+            history[i].append(a_d)
+            delayed = history[i].pop(0)  # a_d(t - t_d); a_d itself when t_d = 0
+            if tau[i] == 0:
+                a_new[i] = history[i][0]
+            else:
+                a_new[i] = a[i] + dt / tau[i] * (delayed - a[i])  # Eq. 5.1
         out_H.append(H)
         out_v.append(list(v))
         out_a.append(list(a))
