@@ -256,3 +256,20 @@ def platoon_analysis(alpha, k, h, tau=0.0, td=0.0, xi=0.0, n_omega: int = 20000)
     return dict(internally_stable=each["internally_stable"], string_stable=each["string_stable"],
                 peak_gain=each["peak_gain"], gain_to=gain_to, internally_stable_all=bool(each["internally_stable"].all()),
                 gain_to_last=float(product[j]), omega_to_last=float(w[j]))
+
+
+def cascade_peak_gain(alpha, k, h, tau, td, xi, counts, n_omega: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """sup over omega of |prod_n G_n(i omega)| for many mixed platoons at once, each made of T vehicle types:
+    parameters shaped (T, C) (type, platoon), `counts` (T,) the vehicles of each type. The product does not
+    depend on the order of the vehicles, so a platoon of two types is two transfer functions and two powers.
+    Returns the peak gain and its frequency per platoon (C,), on the geometric grid of `platoon_analysis`."""
+    arrays = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (alpha, k, h, tau, td, xi)))
+    T, C = arrays[0].shape
+    w_end = float(_omega_end(*(v.reshape(-1) for v in arrays)).max())
+    w = np.geomspace(1e-4, w_end, n_omega)
+    log_gain = np.zeros((C, w.size))
+    for t in range(T):  # one type at a time: memory O(C n_omega)
+        g = np.abs(transfer(w[None, :], *(v[t][:, None] for v in arrays)))
+        log_gain += counts[t] * np.log(g)
+    j = np.argmax(log_gain, axis=1)
+    return np.exp(log_gain[np.arange(C), j]), w[j]

@@ -1,0 +1,101 @@
+"""A collision map of a mixed platoon beside the uniform one (ext03): every cell of an x-y grid run to the end
+(or its first collision), for the experiment's platoon with its `[[vehicles]]` overrides ("mixed") and without
+them ("uniform"), with the linear analysis of each cell (accplat.stability: every vehicle's loop internally
+stable, and sup |prod G_n(i omega)|, the gain with which a disturbance of the leader reaches the last vehicle).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .. import params, simulate, stability
+from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number
+from .common import Progress, axis, no_progress, run_models, snap, unsafe
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """An x-y grid of cells, each run once per variant."""
+
+    x: str = choice("alpha", choices=params.SWEEPABLE)
+    x_start: float = number(0.1, ge=-100.0, le=1000.0)
+    x_stop: float = number(3.0, ge=-100.0, le=1000.0)
+    x_num: int = integer(30, ge=2, le=2000)
+    y: str = choice("k", choices=params.SWEEPABLE)
+    y_start: float = number(0.0, ge=-100.0, le=1000.0)
+    y_stop: float = number(2.0, ge=-100.0, le=1000.0)
+    y_num: int = integer(41, ge=2, le=2000)
+    uniform: bool = flag(True, doc="also map the uniform platoon (the experiment without its [[vehicles]] overrides)")
+
+
+def check(exp: Experiment) -> None:
+    """Distinct axes, non-empty ranges, and an override to compare (or only the uniform platoon's map)."""
+    sw: Sweep = exp.sweep
+    if sw.x == sw.y:
+        raise ConfigError(f"sweep.y = {sw.y!r}: must differ from sweep.x")
+    if sw.x_stop <= sw.x_start or sw.y_stop <= sw.y_start:
+        raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
+
+
+def corners(exp: Experiment) -> list[dict]:
+    """The corners of the grid (config checks every overridden vehicle there too)."""
+    sw: Sweep = exp.sweep
+    return box_corners({sw.x: (sw.x_start, sw.x_stop), sw.y: (sw.y_start, sw.y_stop)})
+
+
+def variants(exp: Experiment) -> list[tuple[str, Experiment]]:
+    """The platoons mapped: the mixed one (as given) and, if asked, the uniform one (overrides dropped)."""
+    out = [("mixed", exp)] if exp.vehicles else []
+    if exp.sweep.uniform or not exp.vehicles:
+        out.insert(0, ("uniform", dataclasses.replace(exp, vehicles=())))
+    return out
+
+
+def planned_runs(exp: Experiment) -> int:
+    """Every cell, once per variant."""
+    return exp.sweep.x_num * exp.sweep.y_num * len(variants(exp))
+
+
+def linear(exp: Experiment, xs: np.ndarray, ys: np.ndarray) -> dict:
+    """Per cell: every vehicle's loop internally stable, and sup |prod G_n| (the vehicle types of the platoon:
+    the platoon's own model and one per override, each with its count)."""
+    sw: Sweep = exp.sweep
+    m = exp.model
+    types = [{}] + [dict(o.values) for o in exp.vehicles]
+    counts = np.array([m.vehicles - sum(o.last - o.first + 1 for o in exp.vehicles)]
+                      + [o.last - o.first + 1 for o in exp.vehicles], dtype=float)
+    keep = counts > 0
+    cols = {}
+    for name in ("alpha", "k", "h", "tau", "td", "xi"):
+        base = xs if name == sw.x else ys if name == sw.y else np.full(xs.size, getattr(m, name))
+        cols[name] = np.array([np.full(xs.size, t[name]) if name in t else base for t in types])[keep]
+    each = stability.analyse(*(cols[n] for n in ("alpha", "k", "h", "tau", "td", "xi")))
+    peak, omega = stability.cascade_peak_gain(*(cols[n] for n in ("alpha", "k", "h", "tau", "td", "xi")), counts[keep])
+    return dict(internally_stable=each["internally_stable"].all(axis=0), gain_to_last=peak, omega_to_last=omega)
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """Every cell of every variant: collided (or diverged), the first colliding vehicle and time, the smallest
+    headway, and the cell's linear analysis."""
+    sw: Sweep = exp.sweep
+    dt = exp.numerics.dt
+    xx, yy = np.meshgrid(snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt),
+                         snap(sw.y, axis(sw.y_start, sw.y_stop, sw.y_num), dt), indexing="ij")
+    xs, ys = xx.ravel(), yy.ravel()
+    _, a_lead = simulate.leader(exp)
+    tables = []
+    runs = planned_runs(exp)
+    for i, (name, variant) in enumerate(variants(exp)):
+        res = run_models(variant, {sw.x: xs, sw.y: ys}, a_lead, stop_at_collision=True)
+        tables.append(pd.DataFrame({
+            "variant": name, sw.x: xs, sw.y: ys,
+            "collided": res["collided"], "diverged": res["diverged"], "unsafe": unsafe(res),
+            "collision_vehicle": res["collision_vehicle"], "collision_time": res["collision_time"],
+            "min_headway": res["min_headway"].min(axis=1),  # up to the first collision
+            **linear(variant, xs, ys)}))
+        progress((i + 1) * xs.size, runs)
+    return pd.concat(tables, ignore_index=True), dict(kernel_runs=int(runs), cells=int(xs.size))
