@@ -205,7 +205,13 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
 @app.command()
 @user_errors
 def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to an .rrd file.")],
-         set_: SetOption = None):
+         set_: SetOption = None,
+         screenshot: Annotated[Optional[Path], typer.Option(
+             "--screenshot", help="Render the recording in the headless Rerun viewer (software Vulkan) to this "
+                                  "PNG instead of opening a window.")] = None,
+         time_s: Annotated[Optional[float], typer.Option(
+             "--time", help="With --screenshot: the time cursor [s] (default: just after the first tab's first "
+                            "collision, else the end of its run).")] = None):
     """Open an experiment's Rerun recording (results/NAME/<hash>.rrd) in the Rerun viewer.
 
     Where no viewer can start (no display), prints the command to run on a machine that has one.
@@ -223,6 +229,11 @@ def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to
             fail(f"no recording for {name} with this config; run `accplat run {name}` first")
     elif not path.is_file():
         fail(f"{path}: no such file")
+    if screenshot is not None:
+        _screenshot(path, screenshot, time_s)
+        return
+    if time_s is not None:
+        fail("--time: only with --screenshot")
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not Path(viewer).exists() or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
                                          or sys.platform in ("darwin", "win32")):
@@ -230,6 +241,54 @@ def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to
         return
     subprocess.Popen([viewer, str(path)])
     typer.echo(f"opened {path} in the Rerun viewer")
+
+
+def _screenshot(rrd: Path, out: Path, time_s: float | None) -> None:
+    """`view --screenshot`: check the arguments, render through the headless viewer, say where it went."""
+    from . import viewer
+
+    if out.suffix.lower() != ".png":
+        fail(f"--screenshot {out}: must end in .png")
+    if not out.parent.is_dir():
+        fail(f"--screenshot {out}: directory {out.parent} does not exist")
+    if time_s is not None and not (time_s >= 0 and time_s < float("inf")):
+        fail(f"--time = {time_s}: allowed a finite time >= 0 [s]")
+    reason = viewer.unavailable()
+    if reason:
+        fail(f"no headless viewer here: {reason}", 1)
+    try:
+        cap = viewer.screenshot(rrd, out, time_s)
+    except viewer.ViewerError as e:
+        fail(f"viewer: {e}", 1)
+    except OSError as e:
+        fail(f"{e.filename or out}: {e.strerror or e}", 1)
+    typer.echo(f"screenshot -> {out} (t = {viewer.default_time(rrd) if time_s is None else time_s:g} s, "
+               f"{cap.seconds:.1f} s)")
+
+
+@app.command()
+@user_errors
+def report(
+        screenshots: Annotated[bool, typer.Option(
+            "--screenshots/--no-screenshots", help="Include a headless-viewer screenshot of each recording "
+                                                   "(cached under results/screenshots/).")] = True,
+        readme: Annotated[Optional[Path], typer.Option(
+            "--readme", help="Also regenerate the verdict table between the markers in this README.")] = None):
+    """Write results/report.html from results/manifest.json (run `accplat reproduce` first): summary, and per
+    experiment the paper's statement, figure, verdict and evidence, resolution, recording screenshot, provenance."""
+    from . import report as rp
+
+    try:
+        entries = rp.load_manifest(STATE["results"])
+        out = rp.write_report(STATE["results"], screenshots=screenshots, log=typer.echo)
+        if readme is not None:
+            changed = rp.write_readme(readme, entries)
+            typer.echo(f"report: README verdict table {'updated' if changed else 'already up to date'} in {readme}")
+    except rp.ReportError as e:
+        fail(str(e))
+    except OSError as e:
+        fail(f"{e.filename or STATE['results']}: {e.strerror or e}", 1)
+    typer.echo(f"report -> {out}")
 
 
 @app.command()

@@ -58,17 +58,31 @@ def recording_path(table: Path) -> Path:
     return table.with_suffix(".rrd")
 
 
-def recorded_trajectories(exp: Experiment, table, every: int = 10) -> tuple[list, dict | None]:
-    """Full trajectories (every `every`-th step) of the runs the kind's view records, with their labels."""
+def recorded_runs(exp: Experiment, table, every: int = 10) -> tuple[list, dict | None]:
+    """The runs the kind's view records (accplat.recording.Run: the full trajectory every `every`-th step, its
+    label, its parameters and its first collision), and the map behind the figure."""
+    import dataclasses
+
     from . import simulate
+    from .recording import Run, first_collision
     from .views import VIEWS
 
     spec = VIEWS[exp.kind].record(exp, table)
     runs = spec.runs or [("base parameters", exp.model, exp.perturbation)]  # no boundary to straddle
     _, a_lead = simulate.leader(exp)
     every = spec.every or every
-    out = [(label, simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
-                                           D=exp.model.D)) for label, model, pert in runs]
+    out = []
+    for label, model, pert in runs:
+        pert = pert or exp.perturbation
+        traj = simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
+                                       D=exp.model.D)
+        params = {**dataclasses.asdict(model), "leader": exp.leader.profile, "v0": exp.leader.v0,
+                  "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
+                  "recorded every": f"{every * exp.numerics.dt:g} s",
+                  "collision threshold": exp.numerics.collision_threshold}
+        # the first collision on the recorded samples (exact to within `every` steps)
+        out.append(Run(label, traj, params, first_collision(traj, exp.numerics.collision_threshold),
+                       a_max=model.a_max, D=exp.model.D, saturation=spec.saturation))
     return out, spec.points
 
 
@@ -76,8 +90,7 @@ def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10)
     """The Rerun recording of a table (in memory): the runs that matter for this figure, and its map."""
     from . import recording
 
-    trajectories, pts = recorded_trajectories(exp, table, every)
-    runs = [recording.Run(label, traj) for label, traj in trajectories]
+    runs, pts = recorded_runs(exp, table, every)
     return recording.write_recording(path, runs, name=exp.name, config=exp.to_dict(), config_hash=h, map_points=pts)
 
 

@@ -57,5 +57,6 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
             text = ",".join(f"{k}={v:.4f}" for k, v in values.items()) + f" ({side})"
             runs.append((text, dataclasses.replace(exp.model, **values), None))
     pts = dict(x=np.r_[ok[sw.column], ok[sw.column]], y=np.r_[ok[f"{sw.row}_collision"], ok[f"{sw.row}_safe"]],
-               verdict=np.r_[np.ones(len(ok), bool), np.zeros(len(ok), bool)], x_label=sw.column, y_label=sw.row)
+               verdict=np.r_[np.ones(len(ok), bool), np.zeros(len(ok), bool)], x_label=sw.column, y_label=sw.row,
+               classes=[f"lowest {sw.row} found safe", f"highest {sw.row} found to collide"])
     return Recorded(runs, pts)

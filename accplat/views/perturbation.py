@@ -53,4 +53,5 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
 def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
     """The perturbed run itself."""
     p = exp.perturbation
-    return Recorded([(f"vehicle {p.vehicle}: dx={p.dx:g} m, dv={p.dv:g} m/s", exp.model, p)], every=exp.sweep.every)
+    return Recorded([(f"vehicle {p.vehicle}: dx={p.dx:g} m, dv={p.dv:g} m/s", exp.model, p)], every=exp.sweep.every,
+                    saturation=True)

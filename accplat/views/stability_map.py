@@ -103,6 +103,8 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
                 values[sw.panel] = float(sw.panel_values[0])
             runs.append((",".join(f"{k}={v:.4f}" for k, v in values.items()) + f" ({side})",
                          dataclasses.replace(exp.model, **values), None))
-    pts = dict(x=first[sw.x].to_numpy(), y=first[sw.y].to_numpy(), verdict=first["collided"].to_numpy(),
-               x_label=sw.x, y_label=sw.y)
+    # 0: string stable, no collision; 1: collision; 2: no collision but not string stable
+    verdict = np.where(first["collided"], 1, np.where(first["string_stable"], 0, 2))
+    pts = dict(x=first[sw.x].to_numpy(), y=first[sw.y].to_numpy(), verdict=verdict, x_label=sw.x, y_label=sw.y,
+               classes=["string stable, no collision", "collision", "not string stable, no collision"])
     return Recorded(runs, pts)
