@@ -191,7 +191,9 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
 
     start = time.perf_counter()
     entries = []
-    for name in experiments.available():
+    # the paper's figures first, then the experiments beyond it (ext01 ...), then any others, each group by name
+    for name in sorted(experiments.available(), key=lambda n: (0 if n.startswith("fig") else 1 if
+                                                                n.startswith("ext") else 2, n)):
         exp, result = _run_one(name, [], force)
         _report(name, result)
         figure = experiments.plot(exp, STATE["results"]) if experiments.has_figure(exp) else None
@@ -352,6 +354,8 @@ Xi = Annotated[float, typer.Option(help=_doc(Model, "xi"))]
 def simulate(
         model: Model_ = None, alpha: Alpha = Model.alpha, k: K = Model.k, h: Hh = Model.h,
         a_max: Annotated[float, typer.Option(help=_doc(Model, "a_max"))] = Model.a_max,
+        b_max: Annotated[Optional[float], typer.Option(help=_doc(Model, "b_max") + " Commands are clipped to "
+                                                       "[-b_max, a_max].")] = None,
         v_max: Annotated[float, typer.Option(help=_doc(Model, "v_max"))] = Model.v_max,
         tau: Tau = Model.tau, td: Td = Model.td, xi: Xi = Model.xi,
         vehicles: Annotated[int, typer.Option(help=_doc(Model, "vehicles"))] = Model.vehicles,
@@ -374,7 +378,11 @@ def simulate(
                                                     "recording (.rrd) to this path, inside the results directory "
                                                     "(relative paths are taken from it); open with `rerun PATH`.")] = None,
         rrd_every: Annotated[int, typer.Option(help="Record every n-th step in --rrd.")] = 10,
-        yes: Annotated[bool, typer.Option("--yes", help="Allow a run above 2e10 vehicle-steps.")] = False):
+        yes: Annotated[bool, typer.Option("--yes", help="Allow a run above 2e10 vehicle-steps.")] = False,
+        set_: Annotated[Optional[list[str]], typer.Option(
+            "--set", help="Override a value of the run's config as in `run`, e.g. a mixed platoon: "
+                          "--set 'vehicles=[{index=3, tau=0.5, td=0.3}]' (vehicle 3 with its own lag and "
+                          "delay).")] = None):
     """Run one platoon with every model parameter as an option and print what happened.
 
     The options build a `single` experiment (the same config, validation, work limit and hash as an experiment
@@ -384,15 +392,20 @@ def simulate(
     from . import config, experiments
     from .kinds import KINDS
 
-    if model is None:
-        model = ModelName.general if (tau or td or xi) else ModelName.simple
     raw = dict(kind="single",
-               model=dict(model=model.value, alpha=alpha, k=k, h=h, a_max=a_max, v_max=v_max, tau=tau, td=td, xi=xi,
-                          vehicles=vehicles),
+               model=dict(alpha=alpha, k=k, h=h, a_max=a_max, v_max=v_max, tau=tau, td=td, xi=xi, vehicles=vehicles,
+                          **({} if b_max is None else dict(b_max=b_max))),
                leader=dict(profile=leader.value, v0=v0, period=period, trace=trace),
                numerics=dict(dt=dt, duration=duration, update_order=update_order, speed_floor=speed_floor,
                              collision_threshold=collision_threshold, delay_history=delay_history),
                perturbation=dict(vehicle=perturb_vehicle, dx=perturb_dx, dv=perturb_dv))
+    raw = config.apply_overrides(raw, set_ or [])
+    if model is None and "model" not in raw["model"]:  # general as soon as any vehicle has a lag, delay or feedback
+        tables = [raw["model"], *(v for v in raw.get("vehicles", []) if isinstance(v, dict))]
+        lagged = any(t.get(key) not in (None, 0, 0.0) for t in tables for key in ("tau", "td", "xi"))
+        model = ModelName.general if lagged else ModelName.simple
+    if model is not None:
+        raw["model"]["model"] = model.value
     exp = config.resolve(raw, "simulate", base_dir=Path.cwd())
     if rrd is not None:
         rrd = _confined(rrd, ".rrd")

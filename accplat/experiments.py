@@ -72,11 +72,14 @@ def recorded_runs(exp: Experiment, table, every: int = 10) -> tuple[list, dict |
     _, a_lead = simulate.leader(exp)
     every = spec.every or every
     out = []
-    for label, model, pert in runs:
+    for label, model, pert, *vehicles in runs:
         pert = pert or exp.perturbation
-        traj = simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead, exp.numerics, every=every,
+        variant = dataclasses.replace(exp, vehicles=vehicles[0]) if vehicles else exp  # a run's own overrides
+        traj = simulate.run_trajectory(simulate.platoon(variant, model, pert), a_lead, exp.numerics, every=every,
                                        D=exp.model.D)
-        params = {**dataclasses.asdict(model), "leader": exp.leader.profile, "v0": exp.leader.v0,
+        overridden = {"vehicles": "; ".join(f"{o.first}-{o.last}: " + ", ".join(f"{k}={v:g}" for k, v in o.values)
+                                            for o in variant.vehicles)} if variant.vehicles else {}
+        params = {**dataclasses.asdict(model), **overridden, "leader": exp.leader.profile, "v0": exp.leader.v0,
                   "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
                   "recorded every": f"{every * exp.numerics.dt:g} s",
                   "collision threshold": exp.numerics.collision_threshold}

@@ -19,7 +19,8 @@ from ..store import atomic_write_bytes  # noqa: E402
 
 @dataclass(frozen=True)
 class Recorded:
-    """What a recording replays: labelled runs (label, model, perturbation or None for the experiment's), the
+    """What a recording replays: labelled runs (label, model, perturbation or None for the experiment's, and
+    optionally the run's own [[vehicles]] overrides in place of the experiment's), the
     map points behind the figure (x, y, verdict class per point, x_label, y_label, class names), the step between
     recorded rows (None: the caller's choice), and whether the figure is about the acceleration limit being
     reached (Figs. 3, 9), so the recording marks the moments a vehicle saturates."""

@@ -1,0 +1,97 @@
+"""ext03: the collision map of the mixed platoon beside the uniform one's, with the linear verdict."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.colors import ListedColormap
+from matplotlib.patches import Patch
+
+from ..config import Experiment
+from .common import Recorded, label, save_captioned
+
+CLASSES = ("no collision", "collision", "collides only in the mixed platoon")
+COLOURS = ("0.88", "#f4b6b6", "tab:red")
+
+
+def grid(sub: pd.DataFrame, x: str, y: str, column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One column of one variant's cells as a (y, x) grid, with the axes."""
+    xs, ys = np.sort(sub[x].unique()), np.sort(sub[y].unique())
+    g = sub.pivot_table(index=y, columns=x, values=column, aggfunc="first").reindex(index=ys, columns=xs)
+    return xs, ys, g.to_numpy()
+
+
+def only_mixed(table: pd.DataFrame, x: str, y: str) -> pd.DataFrame:
+    """The cells where the uniform platoon is safe and the mixed one is not."""
+    u = table[table["variant"] == "uniform"].set_index([x, y])["unsafe"]
+    m = table[table["variant"] == "mixed"].set_index([x, y])["unsafe"]
+    both = pd.concat({"uniform": u, "mixed": m}, axis=1).dropna()
+    return both[~both["uniform"].astype(bool) & both["mixed"].astype(bool)].reset_index()
+
+
+def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
+    """One panel per variant: cells by verdict (the mixed panel marks the cells only it collides in), the
+    contour where every vehicle's loop stops being internally stable, and the string-stability line."""
+    sw = exp.sweep
+    names = [v for v in ("uniform", "mixed") if v in set(table["variant"])]
+    fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 5.4), squeeze=False)
+    fig.subplots_adjust(bottom=0.3, top=0.86, left=0.07, right=0.98, wspace=0.15)
+    extra = only_mixed(table, sw.x, sw.y) if len(names) == 2 else pd.DataFrame(columns=[sw.x, sw.y])
+    for ax, name in zip(axes[0], names):
+        sub = table[table["variant"] == name]
+        xs, ys, unsafe = grid(sub, sw.x, sw.y, "unsafe")
+        classes = unsafe.astype(int)
+        if name == "mixed" and len(extra):
+            key = set(zip(extra[sw.x], extra[sw.y]))
+            for j, yv in enumerate(ys):
+                for i, xv in enumerate(xs):
+                    if (xv, yv) in key:
+                        classes[j, i] = 2
+        ax.pcolormesh(xs, ys, classes, cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=2.5, shading="nearest")
+        _, _, stable = grid(sub, sw.x, sw.y, "internally_stable")
+        if 0 < stable.astype(float).mean() < 1:
+            ax.contour(xs, ys, stable.astype(float), levels=[0.5], colors="tab:blue", linewidths=1.2)
+        if (sw.x, sw.y) == ("alpha", "k"):
+            ax.plot(xs, (2 * (1 + exp.model.xi) / exp.model.h - xs) / 2, "k--", lw=1)
+        ax.set_xlim(xs.min(), xs.max())
+        ax.set_ylim(ys.min(), ys.max())
+        ax.set_xlabel(label(sw.x))
+        ax.set_ylabel(label(sw.y))
+        n_unsafe = int(sub["unsafe"].sum())
+        ax.set_title(f"{name}: {n_unsafe} of {len(sub)} cells collide", fontsize=9)
+    handles = [Patch(color=c, label=t) for c, t in zip(COLOURS, CLASSES)]
+    handles += [plt.Line2D([], [], color="tab:blue", label="edge of internal stability (every vehicle's loop)"),
+                plt.Line2D([], [], color="k", ls="--", label="uniform string-stability line")]
+    fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=7, bbox_to_anchor=(0.5, 0.955))
+    fig.suptitle(exp.title, fontsize=10, y=0.995)
+    save_captioned(fig, exp.caption + f" {len(extra)} cells collide only in the mixed platoon; "
+                   f"{meta.get('kernel_runs', '?')} kernel runs.", meta["hash"], out, width=170)
+
+
+def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+    """A cell where the uniform platoon is safe and the mixed one collides (the one with the largest y, then
+    the smallest x), run both ways; the map of the mixed platoon's verdicts. With no such cell, the uniform
+    and mixed runs at the grid's centre."""
+    sw = exp.sweep
+    extra = only_mixed(table, sw.x, sw.y) if exp.vehicles else pd.DataFrame()
+    if len(extra):
+        cell = extra.sort_values([sw.y, sw.x], ascending=[False, True]).iloc[0]
+        values = {sw.x: float(cell[sw.x]), sw.y: float(cell[sw.y])}
+        why = "(uniform safe, mixed collides)"
+    else:
+        values = {sw.x: (sw.x_start + sw.x_stop) / 2, sw.y: (sw.y_start + sw.y_stop) / 2}
+        why = "(grid centre: no cell where only the mixed platoon collides)"
+    model = dataclasses.replace(exp.model, **values)
+    text = ",".join(f"{k}={v:.4g}" for k, v in values.items())
+    runs = [(f"uniform {text} {why}", model, None, ())]
+    if exp.vehicles:
+        runs.append((f"mixed {text} {why}", model, None, exp.vehicles))
+    mixed = table[table["variant"] == ("mixed" if exp.vehicles else "uniform")]
+    key = set(zip(extra[sw.x], extra[sw.y])) if len(extra) else set()
+    verdict = np.array([2 if (a, b) in key else int(u) for a, b, u in zip(mixed[sw.x], mixed[sw.y], mixed["unsafe"])])
+    return Recorded(runs, dict(x=mixed[sw.x].to_numpy(), y=mixed[sw.y].to_numpy(), verdict=verdict, x_label=sw.x,
+                               y_label=sw.y, classes=list(CLASSES)))
