@@ -253,7 +253,8 @@ def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: con
     """The batch through the scalar kernel (`kernel._run_batch`, one platoon per thread), packed as run_batch
     packs it: the reference the lanes path is measured against."""
     R, N = len(platoons), platoons[0].H0.size
-    stacked = stack(platoons)
+    rows = [p.rows() for p in platoons]  # the kernel takes one parameter row and delay per vehicle
+    stacked = (np.array([r[0] for r in rows]), np.array([r[1] for r in rows], dtype=np.int64), *stack(platoons)[2:])
     semi, floor, hist = simulate._options(num)
     outputs = (np.empty(R, dtype=np.int64), np.empty(R), np.empty(R, dtype=np.int64),
                *(np.empty((R, N)) for _ in simulate.BATCH_FIELDS))

@@ -16,8 +16,11 @@ State of vehicle n (1-based in the paper, 0-based here) at step t:
     v[n]  speed;   a[n]  actual acceleration (a state variable only when tau > 0).
 The leader (n = 0 in the paper) is its speed v_lead, driven by a per-step acceleration array.
 
-Per-run parameter columns (PARAM_* indices into the float parameter matrix, declared in accplat.params):
-    alpha, k, h, a_max, v_max, tau, xi      (t_d enters as an integer number of steps, `delay_steps`)
+Per-vehicle parameter columns (PARAM_* indices into each run's (vehicles, columns) parameter matrix, declared in
+accplat.params): alpha, k, h, a_max, b_max, v_max, tau, xi (t_d enters as an integer number of steps per vehicle,
+`delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not, and only then does
+the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); with
+b_max = a_max (the paper's symmetric limit) -b_max is exactly -a_max, so the numbers are the same bits.
 Shared options (same for the whole batch; modelling choices the paper leaves open, docs/modelling-choices.md):
     semi_implicit   False: explicit Euler, x and v advance with the values at t (default, "explicit").
                     True: v advances first and H uses the new speeds ("semi_implicit").
@@ -34,8 +37,8 @@ from .params import COLUMN, KERNEL_COLUMNS
 
 # The parameter matrix's columns, in the order accplat.params declares them (numba freezes these globals as
 # compile-time constants).
-PARAM_ALPHA, PARAM_K, PARAM_H, PARAM_A_MAX, PARAM_V_MAX, PARAM_TAU, PARAM_XI = (
-    COLUMN[name] for name in ("alpha", "k", "h", "a_max", "v_max", "tau", "xi"))
+PARAM_ALPHA, PARAM_K, PARAM_H, PARAM_A_MAX, PARAM_B_MAX, PARAM_V_MAX, PARAM_TAU, PARAM_XI = (
+    COLUMN[name] for name in ("alpha", "k", "h", "a_max", "b_max", "v_max", "tau", "xi"))
 N_PARAMS = len(KERNEL_COLUMNS)
 
 # Collision / failure status codes of a run.
@@ -53,35 +56,53 @@ def _clip(x, lo, hi):
 
 
 @njit(**JIT)
+def _is_mixed(p, nd):
+    """Whether the vehicles of one run differ in any parameter or delay (p: (vehicles, columns), nd: (vehicles,))."""
+    for i in range(1, p.shape[0]):
+        if nd[i] != nd[0]:
+            return True
+        for c in range(p.shape[1]):
+            if p[i, c] != p[0, c]:
+                return True
+    return False
+
+
+@njit(**JIT)
 def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, threshold, history_initial,
              stop_at_collision, stats, every, out_H, out_v, out_a, out_v_lead, out_x_lead):
     """Advance one platoon from (H, v, a, v_lead) through the leader's accelerations, in place.
 
-    One fused time loop (no calls, no allocation inside it) serves both models and both entry points:
-    summaries go into `stats` (rows: min H, time of min H, peak |a|, min v, max v); when every > 0 the state
-    at every `every`-th step (t = 0 first) is also recorded into the out_* arrays. Returns
-    (status, event time, 0-based event vehicle).
+    `p` holds one parameter row per vehicle, `nd` one delay (in steps) per vehicle. One fused time loop (no calls,
+    no allocation inside it) serves both models and both entry points: summaries go into `stats` (rows: min H,
+    time of min H, peak |a|, min v, max v); when every > 0 the state at every `every`-th step (t = 0 first) is
+    also recorded into the out_* arrays. Returns (status, event time, 0-based event vehicle).
 
     Per step, in this order: (1) every follower's command from the state at t (Eqs. 2.2-2.3, 5.2), the
     acceleration acting during [t, t + dt) and, with a lag, a(t + dt) by Euler on Eq. 5.1; (2) the
     kinematics; (3) the checks on the new state.
     """
-    alpha, k, a_max, v_max, tau, xi = (p[PARAM_ALPHA], p[PARAM_K], p[PARAM_A_MAX], p[PARAM_V_MAX],
-                                       p[PARAM_TAU], p[PARAM_XI])
-    inv_h = 1.0 / p[PARAM_H]
+    # A mixed platoon reads each vehicle's parameters inside the vehicle loop; a uniform one keeps vehicle 0's
+    # (the branch on `mixed` is the same at every step; the README's speed section says what it costs).
+    mixed = _is_mixed(p, nd)
+    alpha, k, a_max, b_max, v_max, tau, xi = (p[0, PARAM_ALPHA], p[0, PARAM_K], p[0, PARAM_A_MAX], p[0, PARAM_B_MAX],
+                                              p[0, PARAM_V_MAX], p[0, PARAM_TAU], p[0, PARAM_XI])
+    inv_h = 1.0 / p[0, PARAM_H]
     inv_1xi = 1.0 / (1.0 + xi)
     lag = tau > 0.0
     dt_tau = dt / tau if lag else 0.0
     n_veh = H.shape[0]
     n_steps = a_lead.shape[0]
-    n_ring = nd + 1
+    nd_i = nd[0]  # the delay steps of the vehicle at hand (vehicle 0's in a uniform platoon)
+    n_ring = nd.max() + 1
     ring = np.zeros((n_ring, n_veh))  # delay line of commands a_d; zero history = equilibrium
     acting = np.empty(n_veh)  # the acceleration acting during the current step
-    if history_initial and nd > 0:
+    if history_initial:
         v_front = v_lead
         for i in range(n_veh):
-            A = alpha * (_clip(H[i] * inv_h, 0.0, v_max) - v[i]) + k * (v_front - v[i])
-            ring[:, i] = _clip(A - xi * a[i], -a_max, a_max)
+            if nd[i] > 0:  # the command of the initial state fills vehicle i's delay line
+                A = p[i, PARAM_ALPHA] * (_clip(H[i] * (1.0 / p[i, PARAM_H]), 0.0, v_max) - v[i]) + \
+                    p[i, PARAM_K] * (v_front - v[i])
+                ring[:, i] = _clip(A - p[i, PARAM_XI] * a[i], -p[i, PARAM_B_MAX], p[i, PARAM_A_MAX])
             v_front = v[i]
     status, event_t, event_n = STATUS_OK, -1.0, -1
     for i in range(n_veh):
@@ -94,23 +115,34 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     row = 0
     for step in range(n_steps + 1):
         write = step % n_ring
-        read = (step + 1) % n_ring  # the slot written nd steps ago: a_d(t - t_d); = write when nd = 0
+        read = (step + 1) % n_ring  # the slot written n_ring - 1 steps ago: a_d(t - t_d); = write when nd = 0
         v_front = v_lead
         for i in range(n_veh):
+            if mixed:  # vehicle i's own parameters and delay line slot
+                alpha, k, a_max, b_max, xi = (p[i, PARAM_ALPHA], p[i, PARAM_K], p[i, PARAM_A_MAX],
+                                              p[i, PARAM_B_MAX], p[i, PARAM_XI])
+                inv_h = 1.0 / p[i, PARAM_H]
+                inv_1xi = 1.0 / (1.0 + xi)
+                lag = p[i, PARAM_TAU] > 0.0
+                dt_tau = dt / p[i, PARAM_TAU] if lag else 0.0
+                nd_i = nd[i]
+                read = write - nd_i  # the slot written nd_i steps ago
+                if read < 0:
+                    read += n_ring
             v_i = v[i]
             A = alpha * (_clip(H[i] * inv_h, 0.0, v_max) - v_i) + k * (v_front - v_i)  # Eqs. 2.2, 2.3
             v_front = v_i
-            if not lag and nd == 0:
+            if not lag and nd_i == 0:
                 # a = clip(A - xi a) solved exactly: a = clip(A / (1 + xi)); xi = 0 is Eq. 2.1.
-                a_i = _clip(A * inv_1xi, -a_max, a_max)
+                a_i = _clip(A * inv_1xi, -b_max, a_max)
                 a[i] = a_i
             elif not lag:
                 a_i = ring[read, i]  # Eq. 5.1 with tau = 0: a_n(t) = a_dn(t - t_d)
-                ring[write, i] = _clip(A - xi * a_i, -a_max, a_max)  # Eq. 5.2
+                ring[write, i] = _clip(A - xi * a_i, -b_max, a_max)  # Eq. 5.2
                 a[i] = a_i
             else:
                 a_i = a[i]
-                ring[write, i] = _clip(A - xi * a_i, -a_max, a_max)  # Eq. 5.2
+                ring[write, i] = _clip(A - xi * a_i, -b_max, a_max)  # Eq. 5.2
                 a[i] = a_i + (ring[read, i] - a_i) * dt_tau  # Eq. 5.1, Euler: tau da/dt = a_d(t - t_d) - a
             acting[i] = a_i
         if every > 0 and step % every == 0:
@@ -185,8 +217,8 @@ def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implic
                threshold, history_initial, stop_at_collision,
                status, event_time, event_vehicle, min_headway, min_headway_time, peak_abs_a,
                min_speed, max_speed, final_speed, final_headway):
-    """Run R independent platoons (prange across runs, never across vehicles); write per-run and
-    per-vehicle summaries into the output arrays. event_time / event_vehicle: first collision (or
+    """Run R independent platoons (prange across runs, never across vehicles): params (R, vehicles, columns),
+    delay_steps (R, vehicles); write per-run and per-vehicle summaries into the output arrays. event_time / event_vehicle: first collision (or
     divergence) time and 0-based vehicle, -1 if none."""
     for r in prange(H0.shape[0]):
         _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
@@ -210,8 +242,8 @@ def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_i
 # A chunk of LANES runs advances one time step at a time with its state shaped (vehicle, field, lane), so the
 # innermost loop is over independent runs and LLVM turns it into vector instructions (AVX2/AVX-512), which
 # `_run_one`'s loop over coupled vehicles cannot be. Per run, every floating-point operation is `_run_one`'s, in
-# the same order, so the numbers are the same bits. The runs of a chunk share the delay steps nd and the model
-# branch (MODE_*), so the branch and the ring slots are the same in every lane.
+# the same order, so the numbers are the same bits. The runs of a chunk share each vehicle's delay steps nd and
+# model branch (MODE_*), so the branch and the ring slots are the same in every lane.
 
 LANES = 32  # runs per chunk, a compile-time constant (see the README's speed section for the measurement)
 
@@ -224,10 +256,13 @@ MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
 # the loop writes in one array, at compile-time offsets, LLVM proves that nothing overlaps (with a dozen
 # separate arrays it would need too many run-time alias checks and leaves the loop scalar).
 #
-# lp[row * LANES + lane]: what `_run_one` derives from p before its time loop, and the collision threshold
-# (-inf once a lane's first collision is recorded, so that it is recorded once).
-LP_ALPHA, LP_K, LP_INV_H, LP_V_MAX, LP_A_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(9)
-N_LANE_PARAMS = 9
+# lp[(block * N_LANE_PARAMS + row) * LANES + lane]: what `_run_one` derives from p before its time loop, one block
+# for every vehicle of a chunk with a mixed platoon in it, else one block for all (its vehicles read block 0, at
+# the cache footprint of a single vehicle); and in block 0 the collision threshold (-inf once a lane's first
+# collision is recorded, so that it is recorded once).
+LP_ALPHA, LP_K, LP_INV_H, LP_V_MAX, LP_A_MAX, LP_B_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(10)
+N_LANE_PARAMS = 10
+PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V and F_V_OLD only), 1..N the
 # followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt. The delay line ring[slot, follower,
 # lane] is a separate array, copied to F_DELAYED (a_d(t - t_d)) before each step and from F_COMMAND (a_d(t))
@@ -236,10 +271,11 @@ F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_MIN_H_T, F_PEAK_A, F_MIN_V, F_MAX_V, F_DELAYE
 N_FIELDS = 11
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
-_LANES, _BLOCK = _U(LANES), _U(BLOCK)
+_LANES, _BLOCK, _PBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK)
 _H, _V, _V_OLD, _A, _MIN_H, _MIN_H_T, _PEAK_A, _MIN_V, _MAX_V, _DELAYED, _COMMAND = (
     _U(f * LANES) for f in range(N_FIELDS))
-_ALPHA, _K, _INV_H, _V_MAX, _A_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(N_LANE_PARAMS))
+_ALPHA, _K, _INV_H, _V_MAX, _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (
+    _U(f * LANES) for f in range(N_LANE_PARAMS))
 
 
 def run_mode(tau, nd):
@@ -250,10 +286,11 @@ def run_mode(tau, nd):
 
 
 @njit(inline="always", **JIT)
-def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
+def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me, pme):
     """One follower, one step, every lane: `_run_one`'s command (Eqs. 2.2-2.3, 5.1-5.2), kinematics and
     summaries fused in one loop over lanes. `me` is the follower's offset in st (the vehicle ahead is the block
-    before; its F_V_OLD and F_V are its speeds at t and t + dt), an np.uint64. The summaries are updated
+    before; its F_V_OLD and F_V are its speeds at t and t + dt), `pme` the offset of its parameters in lp, both
+    np.uint64. The summaries are updated
     even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run through it. Returns the
     number of lanes with an event (a non-finite state, or H <= threshold), which the caller sorts out. Inlined
     with a constant `mode`, so each branch compiles to its own loop."""
@@ -263,23 +300,23 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me):
         v_i = st[me + _V + l]
         h_i = st[me + _H + l]
         v_ahead, v_ahead_new = st[ahead + _V_OLD + l], st[ahead + _V + l]
-        a_max = lp[_A_MAX + l]
-        A = lp[_ALPHA + l] * (_clip(h_i * lp[_INV_H + l], 0.0, lp[_V_MAX + l]) - v_i) + \
-            lp[_K + l] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
+        a_max, lo = lp[pme + _A_MAX + l], -lp[pme + _B_MAX + l]  # the clip [-b_max, a_max] of Eqs. 2.1, 5.2
+        A = lp[pme + _ALPHA + l] * (_clip(h_i * lp[pme + _INV_H + l], 0.0, lp[pme + _V_MAX + l]) - v_i) + \
+            lp[pme + _K + l] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
         if mode == MODE_INSTANT:
-            a_i = _clip(A * lp[_INV_1XI + l], -a_max, a_max)
+            a_i = _clip(A * lp[pme + _INV_1XI + l], lo, a_max)
             a_next = a_i
         elif mode == MODE_DELAY:
             a_i = st[me + _DELAYED + l]  # a_n(t) = a_dn(t - t_d)
-            st[me + _COMMAND + l] = _clip(A - lp[_XI + l] * a_i, -a_max, a_max)  # Eq. 5.2
+            st[me + _COMMAND + l] = _clip(A - lp[pme + _XI + l] * a_i, lo, a_max)  # Eq. 5.2
             a_next = a_i
         elif mode == MODE_LAG:
             a_i = st[me + _A + l]
-            st[me + _COMMAND + l] = _clip(A - lp[_XI + l] * a_i, -a_max, a_max)  # Eq. 5.2
-            a_next = a_i + (st[me + _DELAYED + l] - a_i) * lp[_DT_TAU + l]  # Eq. 5.1, Euler
+            st[me + _COMMAND + l] = _clip(A - lp[pme + _XI + l] * a_i, lo, a_max)  # Eq. 5.2
+            a_next = a_i + (st[me + _DELAYED + l] - a_i) * lp[pme + _DT_TAU + l]  # Eq. 5.1, Euler
         else:
             a_i = st[me + _A + l]
-            a_next = a_i + (_clip(A - lp[_XI + l] * a_i, -a_max, a_max) - a_i) * lp[_DT_TAU + l]  # Eqs. 5.1-5.2
+            a_next = a_i + (_clip(A - lp[pme + _XI + l] * a_i, lo, a_max) - a_i) * lp[pme + _DT_TAU + l]  # 5.1-5.2
         st[me + _A + l] = a_next
         v_new = v_i + a_i * dt
         if speed_floor and v_new < 0.0:
@@ -318,21 +355,30 @@ def _lanes_write(st3, l, r, st_l, t_l, n_l, status, event_time, event_vehicle, m
 def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
                  history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode) together, one
-    per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat the first run; their
+    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode per vehicle)
+    together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat the first run; their
     outputs are dropped. A run that stops (divergence, or a collision with stop_at_collision) has its outputs
     written at once and its lane is parked on a harmless state (zero gains, at rest), so it raises no further
     events; the chunk ends when every lane has stopped."""
     n_real = runs.shape[0]
     n_veh = H0.shape[1]
     n_steps = a_lead.shape[0]
-    nd = delay_steps[runs[0]]
-    tau = params[runs[0], PARAM_TAU]
-    mode = (MODE_LAG if nd > 0 else MODE_LAG_NO_DELAY) if tau > 0.0 else (MODE_DELAY if nd > 0 else MODE_INSTANT)
-    n_ring = nd + 1
-    lp_flat = np.empty(N_LANE_PARAMS * LANES)
+    nd = delay_steps[runs[0]]  # per vehicle, the same in every run of the chunk
+    modes = np.empty(n_veh, dtype=np.int64)
+    for i in range(n_veh):
+        lag = params[runs[0], i, PARAM_TAU] > 0.0
+        modes[i] = (MODE_LAG if nd[i] > 0 else MODE_LAG_NO_DELAY) if lag else (MODE_DELAY if nd[i] > 0 else
+                                                                                MODE_INSTANT)
+    mixed = False  # a run whose vehicles differ in a parameter: one lp block per vehicle
+    for j in range(n_real):
+        mixed = mixed or _is_mixed(params[runs[j]], nd)
+    n_blocks = n_veh if mixed else 1
+    uniform_nd = nd.min() == nd.max()
+    nd_max = nd.max()
+    n_ring = nd_max + 1
+    lp_flat = np.empty(n_blocks * PBLOCK)
     st_flat = np.zeros((n_veh + 1) * BLOCK)
-    lp = lp_flat.reshape((N_LANE_PARAMS, LANES))  # the same memory, indexed by row and lane outside the hot loop
+    lp = lp_flat.reshape((n_blocks, N_LANE_PARAMS, LANES))  # the same memory, by block, row and lane
     st = st_flat.reshape((n_veh + 1, N_FIELDS, LANES))
     ring = np.zeros((n_ring, n_veh, LANES))  # delay line of commands a_d; zero history = equilibrium
     lane_status = np.full(LANES, STATUS_OK)
@@ -342,28 +388,32 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     n_done = 0
     for l in range(LANES):
         r = runs[l] if l < n_real else runs[0]
-        p = params[r]
-        lp[LP_ALPHA, l], lp[LP_K, l], lp[LP_V_MAX, l], lp[LP_A_MAX, l] = (p[PARAM_ALPHA], p[PARAM_K],
+        for b in range(n_blocks):
+            p, q = params[r, b], lp[b]
+            q[LP_ALPHA, l], q[LP_K, l], q[LP_V_MAX, l], q[LP_A_MAX, l] = (p[PARAM_ALPHA], p[PARAM_K],
                                                                           p[PARAM_V_MAX], p[PARAM_A_MAX])
-        lp[LP_XI, l], lp[LP_THR, l] = p[PARAM_XI], threshold
-        lp[LP_INV_H, l] = 1.0 / p[PARAM_H]
-        lp[LP_INV_1XI, l] = 1.0 / (1.0 + p[PARAM_XI])
-        lp[LP_DT_TAU, l] = dt / p[PARAM_TAU] if tau > 0.0 else 0.0  # tau > 0 in every lane of the chunk or in none
+            q[LP_B_MAX, l], q[LP_XI, l], q[LP_THR, l] = p[PARAM_B_MAX], p[PARAM_XI], threshold
+            q[LP_INV_H, l] = 1.0 / p[PARAM_H]
+            q[LP_INV_1XI, l] = 1.0 / (1.0 + p[PARAM_XI])
+            # tau > 0 for this vehicle in every lane of the chunk or in none
+            q[LP_DT_TAU, l] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
         st[0, F_V, l] = v_lead0[r]
         v_front = v_lead0[r]
         for i in range(n_veh):
             s = st[i + 1]
             s[F_H, l], s[F_V, l], s[F_A, l] = H0[r, i], v0[r, i], a0[r, i]
-            if history_initial and nd > 0:  # as _run_one: the command of the initial state fills the delay line
-                A = lp[LP_ALPHA, l] * (_clip(H0[r, i] * lp[LP_INV_H, l], 0.0, lp[LP_V_MAX, l]) - v0[r, i]) + \
-                    lp[LP_K, l] * (v_front - v0[r, i])
-                ring[:, i, l] = _clip(A - lp[LP_XI, l] * a0[r, i], -lp[LP_A_MAX, l], lp[LP_A_MAX, l])
+            if history_initial:  # as _run_one: the command of the initial state fills the delay line
+                if nd[i] > 0:
+                    q = lp[i if mixed else 0]
+                    A = q[LP_ALPHA, l] * (_clip(H0[r, i] * q[LP_INV_H, l], 0.0, q[LP_V_MAX, l]) - v0[r, i]) + \
+                        q[LP_K, l] * (v_front - v0[r, i])
+                    ring[:, i, l] = _clip(A - q[LP_XI, l] * a0[r, i], -q[LP_B_MAX, l], q[LP_A_MAX, l])
                 v_front = v0[r, i]
             s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l] = H0[r, i], 0.0, abs(a0[r, i])
             s[F_MIN_V, l], s[F_MAX_V, l] = v0[r, i], v0[r, i]
             if H0[r, i] <= threshold and lane_status[l] == STATUS_OK:
                 lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, 0.0, i
-                lp[LP_THR, l] = -np.inf
+                lp[0, LP_THR, l] = -np.inf
         if lane_status[l] != STATUS_OK and stop_at_collision:
             done[l] = True
             n_done += 1
@@ -378,13 +428,20 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         if parked:  # stopped lanes: zero gains and state, so they stay finite and quiet whatever the leader does
             for l in range(LANES):
                 if done[l]:
-                    lp[LP_ALPHA, l], lp[LP_K, l], lp[LP_INV_H, l], lp[LP_A_MAX, l] = 0.0, 0.0, 0.0, 0.0
-                    lp[LP_THR, l] = -np.inf
+                    for b in range(n_blocks):
+                        lp[b, LP_ALPHA, l], lp[b, LP_K, l], lp[b, LP_INV_H, l] = 0.0, 0.0, 0.0
+                        lp[b, LP_A_MAX, l], lp[b, LP_B_MAX, l] = 0.0, 0.0
+                    lp[0, LP_THR, l] = -np.inf
                     st[1:, F_H, l], st[1:, F_V, l], st[1:, F_A, l], ring[:, :, l] = 0.0, 0.0, 0.0, 0.0
             parked = False
         t = (step + 1) * dt
-        if nd > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
-            st[1:, F_DELAYED, :] = ring[(step + 1) % n_ring]
+        if nd_max > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
+            if uniform_nd:
+                st[1:, F_DELAYED, :] = ring[(step + 1) % n_ring]
+            else:
+                for i in range(n_veh):
+                    if nd[i] > 0:
+                        st[i + 1, F_DELAYED, :] = ring[(step + n_ring - nd[i]) % n_ring, i]
         for l in range(LANES):
             new_lead = st[0, F_V, l] + a_lead[step] * dt
             if speed_floor and new_lead < 0.0:
@@ -393,14 +450,17 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             st[0, F_V, l] = new_lead
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
+            pme = _U(i) * _PBLOCK if mixed else _U(0)
+            mode = modes[i]
             if mode == MODE_INSTANT:
-                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me, pme)
             elif mode == MODE_DELAY:
-                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me, pme)
             elif mode == MODE_LAG:
-                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me, pme)
             else:
-                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me)
+                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me,
+                                        pme)
             if events == 0:
                 continue
             s = st[i + 1]
@@ -416,9 +476,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                                   speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
                                   event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
                                   final_speed, final_headway)
-                elif s[F_H, l] <= lp[LP_THR, l]:
+                elif s[F_H, l] <= lp[0, LP_THR, l]:
                     lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, t, i
-                    lp[LP_THR, l] = -np.inf
+                    lp[0, LP_THR, l] = -np.inf
                     stop = stop_at_collision
                 if stop:  # the vehicles behind i keep their state at t, as in _run_one
                     done[l] = True
@@ -428,7 +488,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                         _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time,
                                      event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed,
                                      max_speed, final_speed, final_headway)
-        if nd > 0:
+        if nd_max > 0:
             ring[step % n_ring] = st[1:, F_COMMAND, :]
     for l in range(n_real):
         if not done[l]:
@@ -450,20 +510,28 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
 
 
 def lane_chunks(tau, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Group runs by (nd, mode) and cut each group into chunks of at most `lanes` runs.
+    """Group runs by their vehicles' (nd, mode) and cut each group into chunks of at most `lanes` runs.
 
-    Returns (order, lo, hi): chunk c is the runs order[lo[c]:hi[c]], which share delay steps and branch. The
-    sort is stable, so runs keep their batch order within a group."""
+    `tau` and `delay_steps` are (runs, vehicles), or (runs,) for platoons whose vehicles all share them.
+    Returns (order, lo, hi): chunk c is the runs order[lo[c]:hi[c]], which share delay steps and branch vehicle
+    by vehicle. Groups come in order of their (nd, mode) rows and the sort is stable, so runs keep their batch
+    order within a group."""
     nd = np.asarray(delay_steps, dtype=np.int64)
-    mode = run_mode(tau, nd)
-    order = np.lexsort((mode, nd)).astype(np.int64)
-    new_group = np.r_[True, (np.diff(nd[order]) != 0) | (np.diff(mode[order]) != 0)] if order.size else []
+    nd = nd.reshape(nd.shape[0], -1)
+    mode = run_mode(np.asarray(tau).reshape(nd.shape[0], -1), nd)
+    if not nd.shape[0]:
+        empty = np.empty(0, dtype=np.int64)
+        return empty, empty, empty
+    _, group = np.unique(np.concatenate([nd, mode], axis=1), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    order = np.argsort(group, kind="stable").astype(np.int64)
+    new_group = np.r_[True, np.diff(group[order]) != 0]
     starts = np.flatnonzero(new_group)
     ends = np.r_[starts[1:], order.size].astype(np.int64)
     lo = [np.arange(s, e, lanes, dtype=np.int64) for s, e in zip(starts, ends)]
     hi = [np.minimum(x + lanes, e) for x, e in zip(lo, ends)]
-    empty = np.empty(0, dtype=np.int64)
-    return order, np.concatenate(lo) if lo else empty, np.concatenate(hi) if hi else empty
+    return order, np.concatenate(lo), np.concatenate(hi)
+
 
 @njit(**JIT)
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,

@@ -10,23 +10,27 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernel
-from .config import Experiment, Model, Numerics, Perturbation, check_timing
+from .config import Experiment, Model, Numerics, Perturbation, check_timing, vehicle_models, with_b_max
 from .leaders import leader_arrays
-from .params import KERNEL_COLUMNS
+from .params import COLUMN, KERNEL_COLUMNS
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
                 "final_speed", "final_headway")
 
 
 def param_row(model: Model) -> np.ndarray:
-    """One row of the kernel's parameter matrix, in the column order params.KERNEL_COLUMNS declares."""
+    """One row of the kernel's parameter matrix, in the column order params.KERNEL_COLUMNS declares (b_max unset:
+    a_max, the symmetric limit)."""
+    model = with_b_max(model)
     return np.array([getattr(model, name) for name in KERNEL_COLUMNS], dtype=np.float64)
 
 
-def equilibrium(model: Model, v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. 3.3: every follower at speed v with headway H = h V_op^{-1}(v) = h v, at rest in acceleration."""
+def equilibrium(model: Model, v: float, h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 3.3: every follower at speed v with headway H = h V_op^{-1}(v) = h v, at rest in acceleration (`h`:
+    each vehicle's headway time in a mixed platoon, else model.h for all)."""
     n = model.vehicles
-    return np.full(n, model.h * min(v, model.v_max)), np.full(n, float(v)), np.zeros(n)
+    H = np.full(n, model.h * min(v, model.v_max)) if h is None else h * min(v, model.v_max)
+    return H, np.full(n, float(v)), np.zeros(n)
 
 
 def perturb(H: np.ndarray, v: np.ndarray, p: Perturbation) -> tuple[np.ndarray, np.ndarray]:
@@ -42,23 +46,43 @@ def perturb(H: np.ndarray, v: np.ndarray, p: Perturbation) -> tuple[np.ndarray, 
 
 @dataclass(frozen=True)
 class Platoon:
-    """Everything one kernel run needs, as arrays: parameters, initial state, leader."""
+    """Everything one kernel run needs, as arrays: parameters, initial state, leader. `params` and `delay_steps`
+    are the platoon's own; a mixed platoon also has one row and one delay per vehicle (`vehicle_params`,
+    `vehicle_delay_steps`), which the kernel then takes instead."""
 
-    params: np.ndarray  # (7,)
+    params: np.ndarray  # (N_PARAMS,)
     delay_steps: int
     H0: np.ndarray
     v0: np.ndarray
     a0: np.ndarray
     v_lead0: float
+    vehicle_params: np.ndarray | None = None  # (vehicles, N_PARAMS), or None: every vehicle has `params`
+    vehicle_delay_steps: np.ndarray | None = None  # (vehicles,)
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's per-vehicle parameter matrix (vehicles, N_PARAMS) and delay steps (vehicles,)."""
+        n = self.H0.size
+        if self.vehicle_params is None:
+            return np.tile(self.params, (n, 1)), np.full(n, self.delay_steps, dtype=np.int64)
+        return self.vehicle_params, self.vehicle_delay_steps
 
 
 def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None) -> Platoon:
+    """The kernel's arrays for `model` (default: the experiment's) with the experiment's [[vehicles]] overrides
+    applied on top, and `perturbation` (default: the experiment's), from equilibrium (Eq. 3.3)."""
     model = model or exp.model
     perturbation = perturbation or exp.perturbation
-    nd = check_timing(model.tau, model.td, exp.numerics.dt, exp.numerics.delay_rounding)
-    H, v, a = equilibrium(model, exp.leader.v0)
+    dt, rounding = exp.numerics.dt, exp.numerics.delay_rounding
+    nd = check_timing(model.tau, model.td, dt, rounding)
+    rows = delays = h = None
+    if exp.vehicles:
+        models = vehicle_models(model, exp.vehicles)
+        rows = np.array([param_row(m) for m in models])
+        delays = np.array([check_timing(m.tau, m.td, dt, rounding) for m in models], dtype=np.int64)
+        h = rows[:, COLUMN["h"]]
+    H, v, a = equilibrium(model, exp.leader.v0, h)
     H, v = perturb(H, v, perturbation)
-    return Platoon(param_row(model), nd, H, v, a, exp.leader.v0)
+    return Platoon(param_row(model), nd, H, v, a, exp.leader.v0, rows, delays)
 
 
 def leader(exp: Experiment) -> tuple[float, np.ndarray]:
@@ -88,7 +112,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
     0 if none). Per run and vehicle (R, N): the BATCH_FIELDS.
 
-    Runs sharing delay steps and model branch go through the lanes kernel (`kernel._run_lanes`) in chunks of
+    Runs sharing delay steps and model branch, vehicle by vehicle, go through the lanes kernel (`kernel._run_lanes`) in chunks of
     kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through the scalar one. Per run the
     numbers are the same bits either way.
     """
@@ -97,8 +121,9 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     if any(p.H0.size != N for p in platoons):
         raise ValueError("all platoons in one batch must have the same number of vehicles")
     f64 = lambda xs: np.ascontiguousarray(np.array(xs, dtype=np.float64))  # noqa: E731
-    params = f64([p.params for p in platoons]).reshape(R, kernel.N_PARAMS)
-    nd = np.array([p.delay_steps for p in platoons], dtype=np.int64)
+    rows = [p.rows() for p in platoons]
+    params = f64([r[0] for r in rows]).reshape(R, N, kernel.N_PARAMS)
+    nd = np.ascontiguousarray(np.array([r[1] for r in rows], dtype=np.int64).reshape(R, N))
     H0, v0, a0 = f64([p.H0 for p in platoons]), f64([p.v0 for p in platoons]), f64([p.a0 for p in platoons])
     v_lead0 = f64([p.v_lead0 for p in platoons])
     status = np.empty(R, dtype=np.int64)
@@ -110,7 +135,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     args = (params, nd, H0, v0, a0, v_lead0, a_lead, float(num.dt), semi, floor, float(num.collision_threshold),
             hist, bool(stop_at_collision))
     outputs = (status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
-    order, lo, hi = kernel.lane_chunks(params[:, kernel.PARAM_TAU], nd)
+    order, lo, hi = kernel.lane_chunks(params[:, :, kernel.PARAM_TAU], nd)
     wide = hi - lo >= MIN_LANES_RUNS
     # Calls of about `chunk` runs: the kernel holds the GIL-free loop for a call at a time, so Ctrl-C and
     # progress are seen between calls rather than after the whole batch. Runs are independent: this changes
@@ -140,8 +165,9 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
     v_lead, x_lead = np.empty(rows), np.empty(rows)
     summary = np.empty((len(BATCH_FIELDS), N))
     semi, floor, hist = _options(num)
+    per_vehicle, delays = p.rows()
     n, status, event_time, event_vehicle = kernel._run_trajectory(
-        np.ascontiguousarray(p.params, dtype=np.float64), np.int64(p.delay_steps),
+        np.ascontiguousarray(per_vehicle, dtype=np.float64), np.ascontiguousarray(delays, dtype=np.int64),
         np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
         np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0), np.ascontiguousarray(a_lead, dtype=np.float64),
         float(num.dt), semi, floor, float(num.collision_threshold), hist, np.int64(every), H, v, a, v_lead, x_lead,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import naive
-from accplat import config, simulate, stability
+from accplat import config, kernel, simulate, stability
 
 
 def experiment(**sections):
@@ -130,7 +130,7 @@ def test_vehicle_1_saturates_when_alpha_lt_k_lt_1_over_h_although_omega_is_real(
     assert stability.brake_closed_form(alpha, k)["omega_real"] or abs((alpha + k) ** 2 - 4 * alpha) < 1e-12
     exp = experiment(model=dict(alpha=alpha, k=k, a_max=1.0, vehicles=1), leader=dict(profile="brake-to-stop", v0=32.0),
                      numerics=dict(duration=32.0))
-    unclipped = dataclasses.replace(exp.model, a_max=100.0)
+    unclipped = dataclasses.replace(exp.model, a_max=100.0, b_max=100.0)
     res = simulate.run_batch([simulate.platoon(exp, unclipped)], simulate.leader(exp)[1], exp.numerics)
     assert res["peak_abs_a"][0, 0] > 1.001
 
@@ -157,8 +157,8 @@ def test_non_finite_state_is_a_numerical_failure_not_a_collision():
     p = dataclasses.replace(p, params=p.params.copy())
     # Past what the config accepts (dt < 1/(alpha + |k|)): alpha dt = 5 and no acceleration limit, so
     # explicit Euler blows up.
-    p.params[0] = 500.0
-    p.params[3] = np.inf
+    p.params[kernel.PARAM_ALPHA] = 500.0
+    p.params[kernel.PARAM_A_MAX] = p.params[kernel.PARAM_B_MAX] = np.inf  # no braking limit either
     res = simulate.run_batch([p], simulate.leader(exp)[1], exp.numerics)
     assert res["diverged"][0] and not res["collided"][0]
 

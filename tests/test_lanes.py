@@ -31,6 +31,7 @@ def random_batch(rng, R, general=True, huge_gain_share=0.0, bad_start_share=0.0)
     huge = rng.random(R) < huge_gain_share
     params[huge, kernel.PARAM_ALPHA] = 500.0
     params[huge, kernel.PARAM_A_MAX] = np.inf
+    params[:, kernel.PARAM_B_MAX] = params[:, kernel.PARAM_A_MAX]  # the symmetric limit of the paper
     v0 = rng.uniform(5.0, 25.0, (R, 1)) + rng.normal(0.0, 1.0, (R, N_VEH))
     H0 = params[:, kernel.PARAM_H, None] * np.minimum(v0, params[:, kernel.PARAM_V_MAX, None]) + \
         rng.normal(0.0, 2.0, (R, N_VEH))
@@ -52,10 +53,19 @@ def random_leader(rng, steps, dt=0.01):
     return a
 
 
+def per_vehicle(params, nd, H0, v0, a0, v_lead0):
+    """The kernel's per-vehicle layout of a batch: params (R, N_PARAMS) -> (R, N_VEH, N_PARAMS), delay steps
+    (R,) -> (R, N_VEH); a batch already per vehicle is left as it is."""
+    if params.ndim == 2:
+        params = np.repeat(params[:, None, :], N_VEH, axis=1)
+        nd = np.repeat(np.asarray(nd)[:, None], N_VEH, axis=1)
+    return np.ascontiguousarray(params), np.ascontiguousarray(nd, dtype=np.int64), H0, v0, a0, v_lead0
+
+
 def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, hist=False, stop=False, lanes=None):
     """All outputs of the scalar kernel (`_run_batch`) or the lanes kernel (`_run_lanes`, every chunk however
     few runs it has) on one batch."""
-    params, nd, H0, v0, a0, v_lead0 = batch
+    params, nd, H0, v0, a0, v_lead0 = per_vehicle(*batch)
     R = H0.shape[0]
     out = [np.full(R, -7, dtype=np.int64), np.full(R, -7.0), np.full(R, -7, dtype=np.int64)] + \
         [np.full((R, N_VEH), -7.0) for _ in simulate.BATCH_FIELDS]
@@ -63,7 +73,7 @@ def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, his
     if kind == "scalar":
         kernel._run_batch(*args, *out)
     else:
-        order, lo, hi = kernel.lane_chunks(params[:, kernel.PARAM_TAU], nd, lanes or kernel.LANES)
+        order, lo, hi = kernel.lane_chunks(params[:, :, kernel.PARAM_TAU], nd, lanes or kernel.LANES)
         kernel._run_lanes(order, lo, hi, *args, *out)
     return dict(zip(FIELDS, out))
 
@@ -166,7 +176,7 @@ def test_lanes_final_state_matches_the_naive_platoon():
     rng = np.random.default_rng(11)
     R, dt, D = 12, 0.01, 5.0
     params, nd, H0, v0, a0, v_lead0 = random_batch(rng, R, general=True)
-    params[:, kernel.PARAM_A_MAX] = 1.0
+    params[:, kernel.PARAM_A_MAX] = params[:, kernel.PARAM_B_MAX] = 1.0
     H0 = np.abs(H0) + 5.0  # no collisions: the naive platoon knows nothing of them
     a0[:] = 0.0
     a_lead = random_leader(rng, 1500) / 3.0
