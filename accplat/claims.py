@@ -1,4 +1,5 @@
-"""The paper's statement behind each figure, checked on the stored table: {claim, holds, evidence}.
+"""The paper's statement behind each figure, checked on the stored table: {claim, holds, evidence}; and for the
+experiments beyond the paper (ext01 ...), our finding, checked the same way.
 
 Keyed by the shipped experiment names; a user's own experiment gets no verdict (None). These read tables
 only (no simulation) and feed results/manifest.json, the README's reproduction table and the per-figure smoke
@@ -127,8 +128,109 @@ def _fig11(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                 evidence=f"areas in the dx-dv plane [m * m/s]: {', '.join(f'{a:.0f}' for a in areas.values())}")
 
 
+def _band_above_line(e: Experiment, t: pd.DataFrame) -> pd.Series:
+    """Per column, the height of the collision band above the string-stability line alpha + 2k = 2(1 + xi)/h
+    (0 where the boundary lies below it): k_collision - k_line, the highest colliding k over the line."""
+    line = (2 * (1 + e.model.xi) / e.model.h - t["alpha"]) / 2
+    return np.maximum(t["k_collision"].fillna(-np.inf) - line, 0.0)
+
+
+def _area(t: pd.DataFrame, height: pd.Series) -> float:
+    """The area under a per-column height (trapezoids over alpha)."""
+    x, y = t["alpha"].to_numpy(), height.to_numpy()
+    return float(np.sum((y[1:] + y[:-1]) / 2 * np.diff(x)))
+
+
+def _collision_tops(t: pd.DataFrame, family: str) -> pd.DataFrame:
+    """The highest colliding k per (column, member): -inf where the member has no collision in the column."""
+    return t.pivot(index="alpha", columns=family, values="k_collision").fillna(-np.inf)
+
+
+def _ext01_square(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext01a: raising b_max never makes a safe (alpha, k) collide, and the band above the string line is the
+    symmetric limit's alone."""
+    tops = _collision_tops(t, "b_max")
+    sym = e.model.a_max
+    rises = int(sum((tops[b] > tops[sym] + meta["resolution"]).sum() for b in tops.columns if b != sym))
+    bands = {b: _area(sub, _band_above_line(e, sub)) for b, sub in t.groupby("b_max")}
+    cols = {b: int((sub["status"] != "no_collision").sum()) for b, sub in t.groupby("b_max")}
+    first = {b: int(sub.loc[sub["first_collision_vehicle"] > 0, "first_collision_vehicle"].mode().iloc[0])
+             for b, sub in t.groupby("b_max") if (sub["first_collision_vehicle"] > 0).any()}
+    only_sym = all(area == 0.0 for b, area in bands.items() if b != sym) and bands[sym] > 0
+    return dict(claim="(beyond the paper) no part of the alpha-k plane is safe only because of the symmetric limit: "
+                      "a larger braking limit never adds a collision, and the band of collisions above the "
+                      "string-stability line exists only while b_max = a_max",
+                holds=rises == 0 and only_sym,
+                evidence=f"columns where a larger b_max collides higher: {rises}; area of the band above the line "
+                         f"[1/s^2] per b_max: {', '.join(f'{b:g}: {a:.3f}' for b, a in bands.items())}; columns with "
+                         f"collisions: {', '.join(f'{b:g}: {c}' for b, c in cols.items())} of {len(tops)}; most "
+                         f"common first colliding vehicle: {', '.join(f'{b:g}: {v}' for b, v in first.items())}")
+
+
+def _ext01_brake(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext01b: behind a leader braking to a stop the boundary does not move with b_max."""
+    tops = _collision_tops(t, "b_max")
+    sym = e.model.a_max
+    moved = float(max((tops[b] - tops[sym]).abs().replace(np.nan, 0.0).max() for b in tops.columns))
+    return dict(claim="(beyond the paper) behind a leader braking to a stop the no-collision boundary (Fig. 4) "
+                      "does not depend on the braking limit: Eq. 4.25's region is not due to the symmetric limit",
+                holds=moved <= meta["resolution"],
+                evidence=f"largest shift of the boundary over b_max = {', '.join(f'{b:g}' for b in tops.columns)}: "
+                         f"{moved:.4f} (resolution {meta['resolution']:g}); first colliding vehicle at the "
+                         f"boundary: {sorted(set(t.loc[t['first_collision_vehicle'] > 0, 'first_collision_vehicle']))}")
+
+
+def _ext02(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext02: the band above the string-stability line stays the same from N = 10 to 100; below the line the
+    boundary climbs with N."""
+    bands = {int(n): _area(sub, _band_above_line(e, sub)) for n, sub in t.groupby("vehicles")}
+    tops = _collision_tops(t, "vehicles")
+    above = (t.groupby("alpha")["k_collision"].min() > (2 * (1 + e.model.xi) / e.model.h - tops.index) / 2)
+    ref = 10 if 10 in tops.columns else tops.columns[0]
+    spread = float((tops.loc[above, [n for n in tops.columns if n >= ref]].max(axis=1)
+                    - tops.loc[above, [n for n in tops.columns if n >= ref]].min(axis=1)).max())
+    low = tops.index[~above]
+    first = {int(n): sub.set_index("alpha")["first_collision_vehicle"] for n, sub in t.groupby("vehicles")}
+    return dict(claim="(beyond the paper) the band of collisions above the string-stability line stays: from N = 10 "
+                      "to 100 followers its boundary does not move, and the first vehicle to collide there is vehicle "
+                      "1 (or one near the front); only below the line does the boundary rise with N, where the last "
+                      "vehicles collide first",
+                holds=spread <= meta["resolution"],
+                evidence=f"band area above the line per N: {', '.join(f'{n}: {a:.4f}' for n, a in bands.items())}; "
+                         f"largest spread of the boundary over N >= {ref} where it lies above the line: {spread:.4f}; "
+                         f"first colliding vehicle at alpha = {tops.index.max():g}: "
+                         f"{', '.join(str(int(f.iloc[-1])) for f in first.values())}; at alpha = {low.min():g} (below "
+                         f"the line): {', '.join(str(int(f.loc[low.min()])) for f in first.values())} for N = "
+                         f"{', '.join(str(n) for n in first)}; boundary there: "
+                         f"{', '.join(f'{v:.3f}' for v in tops.loc[low.min()])}")
+
+
+def _ext03(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext03: one sluggish vehicle turns safe cells into collisions, and it is the one that collides."""
+    from .views.collision_map import only_mixed
+
+    sw = e.sweep
+    u, m = t[t["variant"] == "uniform"], t[t["variant"] == "mixed"]
+    extra = only_mixed(t, sw.x, sw.y)
+    key = m.set_index([sw.x, sw.y])
+    who = key.loc[list(zip(extra[sw.x], extra[sw.y])), "collision_vehicle"].value_counts() if len(extra) else {}
+    stable_extra = int(key.loc[list(zip(extra[sw.x], extra[sw.y])), "internally_stable"].sum()) if len(extra) else 0
+    truck = ", ".join(f"vehicle {o.first}" + (f"-{o.last}" if o.last > o.first else "") + ": " +
+                      ", ".join(f"{k} = {v:g}" for k, v in o.values) for o in e.vehicles)
+    return dict(claim=f"(beyond the paper) one sluggish vehicle ({truck}) makes platoons collide that are safe when "
+                      "every vehicle is instantaneous, and it is the sluggish vehicle that collides",
+                holds=len(extra) > 0 and int(dict(who).get(e.vehicles[0].first, 0)) > len(extra) / 2,
+                evidence=f"colliding cells: uniform {int(u['unsafe'].sum())}, mixed {int(m['unsafe'].sum())} of "
+                         f"{len(m)}; safe only in the uniform platoon: {len(extra)} (of them the first to collide is "
+                         f"vehicle {', '.join(f'{int(v)}: {int(c)}' for v, c in dict(who).items())} times); "
+                         f"cells where every vehicle's loop is internally stable: {int(m['internally_stable'].sum())} "
+                         f"(mixed), {int(u['internally_stable'].sum())} (uniform); {stable_extra} of the "
+                         f"{len(extra)} lie where the sluggish vehicle's loop is internally stable")
+
+
 CLAIMS = {f"fig{n:02d}": f for n, f in zip(range(2, 12), (_fig02, _fig03, _fig04, _fig05, _fig06, _fig07, _fig08,
                                                           _fig09, _fig10, _fig11))}
+CLAIMS.update(ext01_square=_ext01_square, ext01_brake=_ext01_brake, ext02=_ext02, ext03=_ext03)
 
 
 def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict) -> dict | None:

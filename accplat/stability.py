@@ -200,8 +200,14 @@ def _sinhc(omega, t):
     return np.where(small, t, np.sinh(safe * t) / safe)
 
 
-def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
-    """Vehicle 1 behind a leader braking at a_max from v0 (Sec. 4), valid while |a_1| <= a_max.
+def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0, b_max=None) -> dict:
+    """Vehicle 1 behind a leader braking at a_max from v0 (Sec. 4), valid while vehicle 1's linear deceleration
+    stays within its braking limit b_max (None: a_max, the paper's symmetric limit).
+
+    With a braking limit apart from a_max, a_max here is the leader's rate (Eq. 4.1; the leader's profile does not
+    change with b_max) and the linear solution, Eqs. 4.3-4.17, holds until vehicle 1's deceleration reaches b_max
+    instead of a_max: `peak_deceleration` is the largest -x''(t) of Eq. 4.11 on [0, t0] (on a grid of 2001
+    times), `within_braking_limit` whether it stays <= b_max. Eq. 4.24 has no limit in it (a_max cancels).
 
     Returns t0 = v0/a_max; H(t0) from Eq. 4.15; v(t0) twice: `v_t0_eq417` is Eq. 4.17 as printed, `v_t0` is
     the derivative of Eq. 4.4 worked out again,
@@ -225,8 +231,15 @@ def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
                                           / alpha * sinhc))  # Eq. 4.17 as printed
     v = h * a_max * (1 - decay * (cosh + (gamma * h - 1) / h * sinhc))
     H = np.real(H)
+    # Eq. 4.11: x'' = -a_max [1 - e^{-gamma t} (cosh(omega t) + (alpha - k) / (2 omega) sinh(omega t))]. (Eq. 4.12
+    # as printed has (alpha - k) / omega there, twice Eq. 4.11's; the kernel follows Eq. 4.11, tests/test_mixed.py.)
+    t = np.linspace(0.0, t0, 2001).reshape((-1,) + (1,) * alpha.ndim)
+    decel = a_max * np.real(1 - np.exp(-gamma * t) * (np.cosh(omega * t) + (alpha - k) / 2 * _sinhc(omega, t)))
+    peak = decel.max(axis=0)
+    limit = a_max if b_max is None else b_max
     return dict(t0=np.full(alpha.shape, t0), H_t0=H, v_t0=np.real(v), v_t0_eq417=np.real(v_printed),
-                v_bound=alpha * H / (h * gamma), omega_real=disc >= -1e-12 * (alpha + k) ** 2)
+                v_bound=alpha * H / (h * gamma), omega_real=disc >= -1e-12 * (alpha + k) ** 2,
+                peak_deceleration=peak, within_braking_limit=peak <= limit * (1 + 1e-12))
 
 
 def platoon_analysis(alpha, k, h, tau=0.0, td=0.0, xi=0.0, n_omega: int = 20000) -> dict:

@@ -324,3 +324,23 @@ def test_run_batch_of_mixed_platoons_agrees_with_their_trajectories():
         for name in simulate.BATCH_FIELDS:
             assert tr[name].tobytes() == batch[name][r].tobytes(), name
     assert batch["collided"].any() and not batch["collided"].all()
+
+
+def test_sec4_closed_forms_hold_up_to_the_braking_limit():
+    """Finding 2's case (alpha < k < 1/h): the linear deceleration of Eq. 4.11 overshoots a_max, so with the
+    symmetric limit Eqs. 4.15/4.17 do not describe vehicle 1; with b_max above that overshoot they do again, and
+    the kernel (which then never clips) converges to them."""
+    alpha, k = 0.5, float(stability.k_min(0.5))
+    sym = stability.brake_closed_form(alpha, k, 1.0, 1.0, 32.0)
+    assert sym["peak_deceleration"] > 1.0 and not sym["within_braking_limit"]
+    wide = stability.brake_closed_form(alpha, k, 1.0, 1.0, 32.0, b_max=1.5)
+    assert wide["within_braking_limit"] and wide["H_t0"] == sym["H_t0"]
+    exp = config.resolve({"kind": "single", "model": dict(alpha=alpha, k=k, b_max=1.5, vehicles=1),
+                          "leader": dict(profile="brake-to-stop", v0=32.0),
+                          "numerics": dict(duration=32.0, dt=0.0025)}, "t")
+    res = simulate.run_batch([simulate.platoon(exp)], simulate.leader(exp)[1], exp.numerics)
+    assert res["peak_abs_a"][0, 0] == pytest.approx(float(wide["peak_deceleration"]), rel=2e-4)
+    # Eq. 4.12 as printed, with twice Eq. 4.11's sinh term, would put the peak at 1.039 instead
+    assert res["peak_abs_a"][0, 0] < 1.01
+    assert res["final_headway"][0, 0] == pytest.approx(float(wide["H_t0"]), abs=0.01)
+    assert res["final_speed"][0, 0] == pytest.approx(float(wide["v_t0"]), abs=0.01)

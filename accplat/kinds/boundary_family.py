@@ -18,7 +18,7 @@ import pandas as pd
 from .. import simulate
 from ..config import ConfigError, Experiment, choice, numbers
 from . import collision_boundary
-from .common import Progress, no_progress, run_models, snap
+from .common import Progress, no_progress, run_models, snap, stack
 
 FAMILIES = ("b_max", "vehicles")  # model fields a family may vary
 
@@ -103,4 +103,4 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         progress(done, total)
     info = dict(kernel_runs=int(runs), resolution=sw.resolution, scan_step=sw.scan_step,
                 bisection_steps=info["bisection_steps"], family=sw.family)
-    return pd.concat(tables, ignore_index=True), info
+    return stack(tables), info

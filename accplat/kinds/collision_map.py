@@ -14,7 +14,7 @@ import pandas as pd
 
 from .. import params, simulate, stability
 from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number
-from .common import Progress, axis, no_progress, run_models, snap, unsafe
+from .common import Progress, axis, no_progress, run_models, snap, stack, unsafe
 
 
 @dataclass(frozen=True)
@@ -98,4 +98,4 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
             "min_headway": res["min_headway"].min(axis=1),  # up to the first collision
             **linear(variant, xs, ys)}))
         progress((i + 1) * xs.size, runs)
-    return pd.concat(tables, ignore_index=True), dict(kernel_runs=int(runs), cells=int(xs.size))
+    return stack(tables), dict(kernel_runs=int(runs), cells=int(xs.size))

@@ -38,3 +38,13 @@ def run_models(exp: Experiment, values: dict[str, np.ndarray], a_lead: np.ndarra
 def unsafe(result: dict) -> np.ndarray:
     """A run fails a search when it collided or diverged."""
     return result["collided"] | result["diverged"]
+
+
+def stack(tables: list) -> "pd.DataFrame":
+    """The tables one below the other, every column one contiguous array: a string column concatenated from
+    pieces stays in pieces in Arrow, and would be stored (and checksummed) differently from how it reads back."""
+    import pandas as pd
+
+    table = pd.concat(tables, ignore_index=True)
+    return pd.DataFrame({name: np.array(table[name].tolist()) if table[name].dtype == object or
+                         pd.api.types.is_string_dtype(table[name]) else table[name].to_numpy() for name in table})

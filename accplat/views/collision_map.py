@@ -73,13 +73,17 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
 
 
 def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
-    """A cell where the uniform platoon is safe and the mixed one collides (the one with the largest y, then
-    the smallest x), run both ways; the map of the mixed platoon's verdicts. With no such cell, the uniform
+    """A cell where the uniform platoon is safe and the mixed one collides (among those where every vehicle's
+    loop is internally stable if there are any, the one with the largest y, then the smallest x), run both ways; the map of the mixed platoon's verdicts. With no such cell, the uniform
     and mixed runs at the grid's centre."""
     sw = exp.sweep
     extra = only_mixed(table, sw.x, sw.y) if exp.vehicles else pd.DataFrame()
     if len(extra):
-        cell = extra.sort_values([sw.y, sw.x], ascending=[False, True]).iloc[0]
+        stable = table[table["variant"] == "mixed"].set_index([sw.x, sw.y])["internally_stable"]
+        extra = extra.assign(stable=stable.loc[list(zip(extra[sw.x], extra[sw.y]))].to_numpy())
+        # preferably a cell where every vehicle's loop is internally stable: there the linear analysis alone
+        # does not tell that the mixed platoon collides
+        cell = extra.sort_values(["stable", sw.y, sw.x], ascending=[False, False, True]).iloc[0]
         values = {sw.x: float(cell[sw.x]), sw.y: float(cell[sw.y])}
         why = "(uniform safe, mixed collides)"
     else:
