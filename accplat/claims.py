@@ -141,15 +141,16 @@ def _area(t: pd.DataFrame, height: pd.Series) -> float:
     return float(np.sum((y[1:] + y[:-1]) / 2 * np.diff(x)))
 
 
-def _collision_tops(t: pd.DataFrame, family: str) -> pd.DataFrame:
-    """The highest colliding k per (column, member): -inf where the member has no collision in the column."""
-    return t.pivot(index="alpha", columns=family, values="k_collision").fillna(-np.inf)
+def _collision_tops(e: Experiment, t: pd.DataFrame, family: str) -> pd.DataFrame:
+    """The highest colliding k per (column, member); one scan step below the scan where the member has no
+    collision in the column."""
+    return t.pivot(index="alpha", columns=family, values="k_collision").fillna(e.sweep.row_min - e.sweep.scan_step)
 
 
 def _ext01_square(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     """ext01a: raising b_max never makes a safe (alpha, k) collide, and the band above the string line is the
     symmetric limit's alone."""
-    tops = _collision_tops(t, "b_max")
+    tops = _collision_tops(e, t, "b_max")
     sym = e.model.a_max
     rises = int(sum((tops[b] > tops[sym] + meta["resolution"]).sum() for b in tops.columns if b != sym))
     bands = {b: _area(sub, _band_above_line(e, sub)) for b, sub in t.groupby("b_max")}
@@ -169,9 +170,9 @@ def _ext01_square(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 def _ext01_brake(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     """ext01b: behind a leader braking to a stop the boundary does not move with b_max."""
-    tops = _collision_tops(t, "b_max")
+    tops = _collision_tops(e, t, "b_max")
     sym = e.model.a_max
-    moved = float(max((tops[b] - tops[sym]).abs().replace(np.nan, 0.0).max() for b in tops.columns))
+    moved = float(max((tops[b] - tops[sym]).abs().max() for b in tops.columns))
     return dict(claim="(beyond the paper) behind a leader braking to a stop the no-collision boundary (Fig. 4) "
                       "does not depend on the braking limit: Eq. 4.25's region is not due to the symmetric limit",
                 holds=moved <= meta["resolution"],
@@ -184,7 +185,7 @@ def _ext02(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     """ext02: the band above the string-stability line stays the same from N = 10 to 100; below the line the
     boundary climbs with N."""
     bands = {int(n): _area(sub, _band_above_line(e, sub)) for n, sub in t.groupby("vehicles")}
-    tops = _collision_tops(t, "vehicles")
+    tops = _collision_tops(e, t, "vehicles")
     above = (t.groupby("alpha")["k_collision"].min() > (2 * (1 + e.model.xi) / e.model.h - tops.index) / 2)
     ref = 10 if 10 in tops.columns else tops.columns[0]
     spread = float((tops.loc[above, [n for n in tops.columns if n >= ref]].max(axis=1)
