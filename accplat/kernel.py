@@ -267,12 +267,12 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt. The delay line ring[slot, follower,
 # lane] is a separate array, copied to F_DELAYED (a_d(t - t_d)) before each step and from F_COMMAND (a_d(t))
 # after it, so that the hot loop touches st and lp only.
-F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_MIN_H_T, F_PEAK_A, F_MIN_V, F_MAX_V, F_DELAYED, F_COMMAND = range(11)
-N_FIELDS = 11
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND = range(8)
+N_FIELDS = 8
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
 _LANES, _BLOCK, _PBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK)
-_H, _V, _V_OLD, _A, _MIN_H, _MIN_H_T, _PEAK_A, _MIN_V, _MAX_V, _DELAYED, _COMMAND = (
+_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND = (
     _U(f * LANES) for f in range(N_FIELDS))
 _ALPHA, _K, _INV_H, _V_MAX, _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (
     _U(f * LANES) for f in range(N_LANE_PARAMS))
@@ -296,67 +296,65 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me, pme):
     with a constant `mode`, so each branch compiles to its own loop."""
     ahead = me - _BLOCK
     events = 0
-    for l in range(_LANES):
-        v_i = st[me + _V + l]
-        h_i = st[me + _H + l]
-        v_ahead, v_ahead_new = st[ahead + _V_OLD + l], st[ahead + _V + l]
-        a_max, lo = lp[pme + _A_MAX + l], -lp[pme + _B_MAX + l]  # the clip [-b_max, a_max] of Eqs. 2.1, 5.2
-        A = lp[pme + _ALPHA + l] * (_clip(h_i * lp[pme + _INV_H + l], 0.0, lp[pme + _V_MAX + l]) - v_i) + \
-            lp[pme + _K + l] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
+    for ln in range(_LANES):
+        v_i = st[me + _V + ln]
+        h_i = st[me + _H + ln]
+        v_ahead, v_ahead_new = st[ahead + _V_OLD + ln], st[ahead + _V + ln]
+        a_max, lo = lp[pme + _A_MAX + ln], -lp[pme + _B_MAX + ln]  # the clip [-b_max, a_max] of Eqs. 2.1, 5.2
+        A = lp[pme + _ALPHA + ln] * (_clip(h_i * lp[pme + _INV_H + ln], 0.0, lp[pme + _V_MAX + ln]) - v_i) + \
+            lp[pme + _K + ln] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
         if mode == MODE_INSTANT:
-            a_i = _clip(A * lp[pme + _INV_1XI + l], lo, a_max)
+            a_i = _clip(A * lp[pme + _INV_1XI + ln], lo, a_max)
             a_next = a_i
         elif mode == MODE_DELAY:
-            a_i = st[me + _DELAYED + l]  # a_n(t) = a_dn(t - t_d)
-            st[me + _COMMAND + l] = _clip(A - lp[pme + _XI + l] * a_i, lo, a_max)  # Eq. 5.2
+            a_i = st[me + _DELAYED + ln]  # a_n(t) = a_dn(t - t_d)
+            st[me + _COMMAND + ln] = _clip(A - lp[pme + _XI + ln] * a_i, lo, a_max)  # Eq. 5.2
             a_next = a_i
         elif mode == MODE_LAG:
-            a_i = st[me + _A + l]
-            st[me + _COMMAND + l] = _clip(A - lp[pme + _XI + l] * a_i, lo, a_max)  # Eq. 5.2
-            a_next = a_i + (st[me + _DELAYED + l] - a_i) * lp[pme + _DT_TAU + l]  # Eq. 5.1, Euler
+            a_i = st[me + _A + ln]
+            st[me + _COMMAND + ln] = _clip(A - lp[pme + _XI + ln] * a_i, lo, a_max)  # Eq. 5.2
+            a_next = a_i + (st[me + _DELAYED + ln] - a_i) * lp[pme + _DT_TAU + ln]  # Eq. 5.1, Euler
         else:
-            a_i = st[me + _A + l]
-            a_next = a_i + (_clip(A - lp[pme + _XI + l] * a_i, lo, a_max) - a_i) * lp[pme + _DT_TAU + l]  # 5.1-5.2
-        st[me + _A + l] = a_next
+            a_i = st[me + _A + ln]
+            a_next = a_i + (_clip(A - lp[pme + _XI + ln] * a_i, lo, a_max) - a_i) * lp[pme + _DT_TAU + ln]  # 5.1-5.2
+        st[me + _A + ln] = a_next
         v_new = v_i + a_i * dt
         if speed_floor and v_new < 0.0:
             v_new = 0.0
         # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
         h_new = h_i + ((v_ahead_new if semi_implicit else v_ahead) - (v_new if semi_implicit else v_i)) * dt
-        st[me + _V_OLD + l] = v_i
-        st[me + _V + l] = v_new
-        st[me + _H + l] = h_new
-        st[me + _PEAK_A + l] = max(st[me + _PEAK_A + l], abs(a_i))
-        # loaded unconditionally: a load inside a conditional expression becomes a (slow) masked one
-        min_h, min_h_t = st[me + _MIN_H + l], st[me + _MIN_H_T + l]
-        lower = h_new < min_h
-        st[me + _MIN_H + l] = h_new if lower else min_h
-        st[me + _MIN_H_T + l] = t if lower else min_h_t
-        st[me + _MIN_V + l] = min(st[me + _MIN_V + l], v_new)
-        st[me + _MAX_V + l] = max(st[me + _MAX_V + l], v_new)
+        st[me + _V_OLD + ln] = v_i
+        st[me + _V + ln] = v_new
+        st[me + _H + ln] = h_new
+        # Only the summaries a sweep reads (accplat.simulate.SWEEP_FIELDS): each one more costs a load and a
+        # store per vehicle-step, which is what bounds this loop. min() keeps the old value unless h_new is
+        # smaller, as _run_one's `if h < min`.
+        st[me + _PEAK_A + ln] = max(st[me + _PEAK_A + ln], abs(a_i))
+        st[me + _MIN_H + ln] = min(st[me + _MIN_H + ln], h_new)
         # a sum is finite only if every term is: one test for NaN/inf in H, v, a
-        events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + l])
+        events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + ln])
     return events
 
 
 @njit(**JIT)
-def _lanes_write(st3, l, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
+def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
                  peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """Copy lane l's status, summaries and state into run r's entries of the outputs (its values are final)."""
+    """Copy lane ln's status, summaries and state into run r's entries of the outputs (its values are final).
+    The lanes keep only the sweep's summaries (min H, peak |a|); min_headway_time, min_speed and max_speed
+    are left as they are."""
     status[r], event_time[r], event_vehicle[r] = st_l, t_l, n_l
     for i in range(st3.shape[0] - 1):
         s = st3[i + 1]
-        min_headway[r, i], min_headway_time[r, i], peak_abs_a[r, i] = s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l]
-        min_speed[r, i], max_speed[r, i] = s[F_MIN_V, l], s[F_MAX_V, l]
-        final_speed[r, i], final_headway[r, i] = s[F_V, l], s[F_H, l]
+        min_headway[r, i], peak_abs_a[r, i] = s[F_MIN_H, ln], s[F_PEAK_A, ln]
+        final_speed[r, i], final_headway[r, i] = s[F_V, ln], s[F_H, ln]
 
 
 @njit(**JIT)
 def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
                  history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode per vehicle)
-    together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat the first run; their
+    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode vehicle by
+    vehicle) together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat the first run; their
     outputs are dropped. A run that stops (divergence, or a collision with stop_at_collision) has its outputs
     written at once and its lane is parked on a harmless state (zero gains, at rest), so it raises no further
     events; the chunk ends when every lane has stopped."""
@@ -386,39 +384,38 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     lane_n = np.full(LANES, -1)
     done = np.zeros(LANES, dtype=np.bool_)
     n_done = 0
-    for l in range(LANES):
-        r = runs[l] if l < n_real else runs[0]
+    for ln in range(LANES):
+        r = runs[ln] if ln < n_real else runs[0]
         for b in range(n_blocks):
             p, q = params[r, b], lp[b]
-            q[LP_ALPHA, l], q[LP_K, l], q[LP_V_MAX, l], q[LP_A_MAX, l] = (p[PARAM_ALPHA], p[PARAM_K],
-                                                                          p[PARAM_V_MAX], p[PARAM_A_MAX])
-            q[LP_B_MAX, l], q[LP_XI, l], q[LP_THR, l] = p[PARAM_B_MAX], p[PARAM_XI], threshold
-            q[LP_INV_H, l] = 1.0 / p[PARAM_H]
-            q[LP_INV_1XI, l] = 1.0 / (1.0 + p[PARAM_XI])
+            q[LP_ALPHA, ln], q[LP_K, ln], q[LP_V_MAX, ln], q[LP_A_MAX, ln] = (p[PARAM_ALPHA], p[PARAM_K],
+                                                                              p[PARAM_V_MAX], p[PARAM_A_MAX])
+            q[LP_B_MAX, ln], q[LP_XI, ln], q[LP_THR, ln] = p[PARAM_B_MAX], p[PARAM_XI], threshold
+            q[LP_INV_H, ln] = 1.0 / p[PARAM_H]
+            q[LP_INV_1XI, ln] = 1.0 / (1.0 + p[PARAM_XI])
             # tau > 0 for this vehicle in every lane of the chunk or in none
-            q[LP_DT_TAU, l] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
-        st[0, F_V, l] = v_lead0[r]
+            q[LP_DT_TAU, ln] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
+        st[0, F_V, ln] = v_lead0[r]
         v_front = v_lead0[r]
         for i in range(n_veh):
             s = st[i + 1]
-            s[F_H, l], s[F_V, l], s[F_A, l] = H0[r, i], v0[r, i], a0[r, i]
+            s[F_H, ln], s[F_V, ln], s[F_A, ln] = H0[r, i], v0[r, i], a0[r, i]
             if history_initial:  # as _run_one: the command of the initial state fills the delay line
                 if nd[i] > 0:
                     q = lp[i if mixed else 0]
-                    A = q[LP_ALPHA, l] * (_clip(H0[r, i] * q[LP_INV_H, l], 0.0, q[LP_V_MAX, l]) - v0[r, i]) + \
-                        q[LP_K, l] * (v_front - v0[r, i])
-                    ring[:, i, l] = _clip(A - q[LP_XI, l] * a0[r, i], -q[LP_B_MAX, l], q[LP_A_MAX, l])
+                    A = q[LP_ALPHA, ln] * (_clip(H0[r, i] * q[LP_INV_H, ln], 0.0, q[LP_V_MAX, ln]) - v0[r, i]) + \
+                        q[LP_K, ln] * (v_front - v0[r, i])
+                    ring[:, i, ln] = _clip(A - q[LP_XI, ln] * a0[r, i], -q[LP_B_MAX, ln], q[LP_A_MAX, ln])
                 v_front = v0[r, i]
-            s[F_MIN_H, l], s[F_MIN_H_T, l], s[F_PEAK_A, l] = H0[r, i], 0.0, abs(a0[r, i])
-            s[F_MIN_V, l], s[F_MAX_V, l] = v0[r, i], v0[r, i]
-            if H0[r, i] <= threshold and lane_status[l] == STATUS_OK:
-                lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, 0.0, i
-                lp[0, LP_THR, l] = -np.inf
-        if lane_status[l] != STATUS_OK and stop_at_collision:
-            done[l] = True
+            s[F_MIN_H, ln], s[F_PEAK_A, ln] = H0[r, i], abs(a0[r, i])
+            if H0[r, i] <= threshold and lane_status[ln] == STATUS_OK:
+                lane_status[ln], lane_t[ln], lane_n[ln] = STATUS_COLLIDED, 0.0, i
+                lp[0, LP_THR, ln] = -np.inf
+        if lane_status[ln] != STATUS_OK and stop_at_collision:
+            done[ln] = True
             n_done += 1
-            if l < n_real:
-                _lanes_write(st, l, r, lane_status[l], lane_t[l], lane_n[l], status, event_time, event_vehicle,
+            if ln < n_real:
+                _lanes_write(st, ln, r, lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
                              min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
                              final_headway)
     parked = n_done > 0
@@ -426,13 +423,13 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         if n_done == LANES:
             break
         if parked:  # stopped lanes: zero gains and state, so they stay finite and quiet whatever the leader does
-            for l in range(LANES):
-                if done[l]:
+            for ln in range(LANES):
+                if done[ln]:
                     for b in range(n_blocks):
-                        lp[b, LP_ALPHA, l], lp[b, LP_K, l], lp[b, LP_INV_H, l] = 0.0, 0.0, 0.0
-                        lp[b, LP_A_MAX, l], lp[b, LP_B_MAX, l] = 0.0, 0.0
-                    lp[0, LP_THR, l] = -np.inf
-                    st[1:, F_H, l], st[1:, F_V, l], st[1:, F_A, l], ring[:, :, l] = 0.0, 0.0, 0.0, 0.0
+                        lp[b, LP_ALPHA, ln], lp[b, LP_K, ln], lp[b, LP_INV_H, ln] = 0.0, 0.0, 0.0
+                        lp[b, LP_A_MAX, ln], lp[b, LP_B_MAX, ln] = 0.0, 0.0
+                    lp[0, LP_THR, ln] = -np.inf
+                    st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 0.0, 0.0, 0.0, 0.0
             parked = False
         t = (step + 1) * dt
         if nd_max > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
@@ -442,12 +439,12 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 for i in range(n_veh):
                     if nd[i] > 0:
                         st[i + 1, F_DELAYED, :] = ring[(step + n_ring - nd[i]) % n_ring, i]
-        for l in range(LANES):
-            new_lead = st[0, F_V, l] + a_lead[step] * dt
+        for ln in range(LANES):
+            new_lead = st[0, F_V, ln] + a_lead[step] * dt
             if speed_floor and new_lead < 0.0:
                 new_lead = 0.0
-            st[0, F_V_OLD, l] = st[0, F_V, l]
-            st[0, F_V, l] = new_lead
+            st[0, F_V_OLD, ln] = st[0, F_V, ln]
+            st[0, F_V, ln] = new_lead
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
@@ -464,35 +461,35 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             if events == 0:
                 continue
             s = st[i + 1]
-            for l in range(LANES):  # rare: which lanes, and what happened (in _run_one's order of checks)
-                if done[l]:
+            for ln in range(LANES):  # rare: which lanes, and what happened (in _run_one's order of checks)
+                if done[ln]:
                     continue
                 stop = False
-                diverged = not np.isfinite(s[F_H, l] + s[F_V, l] + s[F_A, l])
+                diverged = not np.isfinite(s[F_H, ln] + s[F_V, ln] + s[F_A, ln])
                 if diverged:  # rare and final: _run_one gives this run's outputs (the lane's summaries took a
                     stop = True  # non-finite step, which _run_one's never do)
-                    if l < n_real:
-                        _run_into(runs[l], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
+                    if ln < n_real:
+                        _run_into(runs[ln], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
                                   speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
                                   event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
                                   final_speed, final_headway)
-                elif s[F_H, l] <= lp[0, LP_THR, l]:
-                    lane_status[l], lane_t[l], lane_n[l] = STATUS_COLLIDED, t, i
-                    lp[0, LP_THR, l] = -np.inf
+                elif s[F_H, ln] <= lp[0, LP_THR, ln]:
+                    lane_status[ln], lane_t[ln], lane_n[ln] = STATUS_COLLIDED, t, i
+                    lp[0, LP_THR, ln] = -np.inf
                     stop = stop_at_collision
                 if stop:  # the vehicles behind i keep their state at t, as in _run_one
-                    done[l] = True
+                    done[ln] = True
                     n_done += 1
                     parked = True
-                    if l < n_real and not diverged:
-                        _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time,
+                    if ln < n_real and not diverged:
+                        _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time,
                                      event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed,
                                      max_speed, final_speed, final_headway)
         if nd_max > 0:
             ring[step % n_ring] = st[1:, F_COMMAND, :]
-    for l in range(n_real):
-        if not done[l]:
-            _lanes_write(st, l, runs[l], lane_status[l], lane_t[l], lane_n[l], status, event_time, event_vehicle,
+    for ln in range(n_real):
+        if not done[ln]:
+            _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
                          min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
 

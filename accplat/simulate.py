@@ -16,6 +16,9 @@ from .params import COLUMN, KERNEL_COLUMNS
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
                 "final_speed", "final_headway")
+# What run_batch returns per run and vehicle: the summaries every sweep reads. The lanes kernel keeps no others
+# (each one costs a load and a store per vehicle-step); run_trajectory gives all of BATCH_FIELDS for one run.
+SWEEP_FIELDS = ("min_headway", "peak_abs_a", "final_speed", "final_headway")
 
 
 def param_row(model: Model) -> np.ndarray:
@@ -68,8 +71,8 @@ class Platoon:
 
 
 def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None) -> Platoon:
-    """The kernel's arrays for `model` (default: the experiment's) with the experiment's [[vehicles]] overrides
-    applied on top, and `perturbation` (default: the experiment's), from equilibrium (Eq. 3.3)."""
+    """One kernel run of the experiment: its (or the given) model with the experiment's [[vehicles]] overrides
+    applied on top, and its (or the given) perturbation, from equilibrium (Eq. 3.3)."""
     model = model or exp.model
     perturbation = perturbation or exp.perturbation
     dt, rounding = exp.numerics.dt, exp.numerics.delay_rounding
@@ -86,10 +89,12 @@ def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbat
 
 
 def leader(exp: Experiment) -> tuple[float, np.ndarray]:
+    """The experiment's leader: initial speed and per-step accelerations."""
     return leader_arrays(exp.leader, exp.model.a_max, exp.numerics.duration, exp.numerics.dt)
 
 
 def _options(num: Numerics) -> tuple[bool, bool, bool]:
+    """The kernel's flags for the numerics options: semi-implicit order, speed floor, initial delay history."""
     return num.update_order == "semi_implicit", bool(num.speed_floor), num.delay_history == "initial"
 
 
@@ -110,7 +115,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     """Run many platoons (same size, same leader acceleration) in parallel; return summary arrays.
 
     Per run: status (kernel.STATUS_*), collided, diverged, collision_time, collision_vehicle (1-based,
-    0 if none). Per run and vehicle (R, N): the BATCH_FIELDS.
+    0 if none). Per run and vehicle (R, N): the SWEEP_FIELDS.
 
     Runs sharing delay steps and model branch, vehicle by vehicle, go through the lanes kernel (`kernel._run_lanes`) in chunks of
     kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through the scalar one. Per run the
@@ -147,6 +152,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     narrow = np.concatenate([order[a:b] for a, b in zip(lo[~wide], hi[~wide])]) if (~wide).any() else order[:0]
     for c in range(0, narrow.size, chunk):
         kernel._run_runs(narrow[c:c + chunk], *args, *outputs)
+    out = {name: out[name] for name in SWEEP_FIELDS}  # the scalar kernel fills the others; the lanes do not
     out.update(_outputs(status, event_time, event_vehicle))
     return out
 

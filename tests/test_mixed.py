@@ -321,7 +321,7 @@ def test_run_batch_of_mixed_platoons_agrees_with_their_trajectories():
     for r in (0, 13, 39):
         tr = simulate.run_trajectory(plats[r], a_lead, exp.numerics)
         assert tr["collided"] == batch["collided"][r] and tr["collision_vehicle"] == batch["collision_vehicle"][r]
-        for name in simulate.BATCH_FIELDS:
+        for name in simulate.SWEEP_FIELDS:
             assert tr[name].tobytes() == batch[name][r].tobytes(), name
     assert batch["collided"].any() and not batch["collided"].all()
 
