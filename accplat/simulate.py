@@ -126,9 +126,14 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     if any(p.H0.size != N for p in platoons):
         raise ValueError("all platoons in one batch must have the same number of vehicles")
     f64 = lambda xs: np.ascontiguousarray(np.array(xs, dtype=np.float64))  # noqa: E731
-    rows = [p.rows() for p in platoons]
-    params = f64([r[0] for r in rows]).reshape(R, N, kernel.N_PARAMS)
-    nd = np.ascontiguousarray(np.array([r[1] for r in rows], dtype=np.int64).reshape(R, N))
+    if all(p.vehicle_params is None for p in platoons):  # uniform platoons: one row each, repeated per vehicle
+        params = f64(np.repeat(f64([p.params for p in platoons]).reshape(R, 1, kernel.N_PARAMS), N, axis=1))
+        nd = np.ascontiguousarray(np.repeat(np.array([p.delay_steps for p in platoons], dtype=np.int64)[:, None], N,
+                                            axis=1))
+    else:
+        rows = [p.rows() for p in platoons]
+        params = f64([r[0] for r in rows]).reshape(R, N, kernel.N_PARAMS)
+        nd = np.ascontiguousarray(np.array([r[1] for r in rows], dtype=np.int64).reshape(R, N))
     H0, v0, a0 = f64([p.H0 for p in platoons]), f64([p.v0 for p in platoons]), f64([p.a0 for p in platoons])
     v_lead0 = f64([p.v_lead0 for p in platoons])
     status = np.empty(R, dtype=np.int64)
