@@ -202,9 +202,7 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
 
     start = time.perf_counter()
     entries = []
-    # the paper's figures first, then the experiments beyond it (ext01 ...), then any others, each group by name
-    for name in sorted(experiments.available(), key=lambda n: (0 if n.startswith("fig") else 1 if
-                                                                n.startswith("ext") else 2, n)):
+    for name in experiments.reproduce_order(experiments.available()):
         exp, result = _run_one(name, [], force)
         _report(name, result)
         figure = experiments.plot(exp, STATE["results"]) if experiments.has_figure(exp) else None

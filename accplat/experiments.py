@@ -28,6 +28,12 @@ def available(directory: Path | None = None) -> list[str]:
     return catalog.names_in(directory or experiments_dir())
 
 
+def reproduce_order(names: list[str]) -> list[str]:
+    """The order `accplat reproduce` (and so the manifest) takes: the paper's figures (fig*) first, then the
+    experiments beyond the paper (ext*), then any others, by name within each group."""
+    return sorted(names, key=lambda n: (0 if n.startswith("fig") else 1 if n.startswith("ext") else 2, n))
+
+
 def load_experiment(name: str, overrides: list[str] = (), directory: Path | None = None) -> Experiment:
     """The validated experiment `name` from `directory`, or by default from the catalog (a user file before a
     shipped one of the same name). A leader trace path is relative to the experiment file's folder."""

@@ -218,8 +218,8 @@ def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implic
                status, event_time, event_vehicle, min_headway, min_headway_time, peak_abs_a,
                min_speed, max_speed, final_speed, final_headway):
     """Run R independent platoons (prange across runs, never across vehicles): params (R, vehicles, columns),
-    delay_steps (R, vehicles); write per-run and per-vehicle summaries into the output arrays. event_time / event_vehicle: first collision (or
-    divergence) time and 0-based vehicle, -1 if none."""
+    delay_steps (R, vehicles); write per-run and per-vehicle summaries into the output arrays. event_time /
+    event_vehicle: first collision (or divergence) time and 0-based vehicle, -1 if none."""
     for r in prange(H0.shape[0]):
         _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
                   history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
@@ -354,8 +354,8 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                  history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode vehicle by
-    vehicle) together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat the first run; their
-    outputs are dropped. A run that stops (divergence, or a collision with stop_at_collision) has its outputs
+    vehicle) together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat
+    the first run; their outputs are dropped. A run that stops (divergence, or a collision with stop_at_collision) has its outputs
     written at once and its lane is parked on a harmless state (zero gains, at rest), so it raises no further
     events; the chunk ends when every lane has stopped."""
     n_real = runs.shape[0]

@@ -267,7 +267,8 @@ def platoon_analysis(alpha, k, h, tau=0.0, td=0.0, xi=0.0, n_omega: int = 20000)
         gain_to[n] = product.max()
     j = int(np.argmax(product))
     return dict(internally_stable=each["internally_stable"], string_stable=each["string_stable"],
-                peak_gain=each["peak_gain"], gain_to=gain_to, internally_stable_all=bool(each["internally_stable"].all()),
+                peak_gain=each["peak_gain"], gain_to=gain_to,
+                internally_stable_all=bool(each["internally_stable"].all()),
                 gain_to_last=float(product[j]), omega_to_last=float(w[j]))
 
 

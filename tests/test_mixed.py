@@ -243,7 +243,8 @@ def test_linear_analysis_of_a_mixed_platoon_agrees_with_a_small_perturbation_in_
                           "vehicles": vehicles, "leader": dict(profile="steady", v0=20.0),
                           "numerics": dict(duration=400.0)}, "t")
     models = config.vehicle_models(exp.model, exp.vehicles)
-    lin = stability.platoon_analysis(*([getattr(m, key) for m in models] for key in ("alpha", "k", "h", "tau", "td", "xi")))
+    lin = stability.platoon_analysis(*([getattr(m, key) for m in models]
+                                       for key in ("alpha", "k", "h", "tau", "td", "xi")))
     assert lin["internally_stable_all"]
     dt, steps = exp.numerics.dt, 40000
     t = np.arange(steps) * dt

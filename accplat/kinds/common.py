@@ -41,9 +41,10 @@ def unsafe(result: dict) -> np.ndarray:
     return result["collided"] | result["diverged"]
 
 
-def stack(tables: list) -> "pd.DataFrame":
-    """The tables one below the other, every column one contiguous array: a string column concatenated from
-    pieces stays in pieces in Arrow, and would be stored (and checksummed) differently from how it reads back."""
+def stack(tables: list):
+    """The tables (pandas DataFrames) one below the other, every column one contiguous array: a string column
+    concatenated from pieces stays in pieces in Arrow, and would be stored (and checksummed) differently from how
+    it reads back."""
     import pandas as pd
 
     table = pd.concat(tables, ignore_index=True)

@@ -24,7 +24,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     fig, ax = new_figure()
     for i, (value, sub) in enumerate(table.groupby(sw.family, sort=True)):
         x, b, status = sub[col].to_numpy(), sub["boundary"].to_numpy(), sub["status"].to_numpy()
-        top = np.where(status == "collides_to_row_max", sw.row_max, np.where(status == "no_collision", sw.row_min, b))
+        # a column with no collision has no point: the curve ends where the member's collisions end
+        top = np.where(status == "collides_to_row_max", sw.row_max, np.where(status == "no_collision", np.nan, b))
         ax.plot(x, top, "-s", ms=3, lw=1.2, color=COLOURS[i % len(COLOURS)], label=NAMES[sw.family].format(value))
     x = table[col].to_numpy()
     if (col, row) == ("alpha", "k"):

@@ -39,7 +39,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     sw = exp.sweep
     names = [v for v in ("uniform", "mixed") if v in set(table["variant"])]
     fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 5.4), squeeze=False)
-    fig.subplots_adjust(bottom=0.3, top=0.86, left=0.07, right=0.98, wspace=0.15)
+    fig.subplots_adjust(bottom=0.3, top=0.8, left=0.07, right=0.98, wspace=0.15)
     extra = only_mixed(table, sw.x, sw.y) if len(names) == 2 else pd.DataFrame(columns=[sw.x, sw.y])
     for ax, name in zip(axes[0], names):
         sub = table[table["variant"] == name]
@@ -66,7 +66,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     handles = [Patch(color=c, label=t) for c, t in zip(COLOURS, CLASSES)]
     handles += [plt.Line2D([], [], color="tab:blue", label="edge of internal stability (every vehicle's loop)"),
                 plt.Line2D([], [], color="k", ls="--", label="uniform string-stability line")]
-    fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=7, bbox_to_anchor=(0.5, 0.955))
+    fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=7, bbox_to_anchor=(0.5, 0.96))
     fig.suptitle(exp.title, fontsize=10, y=0.995)
     save_captioned(fig, exp.caption + f" {len(extra)} cells collide only in the mixed platoon; "
                    f"{meta.get('kernel_runs', '?')} kernel runs.", meta["hash"], out, width=170)
@@ -74,8 +74,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
 
 def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
     """A cell where the uniform platoon is safe and the mixed one collides (among those where every vehicle's
-    loop is internally stable if there are any, the one with the largest y, then the smallest x), run both ways; the map of the mixed platoon's verdicts. With no such cell, the uniform
-    and mixed runs at the grid's centre."""
+    loop is internally stable if there are any, the one with the largest y, then the smallest x), run both ways;
+    the map of the mixed platoon's verdicts. With no such cell, the uniform and mixed runs at the grid's centre."""
     sw = exp.sweep
     extra = only_mixed(table, sw.x, sw.y) if exp.vehicles else pd.DataFrame()
     if len(extra):

@@ -11,7 +11,7 @@ README = Path(__file__).resolve().parents[2] / "README.md"
 
 def test_readme_verdicts_match_the_shipped_experiments(figure_table):
     entries = []
-    for name in experiments.available():
+    for name in experiments.reproduce_order(experiments.available()):  # the manifest's order
         table, meta, _ = figure_table(name)
         entries.append(dict(name=name, claim=claim(name, table, meta)))
     expected = report.readme_block(entries)
