@@ -355,9 +355,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode vehicle by
     vehicle) together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat
-    the first run; their outputs are dropped. A run that stops (divergence, or a collision with stop_at_collision) has its outputs
-    written at once and its lane is parked on a harmless state (zero gains, at rest), so it raises no further
-    events; the chunk ends when every lane has stopped."""
+    the first run; their outputs are dropped. A run that stops (divergence, or a collision with
+    stop_at_collision) has its outputs written at once and its lane is parked on a harmless state (zero gains, at
+    rest), so it raises no further events; the chunk ends when every lane has stopped."""
     n_real = runs.shape[0]
     n_veh = H0.shape[1]
     n_steps = a_lead.shape[0]

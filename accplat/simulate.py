@@ -118,8 +118,8 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     0 if none). Per run and vehicle (R, N): the SWEEP_FIELDS.
 
     Runs sharing delay steps and model branch, vehicle by vehicle, go through the lanes kernel
-    (`kernel._run_lanes`) in chunks of kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through the scalar one. Per run the
-    numbers are the same bits either way.
+    (`kernel._run_lanes`) in chunks of kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through
+    the scalar one. Per run the numbers are the same bits either way.
     """
     R = len(platoons)
     N = platoons[0].H0.size
