@@ -13,6 +13,8 @@ from accplat.cli import app
 from conftest import REPO
 
 PAPER = [f"fig{n:02d}" for n in range(2, 12)]
+BEYOND = ["ext01_brake", "ext01_square", "ext02", "ext03"]  # the experiments beyond the paper (issue 11)
+SHIPPED = sorted([*PAPER, *BEYOND])
 
 
 @pytest.fixture
@@ -34,25 +36,25 @@ def test_the_package_data_is_the_repository_folder_itself():
     """One copy of each TOML: the package data is a link to experiments/, not a second set of files."""
     assert (REPO / "accplat" / "_experiments").is_symlink()
     assert catalog.shipped_dir() == (REPO / "experiments").resolve()
-    assert catalog.names_in(catalog.shipped_dir()) == PAPER
+    assert catalog.names_in(catalog.shipped_dir()) == SHIPPED
 
 
-def test_in_the_clone_reproduce_runs_exactly_the_paper(monkeypatch):
+def test_in_the_clone_reproduce_runs_exactly_the_shipped_experiments(monkeypatch):
     monkeypatch.delenv("ACCPLAT_EXPERIMENTS", raising=False)
     monkeypatch.chdir(REPO)
-    assert experiments.available() == PAPER
+    assert experiments.available() == SHIPPED
     assert {e.origin for e in catalog.entries().values()} == {catalog.SHIPPED}
     r = CliRunner().invoke(app, ["list"])
     assert r.exit_code == 0 and "user:" not in r.output and "replaces" not in r.output
 
 
 def test_an_empty_folder_still_knows_the_paper(folder):
-    assert list(catalog.entries()) == PAPER and experiments.available() == PAPER
+    assert list(catalog.entries()) == SHIPPED and experiments.available() == SHIPPED
     exp = experiments.load_experiment("fig03")
     assert exp.name == "fig03" and exp.kind == "brake_closed_form"
     r = CliRunner().invoke(app, ["list"])
     assert r.exit_code == 0
-    assert all(f"{n} " in r.output for n in PAPER) and r.output.count(" shipped ") == len(PAPER)
+    assert all(f"{n} " in r.output for n in SHIPPED) and r.output.count(" shipped ") == len(SHIPPED)
 
 
 def test_a_user_file_adds_and_for_the_same_name_wins_and_says_so(folder):
@@ -62,7 +64,7 @@ def test_a_user_file_adds_and_for_the_same_name_wins_and_says_so(folder):
     (user / "fig04.toml").write_text(fig04.replace("vehicles = 10", "vehicles = 7"))
     (user / "mine.toml").write_text(fig04)
     known = catalog.entries()
-    assert list(known) == sorted([*PAPER, "mine"])
+    assert list(known) == sorted([*SHIPPED, "mine"])
     assert known["fig04"].origin == catalog.USER and known["fig04"].shadows == catalog.shipped_dir() / "fig04.toml"
     assert known["mine"].origin == catalog.USER and known["mine"].shadows is None
     assert known["fig03"].origin == catalog.SHIPPED
@@ -82,7 +84,7 @@ def test_accplat_experiments_is_the_user_folder_and_must_exist(folder, monkeypat
     (folder / "experiments").mkdir()  # ignored while ACCPLAT_EXPERIMENTS is set
     (folder / "experiments" / "y.toml").write_text((catalog.shipped_dir() / "fig03.toml").read_text())
     monkeypatch.setenv("ACCPLAT_EXPERIMENTS", str(elsewhere))
-    assert list(catalog.entries()) == sorted([*PAPER, "x"])
+    assert list(catalog.entries()) == sorted([*SHIPPED, "x"])
     monkeypatch.setenv("ACCPLAT_EXPERIMENTS", str(folder / "missing"))
     one_line_error(CliRunner().invoke(app, ["list"]), "ACCPLAT_EXPERIMENTS", "not a directory")
 
@@ -139,4 +141,4 @@ def test_python_dash_m_runs_the_same_cli(folder):
     r = subprocess.run([sys.executable, "-m", "accplat", "--version"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == f"accplat {__version__} (code version {store.code_version()})"
     r = subprocess.run([sys.executable, "-m", "accplat", "run", "nope"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and r.stderr.startswith("error: experiment 'nope': unknown; available: fig02")
+    assert r.returncode == 2 and r.stderr.startswith("error: experiment 'nope': unknown; available: ext01_brake")

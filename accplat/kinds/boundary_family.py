@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import simulate
 from ..config import ConfigError, Experiment, choice, numbers
 from . import collision_boundary
 from .common import Progress, no_progress, run_models, snap, stack
@@ -78,6 +77,8 @@ def planned_runs(exp: Experiment) -> int:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Per family value: the collision_boundary table, and at each column's highest collision the first vehicle
     to collide and when."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     planned = [collision_boundary.planned_runs(member(exp, v)) + sw.column_num for v in sw.family_values]
     total, done = sum(planned), 0

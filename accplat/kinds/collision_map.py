@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import params, simulate, stability
+from .. import params, stability
 from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number
 from .common import Progress, axis, no_progress, run_models, snap, stack, unsafe
 
@@ -81,6 +81,8 @@ def linear(exp: Experiment, xs: np.ndarray, ys: np.ndarray) -> dict:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Every cell of every variant: collided (or diverged), the first colliding vehicle and time, the smallest
     headway, and the cell's linear analysis."""
+    from .. import simulate  # the numba kernel: loaded when a run starts
+
     sw: Sweep = exp.sweep
     dt = exp.numerics.dt
     xx, yy = np.meshgrid(snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt),
