@@ -28,6 +28,12 @@ def available(directory: Path | None = None) -> list[str]:
     return catalog.names_in(directory or experiments_dir())
 
 
+def reproduce_order(names: list[str]) -> list[str]:
+    """The order `accplat reproduce` (and so the manifest) takes: the paper's figures (fig*) first, then the
+    experiments beyond the paper (ext*), then any others, by name within each group."""
+    return sorted(names, key=lambda n: (0 if n.startswith("fig") else 1 if n.startswith("ext") else 2, n))
+
+
 def load_experiment(name: str, overrides: list[str] = (), directory: Path | None = None) -> Experiment:
     """The validated experiment `name` from `directory`, or by default from the catalog (a user file before a
     shipped one of the same name). A leader trace path is relative to the experiment file's folder."""
@@ -73,11 +79,14 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
     _, a_lead = simulate.leader(exp)
     every = spec.every or every
     out = []
-    for label, model, pert in runs:
+    for label, model, pert, *vehicles in runs:
         pert = pert or exp.perturbation
-        traj = (known or {}).get(label) or simulate.run_trajectory(simulate.platoon(exp, model, pert), a_lead,
+        variant = dataclasses.replace(exp, vehicles=vehicles[0]) if vehicles else exp  # a run's own overrides
+        traj = (known or {}).get(label) or simulate.run_trajectory(simulate.platoon(variant, model, pert), a_lead,
                                                                     exp.numerics, every=every, D=exp.model.D)
-        params = {**dataclasses.asdict(model), "leader": exp.leader.profile, "v0": exp.leader.v0,
+        overridden = {"vehicles": "; ".join(f"{o.first}-{o.last}: " + ", ".join(f"{k}={v:g}" for k, v in o.values)
+                                            for o in variant.vehicles)} if variant.vehicles else {}
+        params = {**dataclasses.asdict(model), **overridden, "leader": exp.leader.profile, "v0": exp.leader.v0,
                   "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
                   "recorded every": f"{every * exp.numerics.dt:g} s",
                   "collision threshold": exp.numerics.collision_threshold}

@@ -200,8 +200,14 @@ def _sinhc(omega, t):
     return np.where(small, t, np.sinh(safe * t) / safe)
 
 
-def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
-    """Vehicle 1 behind a leader braking at a_max from v0 (Sec. 4), valid while |a_1| <= a_max.
+def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0, b_max=None) -> dict:
+    """Vehicle 1 behind a leader braking at a_max from v0 (Sec. 4), valid while vehicle 1's linear deceleration
+    stays within its braking limit b_max (None: a_max, the paper's symmetric limit).
+
+    With a braking limit apart from a_max, a_max here is the leader's rate (Eq. 4.1; the leader's profile does not
+    change with b_max) and the linear solution, Eqs. 4.3-4.17, holds until vehicle 1's deceleration reaches b_max
+    instead of a_max: `peak_deceleration` is the largest -x''(t) of Eq. 4.11 on [0, t0] (on a grid of 2001
+    times), `within_braking_limit` whether it stays <= b_max. Eq. 4.24 has no limit in it (a_max cancels).
 
     Returns t0 = v0/a_max; H(t0) from Eq. 4.15; v(t0) twice: `v_t0_eq417` is Eq. 4.17 as printed, `v_t0` is
     the derivative of Eq. 4.4 worked out again,
@@ -225,5 +231,59 @@ def brake_closed_form(alpha, k, h=1.0, a_max=1.0, v0=32.0) -> dict:
                                           / alpha * sinhc))  # Eq. 4.17 as printed
     v = h * a_max * (1 - decay * (cosh + (gamma * h - 1) / h * sinhc))
     H = np.real(H)
+    # Eq. 4.11: x'' = -a_max [1 - e^{-gamma t} (cosh(omega t) + (alpha - k) / (2 omega) sinh(omega t))]. (Eq. 4.12
+    # as printed has (alpha - k) / omega there, twice Eq. 4.11's; the kernel follows Eq. 4.11, tests/test_mixed.py.)
+    t = np.linspace(0.0, t0, 2001).reshape((-1,) + (1,) * alpha.ndim)
+    decel = a_max * np.real(1 - np.exp(-gamma * t) * (np.cosh(omega * t) + (alpha - k) / 2 * _sinhc(omega, t)))
+    peak = decel.max(axis=0)
+    limit = a_max if b_max is None else b_max
     return dict(t0=np.full(alpha.shape, t0), H_t0=H, v_t0=np.real(v), v_t0_eq417=np.real(v_printed),
-                v_bound=alpha * H / (h * gamma), omega_real=disc >= -1e-12 * (alpha + k) ** 2)
+                v_bound=alpha * H / (h * gamma), omega_real=disc >= -1e-12 * (alpha + k) ** 2,
+                peak_deceleration=peak, within_braking_limit=peak <= limit * (1 + 1e-12))
+
+
+def platoon_analysis(alpha, k, h, tau=0.0, td=0.0, xi=0.0, n_omega: int = 20000) -> dict:
+    """Linear analysis of a mixed platoon: parameters per follower (arrays of length N, vehicle 1 first; a number
+    is the same for every vehicle).
+
+    Below the clips the platoon is a cascade: vehicle n answers vehicle n - 1 through its own G_n, so the leader's
+    speed reaches vehicle n through the product G_1 ... G_n. The cascade is internally stable iff every vehicle's
+    loop is (its D_n has no root in Re s >= 0), and a disturbance of the leader's speed at frequency omega reaches
+    the last vehicle amplified by |prod_n G_n(i omega)|. Returns per vehicle: internally_stable, string_stable,
+    peak_gain (sup |G_n|, from `analyse`) and gain_to (sup over omega of |G_1 ... G_n|, on a geometric grid of
+    `n_omega` points from 1e-4 rad/s to the largest omega_end of the vehicles, where every |G_n| has fallen
+    below 0.4); and for the platoon: internally_stable_all, gain_to_last and omega_to_last (where it peaks).
+    """
+    arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in (alpha, k, h, tau, td, xi)))
+    a, kk, hh, ta, d, x = (np.ascontiguousarray(v) for v in arrays)
+    each = analyse(a, kk, hh, ta, d, x)
+    w_end = float(_omega_end(a, kk, hh, ta, d, x).max())
+    w = np.geomspace(1e-4, w_end, n_omega)
+    # |prod G| accumulated vehicle by vehicle: one row of the grid at a time keeps memory at O(n_omega)
+    product = np.ones(w.size)
+    gain_to = np.empty(a.size)
+    for n in range(a.size):
+        product = product * np.abs(transfer(w, a[n], kk[n], hh[n], ta[n], d[n], x[n]))
+        gain_to[n] = product.max()
+    j = int(np.argmax(product))
+    return dict(internally_stable=each["internally_stable"], string_stable=each["string_stable"],
+                peak_gain=each["peak_gain"], gain_to=gain_to,
+                internally_stable_all=bool(each["internally_stable"].all()),
+                gain_to_last=float(product[j]), omega_to_last=float(w[j]))
+
+
+def cascade_peak_gain(alpha, k, h, tau, td, xi, counts, n_omega: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """sup over omega of |prod_n G_n(i omega)| for many mixed platoons at once, each made of T vehicle types:
+    parameters shaped (T, C) (type, platoon), `counts` (T,) the vehicles of each type. The product does not
+    depend on the order of the vehicles, so a platoon of two types is two transfer functions and two powers.
+    Returns the peak gain and its frequency per platoon (C,), on the geometric grid of `platoon_analysis`."""
+    arrays = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (alpha, k, h, tau, td, xi)))
+    T, C = arrays[0].shape
+    w_end = float(_omega_end(*(v.reshape(-1) for v in arrays)).max())
+    w = np.geomspace(1e-4, w_end, n_omega)
+    log_gain = np.zeros((C, w.size))
+    for t in range(T):  # one type at a time: memory O(C n_omega)
+        g = np.abs(transfer(w[None, :], *(v[t][:, None] for v in arrays)))
+        log_gain += counts[t] * np.log(g)
+    j = np.argmax(log_gain, axis=1)
+    return np.exp(log_gain[np.arange(C), j]), w[j]
