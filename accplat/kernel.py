@@ -286,7 +286,7 @@ def run_mode(tau, nd):
 
 
 @njit(inline="always", **JIT)
-def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, t, lp, st, me, pme):
+def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
     """One follower, one step, every lane: `_run_one`'s command (Eqs. 2.2-2.3, 5.1-5.2), kinematics and
     summaries fused in one loop over lanes. `me` is the follower's offset in st (the vehicle ahead is the block
     before; its F_V_OLD and F_V are its speeds at t and t + dt), `pme` the offset of its parameters in lp, both
@@ -450,14 +450,13 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             pme = _U(i) * _PBLOCK if mixed else _U(0)
             mode = modes[i]
             if mode == MODE_INSTANT:
-                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me, pme)
+                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
             elif mode == MODE_DELAY:
-                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me, pme)
+                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
             elif mode == MODE_LAG:
-                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me, pme)
+                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
             else:
-                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, t, lp_flat, st_flat, me,
-                                        pme)
+                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
             if events == 0:
                 continue
             s = st[i + 1]
