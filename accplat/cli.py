@@ -108,13 +108,16 @@ class _Interrupts:
     is written."""
 
     def __init__(self):
+        """No Ctrl-C seen yet."""
         self.seen = False
 
     def __enter__(self):
+        """Install the handler (the previous one comes back on exit)."""
         self.previous = signal.signal(signal.SIGINT, self._handler)
         return self
 
     def _handler(self, signum, frame):
+        """Remember the Ctrl-C, then raise as Python's own handler does."""
         self.seen = True
         raise KeyboardInterrupt
 
@@ -124,6 +127,7 @@ class _Interrupts:
             raise KeyboardInterrupt
 
     def __exit__(self, *exc):
+        """Put the previous handler back."""
         signal.signal(signal.SIGINT, self.previous)
 
 
@@ -134,6 +138,7 @@ def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, sc
     exp = experiments.load_experiment(name, overrides)
 
     def report(done, total):
+        """Progress from the kind, and the Ctrl-C check."""
         interrupts.check()
         progress.update(task, completed=done, total=total)
 
