@@ -7,6 +7,7 @@ computes the table, and the view module (accplat.views.VIEWS), which draws and r
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +65,9 @@ def recording_path(table: Path) -> Path:
     return table.with_suffix(".rrd")
 
 
+RECORDED_VEHICLE_ROWS = 360_000  # per recording: ~18 MB
+
+
 def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = None) -> tuple[list, dict | None]:
     """The runs the kind's view records (accplat.recording.Run: the full trajectory every `every`-th step, its
     label, its parameters and its first collision, from the kernel), and the map behind the figure. `known` maps
@@ -77,7 +81,13 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
     spec = VIEWS[exp.kind].record(exp, table)
     runs = spec.runs or [("base parameters", exp.model, exp.perturbation)]  # no boundary to straddle
     _, a_lead = simulate.leader(exp)
+    # A recording holds about 50 bytes per vehicle and recorded row; keep the largest under ~20 MB by recording
+    # long or many platoons at a coarser step (ext02's 100-vehicle runs: every 40th step).
+    # Trajectories passed in (`known`, e.g. simulate --rrd-every) keep the step they were recorded at.
+    vehicle_steps = sum(model.vehicles for _, model, *_ in runs) * a_lead.size
     every = spec.every or every
+    if not known:
+        every = max(every, math.ceil(vehicle_steps / RECORDED_VEHICLE_ROWS))
     out = []
     for label, model, pert, *vehicles in runs:
         pert = pert or exp.perturbation

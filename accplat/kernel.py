@@ -35,10 +35,16 @@ from numba import njit, prange
 
 from .params import COLUMN, KERNEL_COLUMNS
 
-# The parameter matrix's columns, in the order accplat.params declares them (numba freezes these globals as
-# compile-time constants).
+# The parameter matrix's columns, in the order accplat.params declares them. numba freezes these globals into
+# the compiled code, and its cache (cache=True) watches this file only: an edit of params.py alone would leave a
+# cached kernel reading the old columns. So the order compiled here is also written here, and importing the
+# kernel refuses a params.py that no longer matches it (edit both: the edit here refreshes numba's cache).
+COMPILED_COLUMNS = ("alpha", "k", "h", "a_max", "b_max", "v_max", "tau", "xi")
+if KERNEL_COLUMNS != COMPILED_COLUMNS:
+    raise ImportError(f"accplat.params.KERNEL_COLUMNS = {KERNEL_COLUMNS} but accplat/kernel.py was compiled for "
+                      f"{COMPILED_COLUMNS}: update COMPILED_COLUMNS in kernel.py")
 PARAM_ALPHA, PARAM_K, PARAM_H, PARAM_A_MAX, PARAM_B_MAX, PARAM_V_MAX, PARAM_TAU, PARAM_XI = (
-    COLUMN[name] for name in ("alpha", "k", "h", "a_max", "b_max", "v_max", "tau", "xi"))
+    COLUMN[name] for name in COMPILED_COLUMNS)
 N_PARAMS = len(KERNEL_COLUMNS)
 
 # Collision / failure status codes of a run.

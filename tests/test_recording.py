@@ -323,3 +323,18 @@ def test_plots_span_the_whole_run_and_headway_has_its_zero_line(recording):
     for run in runs:
         t, zero = read_series(path, run_entity(run.label, "headway_zero"))
         assert list(t) == [run.traj["t"][0], run.traj["t"][-1]] and not zero.any()
+
+
+def test_a_recording_of_long_platoons_is_recorded_coarser_and_stays_small(tmp_path):
+    """ext02-like (100-vehicle platoons): recorded at a coarser step, the file stays under 20 MB."""
+    from accplat import experiments, store
+
+    exp = experiments.load_experiment("ext02", ["numerics.duration=200.0", "sweep.column_num=1",
+                                                "sweep.family_values=[100]"])
+    result = experiments.run(exp, tmp_path)
+    runs, _ = experiments.recorded_runs(exp, store.read_table(result.path)[0])
+    rows = sum(r.traj["v"].size for r in runs)  # vehicle-rows recorded
+    step = runs[0].traj["t"][1] - runs[0].traj["t"][0]
+    assert sum(r.traj["v"].shape[1] for r in runs) >= 100 and step > 10 * exp.numerics.dt  # coarser than usual
+    assert rows <= experiments.RECORDED_VEHICLE_ROWS + sum(r.traj["v"].shape[1] for r in runs)
+    assert result.recording.stat().st_size < 20e6

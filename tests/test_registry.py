@@ -42,3 +42,12 @@ def test_the_registry_finds_every_kind_module():
     here = Path(kinds.__file__).parent
     assert {p.stem for p in here.glob("*.py")} - {"__init__", "common"} == set(KINDS)
     assert {"collision_boundary", "stability_map", "single"} <= set(KINDS)
+
+
+def test_the_kernel_refuses_parameter_columns_it_was_not_compiled_for():
+    """numba's cache watches kernel.py only: a params.py edit that reorders the columns must not be run silently."""
+    code = ("import accplat.params as p\n"
+            "p.KERNEL_COLUMNS = p.KERNEL_COLUMNS[::-1]\n"
+            "import accplat.kernel\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode != 0 and "update COMPILED_COLUMNS in kernel.py" in r.stderr.strip().splitlines()[-1]
