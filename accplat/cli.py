@@ -233,7 +233,11 @@ def plot(name: Annotated[str, typer.Argument(help="Experiment name.")], set_: Se
 @app.command()
 @user_errors
 def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute every table.")] = False):
-    """Run and plot every experiment in experiments/ (cache hits where nothing changed)."""
+    """Run and plot every experiment of one folder (cache hits where nothing changed), then write the manifest.
+
+    The folder is $ACCPLAT_EXPERIMENTS, else ./experiments where it exists (in a clone: the paper's figures and
+    ext01-ext03), else the experiments shipped with accplat.
+    """
     import time
 
     from . import experiments
