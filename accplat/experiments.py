@@ -6,6 +6,7 @@ computes the table, and the view module (accplat.views.VIEWS), which draws and r
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -114,8 +115,10 @@ def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10,
 
 
 def _config_json(exp: Experiment) -> dict:
-    """The resolved config as it reads back from a table's metadata (JSON types: lists, not tuples)."""
-    return json.loads(json.dumps(exp.to_dict()))
+    """The numeric part of the resolved config (what the hash covers: no name, title or caption) as it reads back
+    from a table's metadata (JSON types: lists, not tuples). A stored table is checked against it, so an edited
+    title or caption still finds its table."""
+    return json.loads(json.dumps(exp.numeric_dict()))
 
 
 def key(exp: Experiment) -> str:
@@ -222,7 +225,8 @@ def has_figure(exp: Experiment) -> bool:
 
 def plot(exp: Experiment, results_dir: Path) -> Path:
     """Draw the figure from the stored table of this exact config; never runs a simulation. The view gets the
-    typed Experiment rebuilt from the table's metadata, so it draws what was computed."""
+    typed Experiment rebuilt from the table's metadata, so it draws what was computed (with the experiment's
+    current title and caption)."""
     from .config import from_dict
     from .views import VIEWS
 
@@ -235,5 +239,7 @@ def plot(exp: Experiment, results_dir: Path) -> Path:
                           f"run `accplat run {exp.name}` first")
     table, meta = store.read_table(path)
     out = figure_path(results_dir, exp.name)
-    VIEWS[exp.kind].draw(from_dict(meta["config"]), table, meta, out)
+    # the numbers as computed, the presentation (title, caption) as the experiment file has it now
+    shown = dataclasses.replace(from_dict(meta["config"]), name=exp.name, title=exp.title, caption=exp.caption)
+    VIEWS[exp.kind].draw(shown, table, meta, out)
     return out

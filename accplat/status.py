@@ -70,7 +70,8 @@ def _newest_readable(tables: list[Path]) -> tuple[Path, dict] | None:
 
 def what_changed(old_meta: dict, config: dict, code_version: str) -> list[str]:
     """Why an older table is not today's: its config keys that differ, and the code version if it moved."""
-    changes = [f"config {c}" for c in config_changes(old_meta.get("config") or {}, config)]
+    old = {k: v for k, v in (old_meta.get("config") or {}).items() if k in config}  # the numeric keys, as hashed
+    changes = [f"config {c}" for c in config_changes(old, config)]
     if old_meta.get("code_version") != code_version:
         changes.append(f"code version: {old_meta.get('code_version')} -> {code_version}")
     return changes or ["the hash differs, with the same config and code version (a different hashing scheme?)"]

@@ -205,8 +205,8 @@ def data_sha256(table: pd.DataFrame) -> str:
 def check_cached(path: Path, config_hash: str, config: dict | None = None) -> str | None:
     """None if `path` is a usable cache hit for this hash (and config); else why not, in a few words.
 
-    Usable: it reads back whole, its stored hash is the one asked for, its stored config (when given) is
-    the one asked for, and its data hash matches the one stored at write time.
+    Usable: it reads back whole, its stored hash is the one asked for, its stored config (when given: the keys
+    given, e.g. the numeric part) is the one asked for, and its data hash matches the one stored at write time.
     """
     if not path.is_file():
         return "missing"
@@ -216,7 +216,8 @@ def check_cached(path: Path, config_hash: str, config: dict | None = None) -> st
         return f"unreadable ({type(e).__name__})"
     if meta.get("hash") != config_hash:
         return "stored hash differs"
-    if config is not None and json.dumps(meta.get("config"), sort_keys=True) != json.dumps(config, sort_keys=True):
+    stored = {k: (meta.get("config") or {}).get(k) for k in (config or {})}  # the keys asked about only
+    if config is not None and json.dumps(stored, sort_keys=True) != json.dumps(config, sort_keys=True):
         return "stored config does not match its hash"
     if meta.get("data_sha256") not in (None, data_sha256(table)):
         return "data does not match its stored checksum"

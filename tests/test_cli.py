@@ -213,3 +213,19 @@ def test_work_limit_needs_yes(env):
     assert r.exit_code == 2 and "--yes" in r.output and files(results) == []
     r = CliRunner().invoke(app, ["simulate", "--vehicles", "100000", "--duration", "100000"])
     assert r.exit_code == 2 and "--yes" in r.output
+
+
+def test_an_edited_title_or_caption_reuses_the_table_and_the_figure_shows_it(env, monkeypatch):
+    """Title and caption are presentation: not hashed, not checked against the stored table; the figure draws the
+    experiment file's current ones."""
+    from accplat.views import VIEWS
+
+    invoke, results, _ = env
+    assert invoke("run", "tiny").exit_code == 0
+    r = invoke("run", "tiny", "--set", "title='retitled'", "--set", "caption='new words'")
+    assert r.exit_code == 0 and "cache hit" in r.output and "recomputing" not in r.output
+    seen = []
+    real = VIEWS["collision_boundary"].draw
+    monkeypatch.setattr(VIEWS["collision_boundary"], "draw", lambda exp, *a: seen.append(exp) or real(exp, *a))
+    assert invoke("plot", "tiny", "--set", "title='retitled'").exit_code == 0
+    assert seen[0].title == "retitled"
