@@ -26,7 +26,16 @@ app = typer.Typer(
     "under results/<name>/<config-hash>.parquet, figures under results/figures/.",
     no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
-STATE = {"results": Path(os.environ.get("ACCPLAT_RESULTS", "results"))}
+STATE = {"results": Path(os.environ.get("ACCPLAT_RESULTS", "results")), "progress": "auto"}
+
+
+class ProgressStyle(str, Enum):
+    """How a sweep reports progress on stderr."""
+
+    auto = "auto"  # a bar when stderr is a terminal, else nothing
+    bar = "bar"
+    lines = "lines"  # one plain line per report ("NAME: DONE/TOTAL runs"), for logs and for tests that wait on it
+    none = "none"
 
 
 def fail(message: str, code: int = 2):
@@ -70,8 +79,13 @@ def main(results_dir: Annotated[Path, typer.Option(
         "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"],
          version: Annotated[bool, typer.Option(
              "--version", callback=_version, is_eager=True,
-             help="Print the package version and the code version, and exit.")] = False):
-    """Options shared by every command: where results go; --version."""
+             help="Print the package version and the code version, and exit.")] = False,
+         progress: Annotated[ProgressStyle, typer.Option(
+             "--progress", envvar="ACCPLAT_PROGRESS",
+             help="Sweep progress on stderr: a bar on a terminal (auto), always a bar, one line per report "
+                  "(lines), or none.")] = ProgressStyle.auto):
+    """Options shared by every command: where results go, how progress shows; --version."""
+    STATE["progress"] = progress.value
     if results_dir.exists() and not results_dir.is_dir():
         fail(f"--results-dir {results_dir}: exists and is not a directory")
     blocker = next((p for p in results_dir.absolute().parents if p.exists() and not p.is_dir()), None)
@@ -92,13 +106,43 @@ def _confined(path: Path, suffix: str) -> Path:
     return target
 
 
+class _ProgressLines:
+    """The `--progress lines` reporter: the subset of rich's Progress that `_run_one` uses, printing one flushed
+    line on stderr whenever the count of finished runs changes."""
+
+    def __init__(self):
+        """No task yet."""
+        self.name, self.last = "", None
+
+    def __enter__(self):
+        """Nothing to set up."""
+        return self
+
+    def __exit__(self, *exc):
+        """Nothing to tear down."""
+
+    def add_task(self, name, total=None):
+        """Remember the experiment's name."""
+        self.name = name
+        return 0
+
+    def update(self, task, completed, total):
+        """One line per new count."""
+        if (completed, total) != self.last:
+            self.last = (completed, total)
+            print(f"{self.name}: {completed}/{total} runs", file=sys.stderr, flush=True)
+
+
 def _progress():
-    """A rich progress bar on stderr for a sweep; yields the callback the runners call."""
+    """The progress reporter on stderr that `--progress` chose: a rich bar, plain lines, or nothing."""
+    style = STATE["progress"]
+    if style == "lines":
+        return _ProgressLines()
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    progress = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
-                        TimeElapsedColumn(), transient=True, disable=not sys.stderr.isatty())
-    return progress
+    shown = style == "bar" or (style == "auto" and sys.stderr.isatty())
+    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+                    TimeElapsedColumn(), transient=True, disable=not shown)
 
 
 class _Interrupts:

@@ -3,10 +3,10 @@ wrong table, and the same config always gives the same data."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -21,7 +21,7 @@ from accplat.config import ConfigError
 ACCPLAT = str(Path(sys.executable).with_name("accplat"))
 
 SLOW = """title = "slow"
-caption = "a sweep that takes a few seconds"
+caption = "a sweep whose bisection and final runs take seconds after its first progress report"
 kind = "collision_boundary"
 [model]
 vehicles = 10
@@ -29,15 +29,15 @@ vehicles = 10
 profile = "brake-to-stop"
 v0 = 32.0
 [numerics]
-duration = 300.0
+duration = 600.0
 [sweep]
 column_start = 0.2
 column_stop = 4.0
-column_num = 60
+column_num = 160
 row_min = 0.0
 row_max = 2.0
-scan_step = 0.02
-resolution = 0.005
+scan_step = 0.25
+resolution = 0.002
 """
 
 
@@ -46,9 +46,10 @@ def exps(tmp_path):
     d = tmp_path / "experiments"
     d.mkdir()
     (d / "slow.toml").write_text(SLOW)
-    (d / "quick.toml").write_text(SLOW.replace("column_num = 60", "column_num = 4")
-                                  .replace("duration = 300.0", "duration = 60.0")
-                                  .replace("scan_step = 0.02", "scan_step = 0.1")
+    (d / "quick.toml").write_text(SLOW.replace("column_num = 160", "column_num = 4")
+                                  .replace("duration = 600.0", "duration = 60.0")
+                                  .replace("scan_step = 0.25", "scan_step = 0.1")
+                                  .replace("resolution = 0.002", "resolution = 0.005")
                                   .replace("vehicles = 10", "vehicles = 3"))
     return d
 
@@ -63,17 +64,32 @@ def finals(results, name):
     return sorted((results / name).glob("*.parquet")) if (results / name).exists() else []
 
 
+def started_sweep(p):
+    """Read the run's `--progress lines` reports until one says the sweep is under way but not finished (runs
+    done, more to come); return the lines read. The scan before the first report includes numba's compile where
+    the cache is cold, so the signal lands in the sweep, not in the compiler."""
+    lines = []
+    for line in p.stderr:
+        lines.append(line)
+        report = re.fullmatch(r"slow: (\d+)/(\d+) runs", line.strip())
+        if report and 0 < int(report[1]) < int(report[2]):
+            return lines
+    raise AssertionError(f"the run ended without reporting a sweep in progress: {lines}, {p.communicate()}")
+
+
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_run_leaves_no_table_and_the_next_run_succeeds(exps, tmp_path, sig):
     results = tmp_path / "results"
-    p = cli(exps, results, "run", "slow")
-    time.sleep(4.0)  # past start-up: inside the sweep, or inside numba's compiler where the cache is cold
-    assert p.poll() is None, p.communicate()
+    p = cli(exps, results, "--progress", "lines", "run", "slow")
+    started_sweep(p)
+    # After the first report come the bisection steps and the long final runs: seconds of kernel work, against
+    # the microseconds between reading that line and the signal arriving.
+    assert p.poll() is None, "the slow sweep finished before it could be signalled: make SLOW bigger"
     p.send_signal(sig)
     out, err = p.communicate(timeout=120)
     assert p.returncode != 0
     if sig == signal.SIGINT:
-        assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and "interrupted" in err
+        assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("error: interrupted")
     assert finals(results, "slow") == []
     p = cli(exps, results, "run", "slow")
     out, err = p.communicate(timeout=300)
@@ -213,9 +229,9 @@ def overrides(draw):
 @given(sets=overrides())
 def test_cli_run_with_random_overrides_runs_or_fails_cleanly(tmp_path_factory, sets):
     exps = tmp_path_factory.mktemp("e")
-    (exps / "tiny.toml").write_text(SLOW.replace("column_num = 60", "column_num = 2")
-                                    .replace("duration = 300.0", "duration = 20.0")
-                                    .replace("scan_step = 0.02", "scan_step = 0.25")
+    (exps / "tiny.toml").write_text(SLOW.replace("column_num = 160", "column_num = 2")
+                                    .replace("duration = 600.0", "duration = 20.0")
+                                    .replace("resolution = 0.002", "resolution = 0.005")
                                     .replace("vehicles = 10", "vehicles = 2"))
     results = tmp_path_factory.mktemp("r")
     args = ["--results-dir", str(results), "run", "tiny"] + [x for s in sets for x in ("--set", s)]
