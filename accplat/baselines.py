@@ -16,8 +16,10 @@ to round-off:
 * `python_platoon`: one platoon in plain Python floats and lists, loops over time and vehicles.
 
 Only the kernel's defaults are mirrored: explicit update order (semi-implicit is offered as an option too),
-a zero delay history ("zero"), and the speed floor (on by default, as in `Numerics`). Parameter columns are
-`kernel.PARAM_ALPHA .. kernel.PARAM_XI`: alpha, k, h, a_max, v_max, tau, xi.
+a zero delay history ("zero"), and the speed floor (on by default, as in `Numerics`), for Davis's law only: these
+are independent re-implementations by design (the benchmark's plain references), so they write the law out again
+rather than call accplat.laws.davis. Parameter rows are the kernel's (`kernel.PARAM_*`, davis's coefficients
+alpha, k, 1/h, v_max from `kernel.PARAM_C0`); a row of another law is refused.
 
 Both return the final state (H, v, a and the leader's speed after the last step) and, with `record=True`,
 the trajectories in the layout of `accplat.simulate.run_trajectory` (every step, t = 0 first; the
@@ -29,8 +31,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernel import (N_PARAMS, PARAM_A_MAX, PARAM_ALPHA, PARAM_H, PARAM_K, PARAM_TAU, PARAM_V_MAX,
-                     PARAM_XI)
+from .kernel import N_PARAMS, PARAM_A_MAX, PARAM_C0, PARAM_LAW, PARAM_TAU, PARAM_XI
+from .laws import LAW_ID
+
+PARAM_ALPHA, PARAM_K, PARAM_INV_H, PARAM_V_MAX = PARAM_C0, PARAM_C0 + 1, PARAM_C0 + 2, PARAM_C0 + 3
+
+
+def _davis_only(params: np.ndarray) -> None:
+    """Refuse parameter rows of another law than davis."""
+    if np.any(params[..., PARAM_LAW] != LAW_ID["davis"]):
+        raise ValueError("the baselines implement Davis's law only")
 
 
 def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, record: bool = False,
@@ -41,6 +51,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
     and v_lead (R,) after S steps; with record=True also H_t, v_t, a_t (S + 1, R, N) and v_lead_t (S + 1, R).
     """
     params = np.asarray(params, dtype=np.float64).reshape(-1, N_PARAMS)
+    _davis_only(params)
     R = params.shape[0]
     nd = np.asarray(delay_steps, dtype=np.int64).reshape(R)
     H = np.array(H0, dtype=np.float64).reshape(R, -1)
@@ -53,7 +64,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
     dt = float(dt)
 
     col = lambda j: params[:, j:j + 1].copy()  # noqa: E731 - (R, 1), broadcasts across vehicles
-    alpha, k, h = col(PARAM_ALPHA), col(PARAM_K), col(PARAM_H)
+    alpha, k, inv_h = col(PARAM_ALPHA), col(PARAM_K), col(PARAM_INV_H)
     a_max, v_max, tau, xi = col(PARAM_A_MAX), col(PARAM_V_MAX), col(PARAM_TAU), col(PARAM_XI)
     neg_a_max, one_plus_xi = -a_max, 1.0 + xi
     # Per-run branch of the command step, as masks (R, 1): instantaneous (simple / xi only), pure delay, lag.
@@ -79,7 +90,7 @@ def numpy_platoons(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
         # ---- commands: everything from the state at `step`, before any update ----
         front[:, 0] = v_lead
         front[:, 1:] = v[:, :-1]
-        v_op = np.minimum(np.maximum(H / h, 0.0), v_max)  # Eq. 2.3
+        v_op = np.minimum(np.maximum(H * inv_h, 0.0), v_max)  # Eq. 2.3
         A = alpha * (v_op - v) + k * (front - v)  # Eq. 2.2
         if all_inst:
             a = np.minimum(np.maximum(A / one_plus_xi, neg_a_max), a_max)
@@ -150,8 +161,9 @@ def python_platoon(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
     Returns dict(H, v, a) as lists (N) and v_lead after S steps; with record=True also H_t, v_t, a_t
     (lists of S + 1 lists of N) and v_lead_t (S + 1).
     """
+    _davis_only(np.asarray(params))
     p = [float(x) for x in params]
-    alpha, k, h = p[PARAM_ALPHA], p[PARAM_K], p[PARAM_H]
+    alpha, k, inv_h = p[PARAM_ALPHA], p[PARAM_K], p[PARAM_INV_H]
     a_max, v_max, tau, xi = p[PARAM_A_MAX], p[PARAM_V_MAX], p[PARAM_TAU], p[PARAM_XI]
     nd = int(delay_steps)
     H, v, a = [float(x) for x in H0], [float(x) for x in v0], [float(x) for x in a0]
@@ -173,7 +185,7 @@ def python_platoon(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, *, reco
         ring_w, ring_r = ring[write], ring[read]
         for i in range(n):
             v_front = v_lead if i == 0 else v[i - 1]
-            v_op = _clip(H[i] / h, 0.0, v_max)  # Eq. 2.3
+            v_op = _clip(H[i] * inv_h, 0.0, v_max)  # Eq. 2.3
             A = alpha * (v_op - v[i]) + k * (v_front - v[i])  # Eq. 2.2
             if tau == 0.0 and nd == 0:
                 a[i] = _clip(A / (1.0 + xi), -a_max, a_max)

@@ -230,6 +230,31 @@ def list_cmd():
         typer.echo(f"user:    {user.resolve()}")
 
 
+@app.command("laws")
+@user_errors
+def laws_cmd():
+    """List the control laws (accplat/laws/), each with its source and its parameters: default, range and unit.
+    Choose one with --set model.law=NAME (or `simulate --law NAME`), set a parameter with --set model.NAME=VALUE;
+    every law's command then goes through the shared actuator (a_max, b_max, tau, td, xi)."""
+    from . import params
+    from .config import _range_text
+    from .laws import LAWS
+
+    def row(p):
+        """One parameter: name, default, range, unit, what it is."""
+        rng = _range_text(dict(gt=p.gt, ge=p.ge, le=p.le))
+        default = "a_max" if p.default is None else f"{p.default:g}"
+        return f"  {p.name:8s} {default:>8s}  {rng:22s} {p.unit or '-':6s} {p.doc}"
+
+    for name, module in LAWS.items():
+        typer.echo(module.__doc__.strip().splitlines()[0])
+        for p in module.PARAMS:
+            typer.echo(row(p))
+    typer.echo("actuator (every law):")
+    for p in params.ACTUATOR_PARAMS:
+        typer.echo(row(p))
+
+
 @app.command()
 @user_errors
 def new(name: Annotated[str, typer.Argument(help="The new experiment's name ([a-z0-9_-]+).")],
@@ -462,6 +487,13 @@ Model_ = Annotated[Optional[ModelName], typer.Option(help="simple (Eqs. 2.1-2.3)
 Alpha = Annotated[float, typer.Option(help=_doc(Model, "alpha"))]
 K = Annotated[float, typer.Option("--k", help=_doc(Model, "k"))]
 Hh = Annotated[float, typer.Option("--h", help=_doc(Model, "h"))]
+
+
+def _davis_option(name: str, flag: str | None = None):
+    """An option for one of davis's parameters, unset unless given (another law refuses it)."""
+    default = getattr(Model, name)
+    return Annotated[Optional[float], typer.Option(*([flag] if flag else []), help=_doc(Model, name) +
+                                                   f" Law davis or cacc; default {default:g}.")]
 Tau = Annotated[float, typer.Option(help=_doc(Model, "tau") + " 0 or >= dt.")]
 Td = Annotated[float, typer.Option(help=_doc(Model, "td") + " A multiple of dt.")]
 Xi = Annotated[float, typer.Option(help=_doc(Model, "xi"))]
@@ -470,11 +502,15 @@ Xi = Annotated[float, typer.Option(help=_doc(Model, "xi"))]
 @app.command()
 @user_errors
 def simulate(
-        model: Model_ = None, alpha: Alpha = Model.alpha, k: K = Model.k, h: Hh = Model.h,
+        model: Model_ = None,
+        law: Annotated[str, typer.Option(help=_doc(Model, "law") + " Its parameters: `accplat laws`; set them "
+                                         "with --set model.NAME=VALUE.")] = Model.law,
+        alpha: _davis_option("alpha") = None, k: _davis_option("k", "--k") = None,
+        h: _davis_option("h", "--h") = None,
         a_max: Annotated[float, typer.Option(help=_doc(Model, "a_max"))] = Model.a_max,
         b_max: Annotated[Optional[float], typer.Option(help=_doc(Model, "b_max") + " Commands are clipped to "
                                                        "[-b_max, a_max].")] = None,
-        v_max: Annotated[float, typer.Option(help=_doc(Model, "v_max"))] = Model.v_max,
+        v_max: _davis_option("v_max") = None,
         tau: Tau = Model.tau, td: Td = Model.td, xi: Xi = Model.xi,
         vehicles: Annotated[int, typer.Option(help=_doc(Model, "vehicles"))] = Model.vehicles,
         duration: Annotated[float, typer.Option(help=_doc(Numerics, "duration"))] = Numerics.duration,
@@ -511,8 +547,9 @@ def simulate(
     from .kinds import KINDS
 
     raw = dict(kind="single",
-               model=dict(alpha=alpha, k=k, h=h, a_max=a_max, v_max=v_max, tau=tau, td=td, xi=xi, vehicles=vehicles,
-                          **({} if b_max is None else dict(b_max=b_max))),
+               model=dict(law=law, a_max=a_max, tau=tau, td=td, xi=xi, vehicles=vehicles,
+                          **{name: value for name, value in dict(alpha=alpha, k=k, h=h, v_max=v_max, b_max=b_max).items()
+                             if value is not None}),
                leader=dict(profile=leader.value, v0=v0, period=period, trace=trace),
                numerics=dict(dt=dt, duration=duration, update_order=update_order, speed_floor=speed_floor,
                              collision_threshold=collision_threshold, delay_history=delay_history),

@@ -15,6 +15,7 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from . import params
@@ -58,22 +59,33 @@ def model_param(name: str):
     return number(p.default, gt=p.gt, ge=p.ge, le=p.le, doc=f"{p.doc} [{p.unit}]" if p.unit else p.doc)
 
 
-@dataclass(frozen=True)
-class Model:
-    """Control law and vehicle (Eqs. 2.1-2.3, 5.1-5.2). `simple` requires tau = t_d = xi = 0."""
+def _model_class():
+    """The [model] section, generated from the declarations (accplat.params, accplat.laws): the control law, the
+    actuator choice, every parameter of every law and of the actuator, and the platoon's size."""
+    from .laws import DEFAULT, NAMES
 
-    model: str = choice("simple", choices=("simple", "general"), doc="simple: Eqs. 2.1-2.3; general: Eqs. 5.1-5.2")
-    alpha: float = model_param("alpha")
-    k: float = model_param("k")
-    h: float = model_param("h")
-    a_max: float = model_param("a_max")
-    b_max: float | None = model_param("b_max")  # None only before resolve, which sets it to a_max
-    v_max: float = model_param("v_max")
-    tau: float = model_param("tau")
-    td: float = model_param("td")
-    xi: float = model_param("xi")
-    vehicles: int = integer(10, ge=1, le=100000, doc="followers behind the leader")
-    D: float = number(5.0, ge=0.0, le=1000.0, doc="vehicle length plus margin D [m]; shifts positions only")
+    fields = [("model", str, choice("simple", choices=("simple", "general"),
+                                    doc="simple: Eqs. 2.1-2.3 (no tau, t_d, xi); general: Eqs. 5.1-5.2")),
+              ("law", str, choice(DEFAULT, choices=NAMES, doc=f"control law: {', '.join(NAMES)} (accplat laws)"))]
+    fields += [(p.name, float | None, model_param(p.name)) for p in params.MODEL_PARAMS]
+    fields += [("vehicles", int, integer(10, ge=1, le=100000, doc="followers behind the leader")),
+               ("D", float, number(5.0, ge=0.0, le=1000.0, doc="vehicle length plus margin D [m]; shifts positions "
+                                                                  "only"))]
+    cls = dataclasses.make_dataclass("Model", fields, frozen=True)
+    cls.__module__ = __name__
+    cls.__doc__ = ("Control law, actuator and platoon (Eqs. 2.1-2.3, 5.1-5.2; the laws in accplat.laws). `simple` "
+                   "requires tau = t_d = xi = 0. Only the parameters of the laws in use are stored (`used_params`).")
+    return cls
+
+
+Model = _model_class()
+
+
+def law_of(model) -> ModuleType:
+    """The law module of a model."""
+    from .laws import LAWS
+
+    return LAWS[model.law]
 
 
 @dataclass(frozen=True)
@@ -147,6 +159,8 @@ class Experiment:
         """The whole experiment as plain data (as stored in a table's metadata)."""
         d = dataclasses.asdict(self)
         d["vehicles"] = [v.as_toml() for v in self.vehicles]
+        keep = used_params(self.model.law, [dict(v.values).get("law", self.model.law) for v in self.vehicles])
+        d["model"] = {key: value for key, value in d["model"].items() if key in keep}
         return d
 
     def numeric_dict(self) -> dict:
@@ -155,6 +169,28 @@ class Experiment:
         for presentation in ("name", "title", "caption"):
             d.pop(presentation)
         return d
+
+
+def used_params(*law_names) -> set[str]:
+    """The [model] keys that matter for platoons of these laws (names, or lists of names): the section's own keys,
+    the actuator's parameters and each law's; the parameters of other laws are left out of the stored config."""
+    names = set()
+    for item in law_names:
+        names.update([item] if isinstance(item, str) else item)
+    law_keys = {p for law in names for p in params.LAW_PARAMS[law]}
+    all_law_keys = {p for keys in params.LAW_PARAMS.values() for p in keys}
+    return {f.name for f in dataclasses.fields(Model) if f.name not in all_law_keys} | law_keys
+
+
+def check_law_keys(where: str, law: str, keys) -> None:
+    """Refuse a parameter of another law: one line naming the law and its parameters."""
+    own = params.LAW_PARAMS[law]
+    others = {p for keys_ in params.LAW_PARAMS.values() for p in keys_} - set(own)
+    bad = sorted(set(keys) & others)
+    if bad:
+        actuator = ", ".join(p.name for p in params.ACTUATOR_PARAMS)
+        raise ConfigError(f"{where}.{bad[0]}: law {law!r} has no parameter {bad[0]}; its parameters are "
+                          f"{', '.join(own)} (and the actuator's: {actuator})")
 
 
 def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
@@ -278,12 +314,14 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
         if not isinstance(raw.get(key, ""), str):
             raise ConfigError(f"{key}: must be a string")
     model, leader, num = with_b_max(sections["model"]), sections["leader"], sections["numerics"]
+    check_law_keys("model", model.law, raw.get("model", {}))
     check_model(model, num)
-    if leader.v0 > model.v_max:
+    if "v_max" in params.LAW_PARAMS[model.law] and leader.v0 > model.v_max:
         raise ConfigError(f"leader.v0 = {leader.v0!r} is out of range: allowed <= model.v_max = {model.v_max!r}")
     if num.duration < num.dt:
         raise ConfigError(f"numerics.duration = {num.duration!r} is out of range: allowed >= numerics.dt = {num.dt!r}")
     check_timing(model.tau, model.td, num.dt, num.delay_rounding)
+    check_feedforward(model, num, num.delay_rounding)
     pert = sections["perturbation"]
     if pert.vehicle > model.vehicles:
         raise ConfigError(f"perturbation.vehicle = {pert.vehicle}: allowed 1..model.vehicles")
@@ -358,6 +396,7 @@ def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) 
         else:
             raise ConfigError(f"{where}: needs index, or from and to (1-based followers)")
         given = build_section(Model, where, {key: item[key] for key in params.PER_VEHICLE if key in item})
+        check_law_keys(where, given.law if "law" in item else model.law, item)
         values = {key: getattr(given, key) for key in params.PER_VEHICLE if key in item}
         if not values:
             raise ConfigError(f"{where}: sets no model key; allowed keys are {', '.join(params.PER_VEHICLE)}")
@@ -378,6 +417,7 @@ def check_vehicle(where: str, model: Model, num: Numerics, delay_rounding: str |
     try:
         check_model(model, num)
         check_timing(model.tau, model.td, num.dt, delay_rounding or num.delay_rounding)
+        check_feedforward(model, num, delay_rounding or num.delay_rounding)
     except ConfigError as e:
         raise ConfigError(f"{where}: {e}") from None
 
@@ -396,10 +436,24 @@ def check_model(model: Model, num: Numerics) -> None:
     the fastest time constant of the control law."""
     if model.model == "simple" and (model.tau, model.td, model.xi) != (0.0, 0.0, 0.0):
         raise ConfigError("model.model = 'simple' needs tau = td = xi = 0; use model = 'general' for Eqs. 5.1-5.2")
-    fastest = min(model.h, 1.0 / (model.alpha + abs(model.k)))
+    law = law_of(model)
+    fastest = law.dt_bound(model)
     if num.dt >= fastest:
+        bound = " ".join(law.dt_bound.__doc__.split())
         raise ConfigError(f"numerics.dt = {num.dt!r} is too coarse: allowed < {fastest:.4g} s, the fastest time "
-                          "constant of the control law, min(h, 1/(alpha + |k|))")
+                          f"constant of the control law ({model.law}: {bound[0].lower() + bound[1:].rstrip('.')})")
+
+
+def check_feedforward(model, num: Numerics, delay_rounding: str = "reject") -> int:
+    """The law's delay on the predecessor's acceleration, in steps (a multiple of dt, as t_d)."""
+    from .laws import feedforward_delay
+
+    theta = feedforward_delay(model)
+    steps = theta / num.dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) and delay_rounding == "reject":
+        raise ConfigError(f"model.theta = {theta!r}: must be a multiple of numerics.dt = {num.dt!r} "
+                          "(or set numerics.delay_rounding = 'round')")
+    return int(round(steps))
 
 
 def _resolve_trace(leader: Leader, model: Model, base_dir: Path | None) -> tuple[Leader, str]:
@@ -419,7 +473,7 @@ def _resolve_trace(leader: Leader, model: Model, base_dir: Path | None) -> tuple
     if rows[0][0] > 0:
         raise ConfigError(f"leader.trace: the first time is {rows[0][0]!r} s; it must start at t <= 0")
     v_start = _speed_at(rows, 0.0)
-    if v_start > model.v_max:
+    if "v_max" in params.LAW_PARAMS[model.law] and v_start > model.v_max:
         raise ConfigError(f"leader.trace: initial speed {v_start!r} is out of range: allowed <= model.v_max")
     return dataclasses.replace(leader, trace=str(path.resolve()), v0=float(v_start)), trace_sha
 
@@ -444,6 +498,8 @@ def check_corners(exp: Experiment, corners: list[dict]) -> None:
     Checked at the corners of the swept ranges (each check is monotone in each parameter). A corner gives model
     fields; swept delays and lags are taken as the kernel takes them (`legal_value`)."""
     num = exp.numerics
+    for corner in corners[:1]:
+        check_law_keys("sweep", exp.model.law, corner)
     for corner in corners:
         values = {p: legal_value(p, v, num.dt) if p in params.BY_NAME else v for p, v in corner.items()}
         where = ", ".join(f"{p} = {v:g}" if isinstance(v, float) else f"{p} = {v}" for p, v in corner.items())

@@ -1,7 +1,10 @@
-"""The numba platoon kernel: forward Euler at a fixed update time, for both of the paper's models.
+"""The numba platoon kernel: forward Euler at a fixed update time, for every control law and both actuators.
 
-One fused time loop (`_run_one`) serves both models: the simple model (Eqs. 2.1-2.3) is the general
-model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch` / `_run_runs` (summaries of many
+The law (accplat.laws: the commanded acceleration A from the headway, the speeds and the predecessor's
+acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, delay t_d and lag tau, Eqs. 2.1,
+5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array) are separate: a law is
+a small inlined function, chosen per vehicle by its id. One fused time loop (`_run_one`) serves both actuators: the
+simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch` / `_run_runs` (summaries of many
 parameter sets, `prange` across independent runs, never across vehicles), `_run_trajectory` (full, decimated
 time series of one run), and `_run_lanes`, the lanes path below, which repeats `_run_one`'s operations with
 chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates inside a
@@ -16,9 +19,9 @@ State of vehicle n (1-based in the paper, 0-based here) at step t:
     v[n]  speed;   a[n]  actual acceleration (a state variable only when tau > 0).
 The leader (n = 0 in the paper) is its speed v_lead, driven by a per-step acceleration array.
 
-Per-vehicle parameter columns (PARAM_* indices into each run's (vehicles, columns) parameter matrix, declared in
-accplat.params): alpha, k, h, a_max, b_max, v_max, tau, xi (t_d enters as an integer number of steps per vehicle,
-`delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not, and only then does
+Per-vehicle parameter columns (PARAM_* indices into each run's (vehicles, columns) parameter matrix): the law id,
+its feed-forward delay in steps, a_max, b_max, tau, xi and the law's coefficients (t_d enters as an integer number
+of steps per vehicle, `delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not, and only then does
 the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); with
 b_max = a_max (the paper's symmetric limit) -b_max is exactly -a_max, so the numbers are the same bits.
 Shared options (same for the whole batch; modelling choices the paper leaves open, docs/modelling-choices.md):
@@ -30,22 +33,33 @@ Shared options (same for the whole batch; modelling choices the paper leaves ope
                     True: it is the command computed from the initial state ("initial").
 """
 
+import hashlib
+import os
+from pathlib import Path
+
+import numba
 import numpy as np
 from numba import njit, prange
 
-from .params import COLUMN, KERNEL_COLUMNS
+from . import laws
+from .laws import N_COEF
 
-# The parameter matrix's columns, in the order accplat.params declares them. numba freezes these globals into
-# the compiled code, and its cache (cache=True) watches this file only: an edit of params.py alone would leave a
-# cached kernel reading the old columns. So the order compiled here is also written here, and importing the
-# kernel refuses a params.py that no longer matches it (edit both: the edit here refreshes numba's cache).
-COMPILED_COLUMNS = ("alpha", "k", "h", "a_max", "b_max", "v_max", "tau", "xi")
-if KERNEL_COLUMNS != COMPILED_COLUMNS:
-    raise ImportError(f"accplat.params.KERNEL_COLUMNS = {KERNEL_COLUMNS} but accplat/kernel.py was compiled for "
-                      f"{COMPILED_COLUMNS}: update COMPILED_COLUMNS in kernel.py")
-PARAM_ALPHA, PARAM_K, PARAM_H, PARAM_A_MAX, PARAM_B_MAX, PARAM_V_MAX, PARAM_TAU, PARAM_XI = (
-    COLUMN[name] for name in COMPILED_COLUMNS)
-N_PARAMS = len(KERNEL_COLUMNS)
+# The parameter matrix's columns: per vehicle, its law (an id of accplat.laws, as a float), the feed-forward delay
+# in steps (cacc's theta / dt; 0 for laws without one), the shared actuator's a_max, b_max, tau, xi, and the law's
+# N_COEF coefficients (accplat.laws: `coefficients`). Integers held as floats are exact (well below 2^53).
+PARAM_LAW, PARAM_FF_STEPS, PARAM_A_MAX, PARAM_B_MAX, PARAM_TAU, PARAM_XI = range(6)
+PARAM_C0 = 6
+N_PARAMS = PARAM_C0 + N_COEF
+
+# numba's cache (cache=True) is keyed by this file's timestamp only, and the laws' commands are compiled into the
+# loops below: an edit of a law alone would leave a stale kernel in the cache. So the cache lives in a directory
+# named by the hash of the sources the compiled code depends on (under $NUMBA_CACHE_DIR where it is set, else in
+# accplat/__pycache__), and a changed law is a fresh compile.
+_SOURCES = [Path(__file__)] + sorted(Path(laws.__file__).parent.glob("*.py"))
+_KEY = hashlib.sha256(b"".join(p.read_bytes() for p in _SOURCES)).hexdigest()[:16]
+_CACHE_ROOT = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).parent / "__pycache__")
+_previous_cache_dir = numba.config.CACHE_DIR
+numba.config.CACHE_DIR = str(Path(_CACHE_ROOT) / f"accplat-kernel-{_KEY}")
 
 # Collision / failure status codes of a run.
 STATUS_OK, STATUS_COLLIDED, STATUS_DIVERGED = 0, 1, 2
@@ -73,26 +87,45 @@ def _is_mixed(p, nd):
     return False
 
 
+def _generated(name: str, source: str, namespace: dict):
+    """A function compiled from generated source: the dispatch over the registered laws, written out so that
+    adding a law is adding its module (the law id is a constant at each call site, so numba inlines one law).
+    Generated code has no file for numba's cache: these are inlined into the cached loops, never cached alone."""
+    exec(compile(source, f"<accplat.kernel {name}>", "exec"), namespace)
+    return namespace[name]
+
+
+_LAW_IDS = tuple(laws.LAW_ID[name] for name in laws.NAMES)
+_COMMAND_ARGS = "c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front, a_front"
+# The law's command A (before the actuator) for a runtime law id: the scalar loop's dispatch.
+_command = njit(inline="always", nogil=True, error_model="numpy")(_generated("_command", "def _command(law, " + _COMMAND_ARGS + "):\n" + "".join(
+    f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS})\n" for i in _LAW_IDS) + "    return np.nan\n",
+    dict({f"law_{laws.LAW_ID[n]}": laws.LAWS[n].command for n in laws.NAMES}, np=np)))
+
+
 @njit(**JIT)
 def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, threshold, history_initial,
              stop_at_collision, stats, every, out_H, out_v, out_a, out_v_lead, out_x_lead):
     """Advance one platoon from (H, v, a, v_lead) through the leader's accelerations, in place.
 
-    `p` holds one parameter row per vehicle, `nd` one delay (in steps) per vehicle. One fused time loop (no calls,
-    no allocation inside it) serves both models and both entry points: summaries go into `stats` (rows: min H,
-    time of min H, peak |a|, min v, max v); when every > 0 the state at every `every`-th step (t = 0 first) is
-    also recorded into the out_* arrays. Returns (status, event time, 0-based event vehicle).
+    `p` holds one parameter row per vehicle (columns PARAM_*), `nd` one delay (in steps) per vehicle. One fused
+    time loop (no allocation inside it) serves every law and both entry points: summaries go into `stats` (rows:
+    min H, time of min H, peak |a|, min v, max v); when every > 0 the state at every `every`-th step (t = 0 first)
+    is also recorded into the out_* arrays. Returns (status, event time, 0-based event vehicle).
 
-    Per step, in this order: (1) every follower's command from the state at t (Eqs. 2.2-2.3, 5.2), the
-    acceleration acting during [t, t + dt) and, with a lag, a(t + dt) by Euler on Eq. 5.1; (2) the
-    kinematics; (3) the checks on the new state.
+    Per step, in this order: (1) every follower's command from the state at t (its law, accplat.laws), front to
+    back, then the shared actuator (Eqs. 2.1, 5.1-5.2): the acceleration acting during [t, t + dt) and, with a
+    lag, a(t + dt) by Euler on Eq. 5.1; (2) the kinematics; (3) the checks on the new state. A law that reads the
+    predecessor's acceleration (cacc) gets the one it applied during the step that began ff steps ago: with
+    ff = 0 the same step's, already computed front to back (the leader's: a_lead of the step, 0 after the last).
     """
     # A mixed platoon reads each vehicle's parameters inside the vehicle loop; a uniform one keeps vehicle 0's
     # (the branch on `mixed` is the same at every step; the README's speed section says what it costs).
     mixed = _is_mixed(p, nd)
-    alpha, k, a_max, b_max, v_max, tau, xi = (p[0, PARAM_ALPHA], p[0, PARAM_K], p[0, PARAM_A_MAX], p[0, PARAM_B_MAX],
-                                              p[0, PARAM_V_MAX], p[0, PARAM_TAU], p[0, PARAM_XI])
-    inv_h = 1.0 / p[0, PARAM_H]
+    law, ff = int(p[0, PARAM_LAW]), int(p[0, PARAM_FF_STEPS])
+    a_max, b_max, tau, xi = p[0, PARAM_A_MAX], p[0, PARAM_B_MAX], p[0, PARAM_TAU], p[0, PARAM_XI]
+    c0, c1, c2, c3, c4, c5, c6, c7 = (p[0, PARAM_C0], p[0, PARAM_C0 + 1], p[0, PARAM_C0 + 2], p[0, PARAM_C0 + 3],
+                                      p[0, PARAM_C0 + 4], p[0, PARAM_C0 + 5], p[0, PARAM_C0 + 6], p[0, PARAM_C0 + 7])
     inv_1xi = 1.0 / (1.0 + xi)
     lag = tau > 0.0
     dt_tau = dt / tau if lag else 0.0
@@ -102,14 +135,22 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     n_ring = nd.max() + 1
     ring = np.zeros((n_ring, n_veh))  # delay line of commands a_d; zero history = equilibrium
     acting = np.empty(n_veh)  # the acceleration acting during the current step
+    ff_max = 0
+    for i in range(n_veh):
+        ff_max = max(ff_max, int(p[i, PARAM_FF_STEPS]))
+    n_acc = ff_max + 1
+    # applied accelerations of the vehicle ahead of each follower (column 0: the leader), the last n_acc steps;
+    # zero before t = 0, the equilibrium
+    acc_ring = np.zeros((n_acc, n_veh))
     if history_initial:
-        v_front = v_lead
+        v_front, a_front = v_lead, 0.0
         for i in range(n_veh):
             if nd[i] > 0:  # the command of the initial state fills vehicle i's delay line
-                A = p[i, PARAM_ALPHA] * (_clip(H[i] * (1.0 / p[i, PARAM_H]), 0.0, v_max) - v[i]) + \
-                    p[i, PARAM_K] * (v_front - v[i])
+                A = _command(int(p[i, PARAM_LAW]), p[i, PARAM_C0], p[i, PARAM_C0 + 1], p[i, PARAM_C0 + 2],
+                             p[i, PARAM_C0 + 3], p[i, PARAM_C0 + 4], p[i, PARAM_C0 + 5], p[i, PARAM_C0 + 6],
+                             p[i, PARAM_C0 + 7], H[i], v[i], v_front, a_front)
                 ring[:, i] = _clip(A - p[i, PARAM_XI] * a[i], -p[i, PARAM_B_MAX], p[i, PARAM_A_MAX])
-            v_front = v[i]
+            v_front, a_front = v[i], a[i]
     status, event_t, event_n = STATUS_OK, -1.0, -1
     for i in range(n_veh):
         stats[0, i], stats[1, i], stats[2, i], stats[3, i], stats[4, i] = H[i], 0.0, abs(a[i]), v[i], v[i]
@@ -123,11 +164,13 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         write = step % n_ring
         read = (step + 1) % n_ring  # the slot written n_ring - 1 steps ago: a_d(t - t_d); = write when nd = 0
         v_front = v_lead
+        a_front = a_lead[step] if step < n_steps else 0.0
         for i in range(n_veh):
             if mixed:  # vehicle i's own parameters and delay line slot
-                alpha, k, a_max, b_max, xi = (p[i, PARAM_ALPHA], p[i, PARAM_K], p[i, PARAM_A_MAX],
-                                              p[i, PARAM_B_MAX], p[i, PARAM_XI])
-                inv_h = 1.0 / p[i, PARAM_H]
+                law, ff = int(p[i, PARAM_LAW]), int(p[i, PARAM_FF_STEPS])
+                a_max, b_max, xi = p[i, PARAM_A_MAX], p[i, PARAM_B_MAX], p[i, PARAM_XI]
+                c0, c1, c2, c3 = p[i, PARAM_C0], p[i, PARAM_C0 + 1], p[i, PARAM_C0 + 2], p[i, PARAM_C0 + 3]
+                c4, c5, c6, c7 = p[i, PARAM_C0 + 4], p[i, PARAM_C0 + 5], p[i, PARAM_C0 + 6], p[i, PARAM_C0 + 7]
                 inv_1xi = 1.0 / (1.0 + xi)
                 lag = p[i, PARAM_TAU] > 0.0
                 dt_tau = dt / p[i, PARAM_TAU] if lag else 0.0
@@ -135,8 +178,10 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                 read = write - nd_i  # the slot written nd_i steps ago
                 if read < 0:
                     read += n_ring
+            if ff > 0:  # what vehicle i - 1 applied during the step that began ff steps ago
+                a_front = acc_ring[(step - ff) % n_acc, i]
             v_i = v[i]
-            A = alpha * (_clip(H[i] * inv_h, 0.0, v_max) - v_i) + k * (v_front - v_i)  # Eqs. 2.2, 2.3
+            A = _command(law, c0, c1, c2, c3, c4, c5, c6, c7, H[i], v_i, v_front, a_front)
             v_front = v_i
             if not lag and nd_i == 0:
                 # a = clip(A - xi a) solved exactly: a = clip(A / (1 + xi)); xi = 0 is Eq. 2.1.
@@ -151,6 +196,12 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                 ring[write, i] = _clip(A - xi * a_i, -b_max, a_max)  # Eq. 5.2
                 a[i] = a_i + (ring[read, i] - a_i) * dt_tau  # Eq. 5.1, Euler: tau da/dt = a_d(t - t_d) - a
             acting[i] = a_i
+            a_front = a_i
+        if ff_max > 0 and step < n_steps:
+            slot = step % n_acc
+            acc_ring[slot, 0] = a_lead[step]
+            for i in range(1, n_veh):
+                acc_ring[slot, i] = acting[i - 1]
         if every > 0 and step % every == 0:
             out_H[row, :] = H
             out_v[row, :] = v
@@ -256,6 +307,7 @@ LANES = 32  # runs per chunk, a compile-time constant (see the README's speed se
 # The branches of `_run_one`'s command step; with tau > 0 and nd = 0 the delay line is skipped, since
 # _run_one reads back the command it has just written.
 MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
+MODES = (MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY)
 
 # A chunk's arrays are flat, lane fastest, and indexed with np.uint64 offsets in the hot loop: numba adds a
 # negative-index wraparound to signed indices, which hides the access pattern from LLVM, and with everything
@@ -265,23 +317,28 @@ MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
 # lp[(block * N_LANE_PARAMS + row) * LANES + lane]: what `_run_one` derives from p before its time loop, one block
 # for every vehicle of a chunk with a mixed platoon in it, else one block for all (its vehicles read block 0, at
 # the cache footprint of a single vehicle); and in block 0 the collision threshold (-inf once a lane's first
-# collision is recorded, so that it is recorded once).
-LP_ALPHA, LP_K, LP_INV_H, LP_V_MAX, LP_A_MAX, LP_B_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(10)
-N_LANE_PARAMS = 10
+# collision is recorded, so that it is recorded once). Rows LP_C0 .. LP_C0 + N_COEF - 1 hold the law's
+# coefficients; a law's command reads those it uses, and LLVM drops the loads of the others.
+LP_A_MAX, LP_B_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(6)
+LP_C0 = 6
+N_LANE_PARAMS = LP_C0 + N_COEF
 PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
-# st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V and F_V_OLD only), 1..N the
-# followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt. The delay line ring[slot, follower,
-# lane] is a separate array, copied to F_DELAYED (a_d(t - t_d)) before each step and from F_COMMAND (a_d(t))
-# after it, so that the hot loop touches st and lp only.
-F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND = range(8)
-N_FIELDS = 8
+# st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only), 1..N the
+# followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt, F_ACC the acceleration the vehicle
+# applies during the step (what a follower with feed-forward at ff = 0 reads), F_AFRONT the predecessor's
+# acceleration received ff > 0 steps late. The delay lines ring[slot, follower, lane] (commands) and
+# acc_ring[slot, follower, lane] (applied accelerations of the vehicle ahead) are separate arrays, copied to
+# F_DELAYED (a_d(t - t_d)) and F_AFRONT before each step and from F_COMMAND and F_ACC after it, so that the hot
+# loop touches st and lp only.
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC, F_AFRONT = range(10)
+N_FIELDS = 10
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
 _LANES, _BLOCK, _PBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK)
-_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND = (
+_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC, _AFRONT = (
     _U(f * LANES) for f in range(N_FIELDS))
-_ALPHA, _K, _INV_H, _V_MAX, _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (
-    _U(f * LANES) for f in range(N_LANE_PARAMS))
+_A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(LP_C0))
+_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = (_U((LP_C0 + j) * LANES) for j in range(N_COEF))
 
 
 def run_mode(tau, nd):
@@ -292,14 +349,15 @@ def run_mode(tau, nd):
 
 
 @njit(inline="always", **JIT)
-def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
-    """One follower, one step, every lane: `_run_one`'s command (Eqs. 2.2-2.3, 5.1-5.2), kinematics and
-    summaries fused in one loop over lanes. `me` is the follower's offset in st (the vehicle ahead is the block
-    before; its F_V_OLD and F_V are its speeds at t and t + dt), `pme` the offset of its parameters in lp, both
-    np.uint64. The summaries are updated
-    even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run through it. Returns the
-    number of lanes with an event (a non-finite state, or H <= threshold), which the caller sorts out. Inlined
-    with a constant `mode`, so each branch compiles to its own loop."""
+def _lanes_vehicle(command, mode, semi_implicit, speed_floor, dt, lp, st, me, pme, front):
+    """One follower, one step, every lane: `_run_one`'s command (the law's `command`, then Eqs. 5.1-5.2),
+    kinematics and summaries fused in one loop over lanes. `me` is the follower's offset in st (the vehicle ahead
+    is the block before; its F_V_OLD and F_V are its speeds at t and t + dt), `pme` the offset of its parameters
+    in lp, `front` the offset of the predecessor's acceleration it reads (the block ahead's F_ACC, or its own
+    F_AFRONT), all np.uint64. The summaries are updated even from a non-finite state, where `_run_one` stops
+    first: the caller re-runs such a run through it. Returns the number of lanes with an event (a non-finite
+    state, or H <= threshold), which the caller sorts out. Inlined with a constant law and `mode`, so each pair
+    compiles to its own loop."""
     ahead = me - _BLOCK
     events = 0
     for ln in range(_LANES):
@@ -307,8 +365,9 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
         h_i = st[me + _H + ln]
         v_ahead, v_ahead_new = st[ahead + _V_OLD + ln], st[ahead + _V + ln]
         a_max, lo = lp[pme + _A_MAX + ln], -lp[pme + _B_MAX + ln]  # the clip [-b_max, a_max] of Eqs. 2.1, 5.2
-        A = lp[pme + _ALPHA + ln] * (_clip(h_i * lp[pme + _INV_H + ln], 0.0, lp[pme + _V_MAX + ln]) - v_i) + \
-            lp[pme + _K + ln] * (v_ahead - v_i)  # Eqs. 2.2, 2.3
+        A = command(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln], lp[pme + _C3 + ln],
+                    lp[pme + _C4 + ln], lp[pme + _C5 + ln], lp[pme + _C6 + ln], lp[pme + _C7 + ln],
+                    h_i, v_i, v_ahead, st[front + ln])
         if mode == MODE_INSTANT:
             a_i = _clip(A * lp[pme + _INV_1XI + ln], lo, a_max)
             a_next = a_i
@@ -324,6 +383,7 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
             a_i = st[me + _A + ln]
             a_next = a_i + (_clip(A - lp[pme + _XI + ln] * a_i, lo, a_max) - a_i) * lp[pme + _DT_TAU + ln]  # 5.1-5.2
         st[me + _A + ln] = a_next
+        st[me + _ACC + ln] = a_i
         v_new = v_i + a_i * dt
         if speed_floor and v_new < 0.0:
             v_new = 0.0
@@ -340,6 +400,16 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
         # a sum is finite only if every term is: one test for NaN/inf in H, v, a
         events += (not np.isfinite(h_new + v_new + a_next)) | (h_new <= lp[_THR + ln])
     return events
+
+
+# One follower's step for a runtime (law, mode): every pair is a call with constants, so each compiles to its own
+# vectorised loop (generated from the registry of laws).
+_STEP_ARGS = "semi_implicit, speed_floor, dt, lp, st, me, pme, front"
+_lanes_step = njit(inline="always", nogil=True, error_model="numpy")(_generated("_lanes_step", "def _lanes_step(law, mode, " + _STEP_ARGS +
+                                                      "):\n" + "".join(
+    f"    if law == {i} and mode == {m}:\n        return _lanes_vehicle(law_{i}, {m}, {_STEP_ARGS})\n"
+    for i in _LAW_IDS for m in MODES) + "    return 0\n",
+    dict({f"law_{laws.LAW_ID[n]}": laws.LAWS[n].command for n in laws.NAMES}, _lanes_vehicle=_lanes_vehicle)))
 
 
 @njit(**JIT)
@@ -359,20 +429,24 @@ def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, 
 def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
                  history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same nd and mode vehicle by
-    vehicle) together, one per lane, and write their outputs as `_run_batch` does. Lanes past the last run repeat
-    the first run; their outputs are dropped. A run that stops (divergence, or a collision with
-    stop_at_collision) has its outputs written at once and its lane is parked on a harmless state (zero gains, at
-    rest), so it raises no further events; the chunk ends when every lane has stopped."""
+    """Advance the runs `runs` (1 to LANES indices into the batch, all with the same law, nd, ff and mode vehicle
+    by vehicle: `lane_chunks`) together, one per lane, and write their outputs as `_run_batch` does. Lanes past
+    the last run repeat the first run; their outputs are dropped. A run that stops (divergence, or a collision
+    with stop_at_collision) has its outputs written at once and its lane is parked on a harmless state (zero
+    coefficients and limits, at rest, H = 1 m), where every law commands 0, so it raises no further events; the
+    chunk ends when every lane has stopped."""
     n_real = runs.shape[0]
     n_veh = H0.shape[1]
     n_steps = a_lead.shape[0]
     nd = delay_steps[runs[0]]  # per vehicle, the same in every run of the chunk
     modes = np.empty(n_veh, dtype=np.int64)
+    law = np.empty(n_veh, dtype=np.int64)
+    ff = np.empty(n_veh, dtype=np.int64)
     for i in range(n_veh):
         lag = params[runs[0], i, PARAM_TAU] > 0.0
         modes[i] = (MODE_LAG if nd[i] > 0 else MODE_LAG_NO_DELAY) if lag else (MODE_DELAY if nd[i] > 0 else
                                                                                 MODE_INSTANT)
+        law[i], ff[i] = int(params[runs[0], i, PARAM_LAW]), int(params[runs[0], i, PARAM_FF_STEPS])
     mixed = False  # a run whose vehicles differ in a parameter: one lp block per vehicle
     for j in range(n_real):
         mixed = mixed or _is_mixed(params[runs[j]], nd)
@@ -380,11 +454,14 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     uniform_nd = nd.min() == nd.max()
     nd_max = nd.max()
     n_ring = nd_max + 1
+    ff_max = ff.max()
+    n_acc = ff_max + 1
     lp_flat = np.empty(n_blocks * PBLOCK)
     st_flat = np.zeros((n_veh + 1) * BLOCK)
     lp = lp_flat.reshape((n_blocks, N_LANE_PARAMS, LANES))  # the same memory, by block, row and lane
     st = st_flat.reshape((n_veh + 1, N_FIELDS, LANES))
     ring = np.zeros((n_ring, n_veh, LANES))  # delay line of commands a_d; zero history = equilibrium
+    acc_ring = np.zeros((n_acc, n_veh, LANES))  # applied accelerations of the vehicle ahead; zero before t = 0
     lane_status = np.full(LANES, STATUS_OK)
     lane_t = np.full(LANES, -1.0)
     lane_n = np.full(LANES, -1)
@@ -394,25 +471,26 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         r = runs[ln] if ln < n_real else runs[0]
         for b in range(n_blocks):
             p, q = params[r, b], lp[b]
-            q[LP_ALPHA, ln], q[LP_K, ln], q[LP_V_MAX, ln], q[LP_A_MAX, ln] = (p[PARAM_ALPHA], p[PARAM_K],
-                                                                              p[PARAM_V_MAX], p[PARAM_A_MAX])
-            q[LP_B_MAX, ln], q[LP_XI, ln], q[LP_THR, ln] = p[PARAM_B_MAX], p[PARAM_XI], threshold
-            q[LP_INV_H, ln] = 1.0 / p[PARAM_H]
+            for j in range(N_COEF):
+                q[LP_C0 + j, ln] = p[PARAM_C0 + j]
+            q[LP_A_MAX, ln], q[LP_B_MAX, ln], q[LP_XI, ln] = p[PARAM_A_MAX], p[PARAM_B_MAX], p[PARAM_XI]
+            q[LP_THR, ln] = threshold
             q[LP_INV_1XI, ln] = 1.0 / (1.0 + p[PARAM_XI])
             # tau > 0 for this vehicle in every lane of the chunk or in none
             q[LP_DT_TAU, ln] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
         st[0, F_V, ln] = v_lead0[r]
-        v_front = v_lead0[r]
+        v_front, a_front = v_lead0[r], 0.0
         for i in range(n_veh):
             s = st[i + 1]
             s[F_H, ln], s[F_V, ln], s[F_A, ln] = H0[r, i], v0[r, i], a0[r, i]
             if history_initial:  # as _run_one: the command of the initial state fills the delay line
                 if nd[i] > 0:
                     q = lp[i if mixed else 0]
-                    A = q[LP_ALPHA, ln] * (_clip(H0[r, i] * q[LP_INV_H, ln], 0.0, q[LP_V_MAX, ln]) - v0[r, i]) + \
-                        q[LP_K, ln] * (v_front - v0[r, i])
+                    A = _command(law[i], q[LP_C0, ln], q[LP_C0 + 1, ln], q[LP_C0 + 2, ln], q[LP_C0 + 3, ln],
+                                 q[LP_C0 + 4, ln], q[LP_C0 + 5, ln], q[LP_C0 + 6, ln], q[LP_C0 + 7, ln], H0[r, i],
+                                 v0[r, i], v_front, a_front)
                     ring[:, i, ln] = _clip(A - q[LP_XI, ln] * a0[r, i], -q[LP_B_MAX, ln], q[LP_A_MAX, ln])
-                v_front = v0[r, i]
+                v_front, a_front = v0[r, i], a0[r, i]
             s[F_MIN_H, ln], s[F_PEAK_A, ln] = H0[r, i], abs(a0[r, i])
             if H0[r, i] <= threshold and lane_status[ln] == STATUS_OK:
                 lane_status[ln], lane_t[ln], lane_n[ln] = STATUS_COLLIDED, 0.0, i
@@ -428,14 +506,16 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     for step in range(n_steps):
         if n_done == LANES:
             break
-        if parked:  # stopped lanes: zero gains and state, so they stay finite and quiet whatever the leader does
+        if parked:  # stopped lanes: every law commands 0 there, so they stay finite and quiet whatever the leader does
             for ln in range(LANES):
                 if done[ln]:
                     for b in range(n_blocks):
-                        lp[b, LP_ALPHA, ln], lp[b, LP_K, ln], lp[b, LP_INV_H, ln] = 0.0, 0.0, 0.0
+                        for j in range(N_COEF):
+                            lp[b, LP_C0 + j, ln] = 0.0
                         lp[b, LP_A_MAX, ln], lp[b, LP_B_MAX, ln] = 0.0, 0.0
                     lp[0, LP_THR, ln] = -np.inf
-                    st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 0.0, 0.0, 0.0, 0.0
+                    st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 1.0, 0.0, 0.0, 0.0
+                    acc_ring[:, :, ln] = 0.0
             parked = False
         t = (step + 1) * dt
         if nd_max > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
@@ -445,24 +525,22 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 for i in range(n_veh):
                     if nd[i] > 0:
                         st[i + 1, F_DELAYED, :] = ring[(step + n_ring - nd[i]) % n_ring, i]
+        if ff_max > 0:  # what the vehicle ahead applied during the step that began ff steps ago
+            for i in range(n_veh):
+                if ff[i] > 0:
+                    st[i + 1, F_AFRONT, :] = acc_ring[(step + n_acc - ff[i]) % n_acc, i]
         for ln in range(LANES):
             new_lead = st[0, F_V, ln] + a_lead[step] * dt
             if speed_floor and new_lead < 0.0:
                 new_lead = 0.0
             st[0, F_V_OLD, ln] = st[0, F_V, ln]
             st[0, F_V, ln] = new_lead
+            st[0, F_ACC, ln] = a_lead[step]
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
-            mode = modes[i]
-            if mode == MODE_INSTANT:
-                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
-            elif mode == MODE_DELAY:
-                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
-            elif mode == MODE_LAG:
-                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
-            else:
-                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
+            front = me + _AFRONT if ff[i] > 0 else me - _BLOCK + _ACC
+            events = _lanes_step(law[i], modes[i], semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, front)
             if events == 0:
                 continue
             s = st[i + 1]
@@ -492,6 +570,8 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                                      max_speed, final_speed, final_headway)
         if nd_max > 0:
             ring[step % n_ring] = st[1:, F_COMMAND, :]
+        if ff_max > 0:
+            acc_ring[step % n_acc] = st[:n_veh, F_ACC, :]
     for ln in range(n_real):
         if not done[ln]:
             _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
@@ -511,20 +591,22 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
                      final_headway)
 
 
-def lane_chunks(tau, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Group runs by their vehicles' (nd, mode) and cut each group into chunks of at most `lanes` runs.
+def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group runs by their vehicles' (law, nd, ff, mode) and cut each group into chunks of at most `lanes` runs.
 
-    `tau` and `delay_steps` are (runs, vehicles), or (runs,) for platoons whose vehicles all share them.
-    Returns (order, lo, hi): chunk c is the runs order[lo[c]:hi[c]], which share delay steps and branch vehicle
-    by vehicle. Groups come in order of their (nd, mode) rows and the sort is stable, so runs keep their batch
-    order within a group."""
+    `params` is (runs, vehicles, N_PARAMS) and `delay_steps` (runs, vehicles). Returns (order, lo, hi): chunk c is
+    the runs order[lo[c]:hi[c]], which share law, delay steps, feed-forward steps and branch vehicle by vehicle.
+    Groups come in order of their rows and the sort is stable, so runs keep their batch order within a group."""
     nd = np.asarray(delay_steps, dtype=np.int64)
     nd = nd.reshape(nd.shape[0], -1)
-    mode = run_mode(np.asarray(tau).reshape(nd.shape[0], -1), nd)
+    params = np.asarray(params).reshape(nd.shape[0], -1, N_PARAMS)
     if not nd.shape[0]:
         empty = np.empty(0, dtype=np.int64)
         return empty, empty, empty
-    _, group = np.unique(np.concatenate([nd, mode], axis=1), axis=0, return_inverse=True)
+    mode = run_mode(params[:, :, PARAM_TAU], nd)
+    key = np.concatenate([nd, mode, params[:, :, PARAM_LAW].astype(np.int64),
+                          params[:, :, PARAM_FF_STEPS].astype(np.int64)], axis=1)
+    _, group = np.unique(key, axis=0, return_inverse=True)
     group = group.reshape(-1)
     order = np.argsort(group, kind="stable").astype(np.int64)
     new_group = np.r_[True, np.diff(group[order]) != 0]
@@ -552,3 +634,6 @@ def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_i
     summary[5, :] = v
     summary[6, :] = H
     return a_lead.shape[0] // every + 1, status, t, n
+
+
+numba.config.CACHE_DIR = _previous_cache_dir  # the locators above are fixed; leave numba's setting as it was

@@ -10,9 +10,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernel
-from .config import Experiment, Model, Numerics, Perturbation, check_timing, vehicle_models, with_b_max
+from . import laws
+from .config import (Experiment, Model, Numerics, Perturbation, check_feedforward, check_timing, law_of,
+                     vehicle_models, with_b_max)
 from .leaders import leader_arrays
-from .params import COLUMN, KERNEL_COLUMNS
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
                 "final_speed", "final_headway")
@@ -21,19 +22,20 @@ BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "m
 SWEEP_FIELDS = ("min_headway", "peak_abs_a", "final_speed", "final_headway")
 
 
-def param_row(model: Model) -> np.ndarray:
-    """One row of the kernel's parameter matrix, in the column order params.KERNEL_COLUMNS declares (b_max unset:
-    a_max, the symmetric limit)."""
+def param_row(model: Model, num: Numerics) -> np.ndarray:
+    """One row of the kernel's parameter matrix (kernel.PARAM_*): the law's id and feed-forward delay in steps,
+    the actuator's a_max, b_max (unset: a_max, the symmetric limit), tau, xi, and the law's coefficients."""
     model = with_b_max(model)
-    return np.array([getattr(model, name) for name in KERNEL_COLUMNS], dtype=np.float64)
+    ff = check_feedforward(model, num, "round")
+    return np.array([laws.LAW_ID[model.law], ff, model.a_max, model.b_max, model.tau, model.xi,
+                     *laws.coefficient_row(model)], dtype=np.float64)
 
 
-def equilibrium(model: Model, v: float, h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. 3.3: every follower at speed v with headway H = h V_op^{-1}(v) = h v, at rest in acceleration (`h`:
-    each vehicle's headway time in a mixed platoon, else model.h for all)."""
-    n = model.vehicles
-    H = np.full(n, model.h * min(v, model.v_max)) if h is None else h * min(v, model.v_max)
-    return H, np.full(n, float(v)), np.zeros(n)
+def equilibrium(models: list[Model], v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every follower at speed v with its law's equilibrium headway for v (davis: H = h v, Eq. 3.3), at rest in
+    acceleration; `models` holds each follower's model, vehicle 1 first."""
+    H = np.array([float(law_of(m).equilibrium_headway(m, v)) for m in models], dtype=np.float64)
+    return H, np.full(len(models), float(v)), np.zeros(len(models))
 
 
 def perturb(H: np.ndarray, v: np.ndarray, p: Perturbation) -> tuple[np.ndarray, np.ndarray]:
@@ -72,20 +74,20 @@ class Platoon:
 
 def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None) -> Platoon:
     """One kernel run of the experiment: its (or the given) model with the experiment's [[vehicles]] overrides
-    applied on top, and its (or the given) perturbation, from equilibrium (Eq. 3.3)."""
+    applied on top, and its (or the given) perturbation, from equilibrium."""
     model = model or exp.model
     perturbation = perturbation or exp.perturbation
-    dt, rounding = exp.numerics.dt, exp.numerics.delay_rounding
-    nd = check_timing(model.tau, model.td, dt, rounding)
-    rows = delays = h = None
+    num = exp.numerics
+    nd = check_timing(model.tau, model.td, num.dt, num.delay_rounding)
+    rows = delays = None
+    models = [model] * model.vehicles
     if exp.vehicles:
         models = vehicle_models(model, exp.vehicles)
-        rows = np.array([param_row(m) for m in models])
-        delays = np.array([check_timing(m.tau, m.td, dt, rounding) for m in models], dtype=np.int64)
-        h = rows[:, COLUMN["h"]]
-    H, v, a = equilibrium(model, exp.leader.v0, h)
+        rows = np.array([param_row(m, num) for m in models])
+        delays = np.array([check_timing(m.tau, m.td, num.dt, num.delay_rounding) for m in models], dtype=np.int64)
+    H, v, a = equilibrium(models, exp.leader.v0)
     H, v = perturb(H, v, perturbation)
-    return Platoon(param_row(model), nd, H, v, a, exp.leader.v0, rows, delays)
+    return Platoon(param_row(model, num), nd, H, v, a, exp.leader.v0, rows, delays)
 
 
 def leader(exp: Experiment) -> tuple[float, np.ndarray]:
@@ -145,7 +147,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     args = (params, nd, H0, v0, a0, v_lead0, a_lead, float(num.dt), semi, floor, float(num.collision_threshold),
             hist, bool(stop_at_collision))
     outputs = (status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
-    order, lo, hi = kernel.lane_chunks(params[:, :, kernel.PARAM_TAU], nd)
+    order, lo, hi = kernel.lane_chunks(params, nd)
     wide = hi - lo >= MIN_LANES_RUNS
     # Calls of about `chunk` runs: the kernel holds the GIL-free loop for a call at a time, so Ctrl-C and
     # progress are seen between calls rather than after the whole batch. Runs are independent: this changes

@@ -1,8 +1,31 @@
 """A slow, obviously correct platoon in plain Python, written from the paper's equations for comparison.
 
 Positions, not headways, are the state here (x_n, with H_n = x_{n-1} - x_n - D), so it also checks that the
-kernel's headway formulation is the same scheme. Forward Euler; the delay line is a plain list.
+kernel's headway formulation is the same scheme. Forward Euler; the delay line is a plain list. The control laws
+other than Davis's are written out again below from their sources (not imported from accplat.laws), as plain
+functions A(H, v, v_front, a_front).
 """
+
+import math
+
+
+def idm(a=0.73, b=1.67, v0=120 / 3.6, T=1.6, s0=2.0, delta=4.0):
+    """Treiber, Hennecke and Helbing (2000), Eqs. (4)-(5), with the gap H and the approaching rate v - v_front."""
+    def A(H, v, v_front, a_front):
+        s_star = s0 + max(0.0, v * T + v * (v - v_front) / (2 * math.sqrt(a * b)))
+        return a * (1 - (v / v0) ** delta - (s_star / H) ** 2)
+    return A
+
+
+def ovm(a=2.0, V1=6.75, V2=7.91, C1=0.13, C2=1.57):
+    """Bando et al. (1995) with Helbing and Tilch's V of the gap."""
+    return lambda H, v, v_front, a_front: a * (V1 + V2 * math.tanh(C1 * H - C2) - v)
+
+
+def cacc(alpha, k, h, v_max, kappa):
+    """Davis's law plus kappa times the predecessor's (received) acceleration."""
+    return lambda H, v, v_front, a_front: (alpha * (clip(H / h, 0.0, v_max) - v) + k * (v_front - v)
+                                           + kappa * a_front)
 
 
 
@@ -11,30 +34,55 @@ def clip(x, lo, hi):
 
 
 def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, v_lead0, a_lead, dt,
-             semi_implicit=False, speed_floor=True, D=5.0, b_max=None):
+             semi_implicit=False, speed_floor=True, D=5.0, b_max=None, law=None, ff_steps=0, history_initial=False):
     """Returns lists per step (t = 0 first) of H, v, a for every follower.
 
     alpha, k, h, a_max, b_max, tau, td_steps and xi are each one number for the whole platoon or a list with one
     value per follower (a mixed platoon). The command is clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); b_max None
-    means b_max = a_max, the paper's symmetric limit."""
+    means b_max = a_max, the paper's symmetric limit. `law`: None for Davis's (Eq. 2.2), else a function
+    A(H, v, v_front, a_front) (above), or a list of them per follower; a_front is what the vehicle ahead applied
+    during the step `ff_steps` before (the leader's a_lead; 0 before t = 0). history_initial: the delay line
+    before t = 0 holds the clipped command of the initial state (A - xi a(0), with a_front the predecessor's a(0),
+    0 for the leader's) instead of zeros."""
     n = len(x0)
 
     def per_vehicle(p):
         """One value per follower."""
         return list(p) if isinstance(p, (list, tuple)) else [p] * n
 
-    alpha, k, h, a_max, tau, td_steps, xi = map(per_vehicle, (alpha, k, h, a_max, tau, td_steps, xi))
+    alpha, k, h, a_max, tau, td_steps, xi, ff_steps = map(per_vehicle, (alpha, k, h, a_max, tau, td_steps, xi,
+                                                                         ff_steps))
     b_max = a_max if b_max is None else per_vehicle(b_max)
+    davis = [lambda H, v, v_front, a_front, i=i: alpha[i] * (clip(H / h[i], 0.0, v_max) - v) +
+             k[i] * (v_front - v) for i in range(n)]  # Eq. 2.2
+    law = davis if law is None else per_vehicle(law)
     x, v, a = list(x0), list(v0), list(a0)
     xl, vl = x_lead0, v_lead0
-    history = [[0.0] * td_steps[i] for i in range(n)]  # vehicle i's a_d at t - t_d ... t - dt, zeros before t = 0
+    applied = []  # per step, the accelerations [leader, follower 1, ...] applied during it
+    if history_initial:
+        front_x, front_v, front_a = [xl] + x[:-1], [vl] + v[:-1], [0.0] + a[:-1]
+        first = [clip(law[i](front_x[i] - x[i] - D, v[i], front_v[i], front_a[i]) - xi[i] * a[i], -b_max[i],
+                      a_max[i]) for i in range(n)]
+        history = [[first[i]] * td_steps[i] for i in range(n)]
+    else:
+        history = [[0.0] * td_steps[i] for i in range(n)]  # vehicle i's a_d at t - t_d ... t - dt, zeros before t = 0
     out_H, out_v, out_a = [], [], []
     for step in range(len(a_lead) + 1):
         front_x = [xl] + x[:-1]
         front_v = [vl] + v[:-1]
         H = [front_x[i] - x[i] - D for i in range(n)]
-        A = [alpha[i] * (clip(H[i] / h[i], 0.0, v_max) - v[i]) + k[i] * (front_v[i] - v[i]) for i in range(n)]  # 2.2
         a_new = list(a)
+        now = [a_lead[step] if step < len(a_lead) else 0.0]  # what each vehicle applies during this step
+        A = []
+        for i in range(n):
+            lag_ff = ff_steps[i]
+            a_front = now[i] if lag_ff == 0 else (applied[step - lag_ff][i] if step >= lag_ff else 0.0)
+            A.append(law[i](H[i], v[i], front_v[i], a_front))
+            now.append(a[i] if (tau[i] != 0 or td_steps[i] != 0) else
+                       clip(A[i] / (1 + xi[i]), -b_max[i], a_max[i]))
+            if tau[i] == 0 and td_steps[i] > 0:
+                now[-1] = history[i][0]
+        applied.append(now)
         for i in range(n):
             lo, hi = -b_max[i], a_max[i]
             if tau[i] == 0 and td_steps[i] == 0:

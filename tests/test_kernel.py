@@ -158,7 +158,7 @@ def test_non_finite_state_is_a_numerical_failure_not_a_collision():
     p = dataclasses.replace(p, params=p.params.copy())
     # Past what the config accepts (dt < 1/(alpha + |k|)): alpha dt = 5 and no acceleration limit, so
     # explicit Euler blows up.
-    p.params[kernel.PARAM_ALPHA] = 500.0
+    p.params[kernel.PARAM_C0] = 500.0  # davis's alpha
     p.params[kernel.PARAM_A_MAX] = p.params[kernel.PARAM_B_MAX] = np.inf  # no braking limit either
     res = simulate.run_batch([p], simulate.leader(exp)[1], exp.numerics)
     assert res["diverged"][0] and not res["collided"][0]

@@ -4,24 +4,30 @@ import numpy as np
 import pytest
 
 import naive
-from accplat import kernel, simulate
+from accplat import kernel, laws, simulate
 from accplat.config import Numerics
+
+# davis's coefficients in the kernel's parameter matrix (accplat.laws.davis.coefficients): alpha, k, 1/h, v_max
+ALPHA, K, INV_H, V_MAX = (kernel.PARAM_C0 + j for j in range(4))
 
 N_VEH = 6
 FIELDS = ("status", "event_time", "event_vehicle", *simulate.BATCH_FIELDS)  # the kernels' output arguments
 COMPARED = ("status", "event_time", "event_vehicle", *simulate.SWEEP_FIELDS)  # what the lanes path computes
 
 
-def random_batch(rng, R, general=True, huge_gain_share=0.0, bad_start_share=0.0):
-    """R random runs: params (R, 7), delay steps (R,) in 0..4, perturbed equilibrium starts; some runs with a
+def random_batch(rng, R, general=True, huge_gain_share=0.0, bad_start_share=0.0, law_names=("davis",)):
+    """R random runs: params (R, N_PARAMS), delay steps (R,) in 0..4, perturbed equilibrium starts; some runs with a
     huge gain, no acceleration limit and a huge speed (they diverge, whether speeds are floored or not), some
-    starting with a headway <= 0."""
-    params = np.empty((R, kernel.N_PARAMS))
-    params[:, kernel.PARAM_ALPHA] = rng.uniform(0.2, 4.0, R)
-    params[:, kernel.PARAM_K] = rng.uniform(0.0, 2.0, R)
-    params[:, kernel.PARAM_H] = rng.uniform(0.5, 2.0, R)
+    starting with a headway <= 0. Each run's law is drawn from `law_names` with random coefficients (cacc with a
+    feed-forward delay of 0 to 3 steps); davis runs draw exactly what they drew before other laws existed."""
+    params = np.zeros((R, kernel.N_PARAMS))
+    params[:, kernel.PARAM_LAW] = laws.LAW_ID["davis"]
+    params[:, ALPHA] = rng.uniform(0.2, 4.0, R)
+    params[:, K] = rng.uniform(0.0, 2.0, R)
+    h = rng.uniform(0.5, 2.0, R)
+    params[:, INV_H] = 1.0 / h
     params[:, kernel.PARAM_A_MAX] = rng.choice([0.5, 1.0, 3.0, np.inf], R)
-    params[:, kernel.PARAM_V_MAX] = rng.uniform(15.0, 40.0, R)
+    params[:, V_MAX] = rng.uniform(15.0, 40.0, R)
     if general:
         params[:, kernel.PARAM_TAU] = rng.choice([0.0, 0.05, 0.3], R)
         params[:, kernel.PARAM_XI] = rng.choice([0.0, 0.5, 0.75], R)
@@ -30,17 +36,40 @@ def random_batch(rng, R, general=True, huge_gain_share=0.0, bad_start_share=0.0)
         params[:, kernel.PARAM_TAU] = params[:, kernel.PARAM_XI] = 0.0
         nd = np.zeros(R, dtype=np.int64)
     huge = rng.random(R) < huge_gain_share
-    params[huge, kernel.PARAM_ALPHA] = 500.0
+    params[huge, ALPHA] = 500.0
     params[huge, kernel.PARAM_A_MAX] = np.inf
     params[:, kernel.PARAM_B_MAX] = params[:, kernel.PARAM_A_MAX]  # the symmetric limit of the paper
     v0 = rng.uniform(5.0, 25.0, (R, 1)) + rng.normal(0.0, 1.0, (R, N_VEH))
-    H0 = params[:, kernel.PARAM_H, None] * np.minimum(v0, params[:, kernel.PARAM_V_MAX, None]) + \
-        rng.normal(0.0, 2.0, (R, N_VEH))
+    H0 = h[:, None] * np.minimum(v0, params[:, V_MAX, None]) + rng.normal(0.0, 2.0, (R, N_VEH))
+    if law_names != ("davis",):
+        for r, name in enumerate(rng.choice(law_names, R)):
+            params[r] = random_law_row(rng, name, params[r], huge[r])
     H0[rng.random(R) < bad_start_share, rng.integers(0, N_VEH)] = -0.5
     v0[huge, rng.integers(0, N_VEH)] = 1e306  # the huge gain then overflows to inf within a few steps
     a0 = rng.normal(0.0, 0.3, (R, N_VEH))
     v_lead0 = v0[:, 0] + rng.normal(0.0, 1.0, R)
     return params, nd.astype(np.int64), H0, v0, a0, v_lead0
+
+
+def random_law_row(rng, name, row, huge=False):
+    """`row` (a davis row) turned into one of law `name` with random parameters around its defaults."""
+    from types import SimpleNamespace
+
+    row = row.copy()
+    values = {p.name: p.default for p in laws.LAWS[name].PARAMS}
+    values.update(alpha=row[ALPHA], k=row[K], h=1.0 / row[INV_H], v_max=row[V_MAX])
+    if name == "cacc":
+        values.update(kappa=rng.choice([0.0, 0.5, 1.0]), theta=0.0)
+        row[kernel.PARAM_FF_STEPS] = rng.integers(0, 4)
+    elif name == "idm":
+        values.update(a_idm=rng.uniform(0.5, 2.0), T=rng.uniform(0.8, 2.0), s0=rng.uniform(1.0, 3.0))
+    elif name == "ovm":
+        values.update(a_ov=rng.uniform(0.5, 3.0))
+    row[kernel.PARAM_LAW] = laws.LAW_ID[name]
+    row[kernel.PARAM_C0:] = laws.coefficient_row(SimpleNamespace(law=name, **values))
+    if huge:
+        row[kernel.PARAM_C0] = 500.0
+    return row
 
 
 def random_leader(rng, steps, dt=0.01):
@@ -74,7 +103,7 @@ def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, his
     if kind == "scalar":
         kernel._run_batch(*args, *out)
     else:
-        order, lo, hi = kernel.lane_chunks(params[:, :, kernel.PARAM_TAU], nd, lanes or kernel.LANES)
+        order, lo, hi = kernel.lane_chunks(params, nd, lanes or kernel.LANES)
         kernel._run_lanes(order, lo, hi, *args, *out)
     return dict(zip(FIELDS, out))
 
@@ -112,6 +141,22 @@ def test_lanes_match_scalar_bit_for_bit(general, case):
             kernel.MODE_INSTANT, kernel.MODE_DELAY, kernel.MODE_LAG, kernel.MODE_LAG_NO_DELAY}
 
 
+@pytest.mark.parametrize("case", [0, 3, 5, 7], ids=lambda c: ",".join(f"{k}={v}" for k, v in OPTIONS[c].items())
+                         or "defaults")
+def test_lanes_match_scalar_bit_for_bit_for_every_law(case):
+    """Random batches of every law (cacc with feed-forward delays of 0-3 steps), general actuator: the lanes path
+    gives the scalar kernel's every output, bit for bit."""
+    options = OPTIONS[case]
+    rng = np.random.default_rng(1000 + case)
+    batch = random_batch(rng, 160, general=True, huge_gain_share=0.1, bad_start_share=0.05, law_names=laws.NAMES)
+    a_lead = random_leader(rng, 2000)
+    want = run("scalar", batch, a_lead, **options)
+    assert_same(run("lanes", batch, a_lead, **options), want)
+    assert set(batch[0][:, kernel.PARAM_LAW].astype(int)) == set(laws.LAW_ID.values())
+    assert (batch[0][:, kernel.PARAM_FF_STEPS] > 0).any()
+    assert (want["status"] == kernel.STATUS_OK).any() and (want["status"] == kernel.STATUS_COLLIDED).any()
+
+
 def test_stop_at_collision_freezes_only_the_collided_lanes():
     """With stop_at_collision, runs that collide early stop (their summaries final at the collision) while
     their neighbours in the same chunk run on to the end; the outputs are the scalar kernel's."""
@@ -138,16 +183,21 @@ def test_batch_sizes_and_chunk_sizes(R, lanes):
     assert_same(run("lanes", batch, a_lead, lanes=lanes, stop=True), run("scalar", batch, a_lead, stop=True))
 
 
-def test_lane_chunks_group_by_delay_and_branch():
-    tau = np.array([0.0, 0.3, 0.0, 0.3, 0.0, 0.0, 0.3])
-    nd = np.array([0, 0, 2, 2, 0, 2, 0])
-    order, lo, hi = kernel.lane_chunks(tau, nd, lanes=2)
+def test_lane_chunks_group_by_delay_branch_law_and_feedforward():
+    tau = np.array([0.0, 0.3, 0.0, 0.3, 0.0, 0.0, 0.3, 0.0, 0.0])
+    nd = np.array([0, 0, 2, 2, 0, 2, 0, 0, 0])
+    law = np.array([1, 1, 1, 1, 1, 1, 1, 2, 0])
+    ff = np.array([0, 0, 0, 0, 0, 0, 0, 0, 3])
+    params = np.zeros((9, kernel.N_PARAMS))
+    params[:, kernel.PARAM_TAU], params[:, kernel.PARAM_LAW], params[:, kernel.PARAM_FF_STEPS] = tau, law, ff
+    order, lo, hi = kernel.lane_chunks(params, nd, lanes=2)
     chunks = [order[a:b].tolist() for a, b in zip(lo, hi)]
-    assert sorted(sum(chunks, [])) == list(range(7))
+    assert sorted(sum(chunks, [])) == list(range(9))
     for c in chunks:
-        assert len({(nd[r], kernel.run_mode(tau[r], nd[r]).item()) for r in c}) == 1
+        assert len({(nd[r], kernel.run_mode(tau[r], nd[r]).item(), law[r], ff[r]) for r in c}) == 1
         assert 1 <= len(c) <= 2
     assert [0, 4] in chunks and [1, 6] in chunks and [2, 5] in chunks and [3] in chunks
+    assert [7] in chunks and [8] in chunks
 
 
 def test_run_batch_takes_the_lanes_path_and_gives_the_scalar_numbers(monkeypatch):
@@ -186,8 +236,8 @@ def test_lanes_final_state_matches_the_naive_platoon():
     for r in range(R):
         p = params[r]
         x0 = -np.cumsum(H0[r] + D)
-        H, v, _ = naive.simulate(p[kernel.PARAM_ALPHA], p[kernel.PARAM_K], p[kernel.PARAM_H], p[kernel.PARAM_A_MAX],
-                                 p[kernel.PARAM_V_MAX], p[kernel.PARAM_TAU], int(nd[r]), p[kernel.PARAM_XI],
+        H, v, _ = naive.simulate(p[ALPHA], p[K], 1.0 / p[INV_H], p[kernel.PARAM_A_MAX],
+                                 p[V_MAX], p[kernel.PARAM_TAU], int(nd[r]), p[kernel.PARAM_XI],
                                  list(x0), list(v0[r]), list(a0[r]), 0.0, v_lead0[r], list(a_lead), dt, D=D)
         np.testing.assert_allclose(got["final_headway"][r], H[-1], atol=1e-8)
         np.testing.assert_allclose(got["final_speed"][r], v[-1], atol=1e-9)

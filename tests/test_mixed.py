@@ -264,7 +264,8 @@ def test_linear_analysis_of_a_mixed_platoon_agrees_with_a_small_perturbation_in_
 
 
 def test_the_kernel_columns_are_the_declared_ones():
-    row = simulate.param_row(config.resolve({"kind": "single", "model": dict(a_max=1.5, b_max=4.0)}, "t").model)
+    exp = config.resolve({"kind": "single", "model": dict(a_max=1.5, b_max=4.0)}, "t")
+    row = simulate.param_row(exp.model, exp.numerics)
     assert row[kernel.PARAM_A_MAX] == 1.5 and row[kernel.PARAM_B_MAX] == 4.0 and row.size == kernel.N_PARAMS
 
 
@@ -272,14 +273,14 @@ def mixed_batch(rng, R, patterns=3):
     """R random mixed platoons of test_lanes' size: every vehicle its own gains, limits (b_max >= a_max or not),
     lag and feedback, and runs drawn from a few per-vehicle patterns of delay steps and lag-or-not (so that the
     lanes path gets full chunks of mixed platoons)."""
-    from test_lanes import N_VEH, random_batch
+    from test_lanes import ALPHA, INV_H, K, N_VEH, random_batch
 
     params, _, H0, v0, a0, v_lead0 = random_batch(rng, R, general=True, huge_gain_share=0.1, bad_start_share=0.05)
     per = np.repeat(params[:, None, :], N_VEH, axis=1)
     shape = (R, N_VEH)
-    per[:, :, kernel.PARAM_ALPHA] = rng.uniform(0.2, 4.0, shape)
-    per[:, :, kernel.PARAM_K] = rng.uniform(0.0, 2.0, shape)
-    per[:, :, kernel.PARAM_H] = rng.uniform(0.5, 2.0, shape)
+    per[:, :, ALPHA] = rng.uniform(0.2, 4.0, shape)
+    per[:, :, K] = rng.uniform(0.0, 2.0, shape)
+    per[:, :, INV_H] = 1.0 / rng.uniform(0.5, 2.0, shape)
     per[:, :, kernel.PARAM_A_MAX] = rng.choice([0.5, 1.0, 3.0], shape)
     per[:, :, kernel.PARAM_B_MAX] = per[:, :, kernel.PARAM_A_MAX] * rng.choice([0.5, 1.0, 2.0, 8.0], shape)
     per[:, :, kernel.PARAM_XI] = rng.choice([0.0, 0.5, 0.75], shape)
@@ -288,8 +289,8 @@ def mixed_batch(rng, R, patterns=3):
     which = rng.integers(0, patterns, R)
     nd = nd_patterns[which]
     per[:, :, kernel.PARAM_TAU] = np.where(lag_patterns[which], rng.choice([0.05, 0.3, 0.5], shape), 0.0)
-    huge = params[:, kernel.PARAM_ALPHA] == 500.0  # test_lanes' diverging runs stay diverging
-    per[huge, :, kernel.PARAM_ALPHA] = 500.0
+    huge = params[:, ALPHA] == 500.0  # test_lanes' diverging runs stay diverging
+    per[huge, :, ALPHA] = 500.0
     per[huge, :, kernel.PARAM_A_MAX] = per[huge, :, kernel.PARAM_B_MAX] = np.inf
     return np.ascontiguousarray(per), np.ascontiguousarray(nd, dtype=np.int64), H0, v0, a0, v_lead0
 
@@ -306,7 +307,7 @@ def test_lanes_match_scalar_bit_for_bit_on_mixed_platoons(options):
     a_lead = random_leader(rng, 2000)
     want = run("scalar", batch, a_lead, **options)
     assert_same(run("lanes", batch, a_lead, **options), want)
-    order, lo, hi = kernel.lane_chunks(batch[0][:, :, kernel.PARAM_TAU], batch[1])
+    order, lo, hi = kernel.lane_chunks(batch[0], batch[1])
     assert (hi - lo).max() >= 16  # full chunks of mixed platoons went through the lanes
     assert (want["status"] == kernel.STATUS_COLLIDED).any() and (want["status"] == kernel.STATUS_OK).any()
 

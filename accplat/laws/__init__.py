@@ -1,0 +1,69 @@
+"""The control laws, one module each: the only place a law's formula is written.
+
+A law module defines
+    PARAMS                 its parameters (accplat.params.Param: name, symbol, unit, default, range), which become
+                           fields of the config's [model] section, `--set model.NAME=...`, sweep axes (where
+                           sweepable) and [[vehicles]] keys;
+    coefficients(m)        the numbers its command reads, from a model `m` (anything with its parameters as
+                           attributes), at most N_COEF floats: what the kernel stores per vehicle (e.g. 1/h, computed
+                           once here rather than at every step);
+    command(c0, ..., c7, H, v, v_front, a_front)
+                           the commanded acceleration A before the shared actuator (clip, lag, delay, feedback): a
+                           small numba function, inlined into both of the kernel's time loops;
+    equilibrium_headway(m, v)  H with A = 0 at speed v behind a vehicle at speed v (initial states);
+    dt_bound(m)            the largest update time dt it tolerates (its fastest time constant);
+    linearise(m, v)        (dA/dH, dA/dv, dA/dv_front, dA/da_front) at the equilibrium of speed v, NumPy, broadcasting
+                           over arrays of parameters; accplat.stability builds G(s) from them;
+and, where the law reads the predecessor's acceleration over a delay, `feedforward_delay(m)` [s].
+
+The registry below finds every module of this package, gives each law a fixed id (its place in name order) and
+refuses, at import, a law missing a part. Adding a law is its module, its page in docs/laws/ and its tests.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from types import ModuleType
+
+N_COEF = 8  # coefficients per vehicle in the kernel's parameter matrix
+PARTS = ("PARAMS", "coefficients", "command", "equilibrium_headway", "dt_bound", "linearise")
+NAMES = tuple(sorted(m.name for m in pkgutil.iter_modules(__path__)))
+DEFAULT = "davis"
+
+
+class LawError(ImportError):
+    """A law module is missing a part. Its message is one line."""
+
+
+def _load(name: str) -> ModuleType:
+    """One law module, checked to define every part."""
+    module = importlib.import_module(f"{__name__}.{name}")
+    missing = [p for p in PARTS if not hasattr(module, p)]
+    if missing:
+        raise LawError(f"law {name!r} ({module.__name__}) is missing {', '.join(missing)}; every law defines "
+                       f"{', '.join(PARTS)}")
+    return module
+
+
+LAWS: dict[str, ModuleType] = {name: _load(name) for name in NAMES}
+LAW_ID = {name: i for i, name in enumerate(NAMES)}  # the kernel's per-vehicle law column
+
+
+def law_params(name: str) -> tuple:
+    """The parameter declarations of one law."""
+    return LAWS[name].PARAMS
+
+
+def coefficient_row(m) -> tuple[float, ...]:
+    """The law's coefficients of model `m`, padded with zeros to N_COEF."""
+    c = tuple(float(x) for x in LAWS[m.law].coefficients(m))
+    if len(c) > N_COEF:
+        raise LawError(f"law {m.law!r} has {len(c)} coefficients; the kernel holds {N_COEF}")
+    return c + (0.0,) * (N_COEF - len(c))
+
+
+def feedforward_delay(m) -> float:
+    """The law's delay on the predecessor's acceleration [s] (0 for laws that do not read it)."""
+    f = getattr(LAWS[m.law], "feedforward_delay", None)
+    return float(f(m)) if f else 0.0
