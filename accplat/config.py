@@ -507,6 +507,7 @@ def check_corners(exp: Experiment, corners: list[dict]) -> None:
             m = build_section(Model, "model", {**dataclasses.asdict(exp.model), **values})
             check_model(m, num)
             check_timing(m.tau, m.td, num.dt, "round")
+            check_feedforward(m, num, num.delay_rounding)
             for j, o in enumerate(exp.vehicles):
                 check_vehicle(f"vehicles[{j}]", dataclasses.replace(m, **dict(o.values)), num, "round")
         except ConfigError as e:

@@ -95,6 +95,7 @@ def _generated(name: str, source: str, namespace: dict):
     return namespace[name]
 
 
+laws.compile_commands(njit(inline="always", nogil=True, error_model="numpy"))
 _LAW_IDS = tuple(laws.LAW_ID[name] for name in laws.NAMES)
 _COMMAND_ARGS = "c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front, a_front"
 # The law's command A (before the actuator) for a runtime law id: the scalar loop's dispatch.

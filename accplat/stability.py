@@ -1,10 +1,20 @@
 """Linear analysis: the follower transfer function G(s), internal and string stability, k_min, and the
 closed forms of Sec. 4 (Eqs. 4.15, 4.17, 4.24). NumPy only; every function broadcasts over its arguments.
 
-Linearised about uniform flow, below the clips, vehicle n answers its predecessor through (docs/modelling-choices.md)
+Linearised about uniform flow, below the clips, a law's command changes by
+dA = f_H dH + f_v dv_n + f_f dv_{n-1} + f_a da_{n-1}(t - theta) (its `linearise`, accplat.laws), and through the
+shared actuator (tau, t_d, xi) vehicle n answers its predecessor's speed through
+
+    G(s) = e^{-s t_d} (f_a e^{-s theta} s^2 + f_f s + f_H) / D(s),
+    D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 - f_v s + f_H).
+
+For Davis's law (f_H = alpha/h, f_v = -(alpha + k), f_f = k, f_a = 0) this is (docs/modelling-choices.md)
 
     G(s) = e^{-s t_d} (k s + alpha/h) / D(s),
-    D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 + (alpha + k) s + alpha/h).
+    D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 + (alpha + k) s + alpha/h),
+
+and `analyse(alpha, k, h, ...)` is `analyse_linear` at those coefficients, in the same floating-point operations.
+Below, c_H = f_H, c_v = -f_v, c_f = f_f and c_a = f_a.
 
 String stable: D has no root with Re s >= 0 (internal stability of the single-follower loop) and
 |G(i omega)| <= 1 for every omega > 0.
@@ -29,10 +39,65 @@ _NUM_TAIL = 0.2
 
 
 def transfer(omega, alpha, k, h, tau=0.0, td=0.0, xi=0.0):
-    """G(i omega)."""
+    """G(i omega) of Davis's law."""
     s = 1j * np.asarray(omega, dtype=float)
     e = np.exp(-s * td)
     return e * (k * s + alpha / h) / (tau * s**3 + s**2 + e * (xi * s**2 + (alpha + k) * s + alpha / h))
+
+
+def transfer_linear(omega, c_H, c_v, c_f, c_a=0.0, theta=0.0, tau=0.0, td=0.0, xi=0.0):
+    """G(i omega) of any law, from its linearisation (module docstring)."""
+    s = 1j * np.asarray(omega, dtype=float)
+    e = np.exp(-s * td)
+    num = c_f * s + c_H + c_a * np.exp(-s * theta) * s**2
+    return e * num / (tau * s**3 + s**2 + e * (xi * s**2 + c_v * s + c_H))
+
+
+def _numerator(s, c_H, c_f, c_a, theta):
+    """G's numerator without e^{-s t_d}: Davis's c_f s + c_H exactly where c_a = 0 (the same bits), plus the
+    feed-forward term c_a e^{-s theta} s^2 where the law has one."""
+    num = c_f * s + c_H
+    if np.any(c_a != 0):
+        num = np.where(c_a != 0, num + c_a * np.exp(-s * theta) * s**2, num)
+    return num
+
+
+def linear_coefficients(model, v) -> tuple:
+    """(c_H, c_v, c_f, c_a, theta) of a model's law at the equilibrium of speed v; `model` may hold arrays."""
+    from .laws import LAWS
+
+    law = LAWS[model.law]
+    f_H, f_v, f_f, f_a = law.linearise(model, v)
+    theta = np.asarray(getattr(law, "feedforward_delay", lambda m: 0.0)(model), dtype=float)
+    return f_H, -np.asarray(f_v), f_f, f_a, theta + np.zeros_like(np.asarray(f_H, dtype=float))
+
+
+def analyse_model(model, values: dict, v) -> dict:
+    """The linear analysis of `model` with some parameters given as arrays (`values`, by name) at the equilibrium
+    of speed v: Davis's (`analyse`, its closed-form low-frequency condition) for davis, the law's linearisation
+    (`analyse_linear`) for any other law."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    def get(name):
+        """A parameter: the given array, else the model's value."""
+        return values.get(name, getattr(model, name))
+
+    if model.law == "davis":
+        return analyse(get("alpha"), get("k"), get("h"), get("tau"), get("td"), get("xi"))
+    ns = SimpleNamespace(**{f.name: get(f.name) for f in dataclasses.fields(model)})
+    return analyse_linear(*linear_coefficients(ns, v), tau=get("tau"), td=get("td"), xi=get("xi"))
+
+
+def low_frequency_stable_linear(c_H, c_v, c_f, c_a=0.0, xi=0.0):
+    """|G(i omega)| <= 1 as omega -> 0, from the omega^2 term of |D|^2 - |num|^2:
+    c_v^2 - c_f^2 - 2 c_H (1 + xi - c_a) >= 0, for any tau, t_d, theta. For a law a = f(H, v, v_front) (c_a = 0,
+    xi = 0) this is f_v^2 / 2 - f_dv f_v - f_H >= 0 with f_dv = f_f (dv = v_front - v, and f_v then taken at fixed
+    dv), the criterion of R. E. Wilson and J. A. Ward, "Car-following models: fifty years of linear stability
+    analysis - a mathematical perspective", Transp. Planning Technol. 34, 3 (2011); at Davis's coefficients it
+    is alpha (alpha + 2k - 2 (1 + xi)/h) >= 0."""
+    c_H, c_v, c_f, c_a, xi = (np.asarray(x, dtype=float) for x in (c_H, c_v, c_f, c_a, xi))
+    return c_v**2 - c_f**2 - 2 * c_H * (1 + xi - c_a) >= -1e-12 * np.maximum(c_v**2, 1.0)
 
 
 def low_frequency_stable(alpha, k, h, xi=0.0):
@@ -59,16 +124,21 @@ def k_min(alpha, h=1.0):
     return np.maximum(1 / h - alpha / 2, 2 * np.sqrt(alpha / h) - alpha)
 
 
-def _omega_end(alpha, k, h, tau, td, xi):
+def _omega_end(c_H, c_v, c_f, c_a, tau, td, xi):
     """A frequency beyond which D's undelayed part P dominates: |delayed part| <= _TAIL |P| for all larger
-    omega, so D(i omega) winds no further than P does. Found on a geometric grid (monotone tail)."""
+    omega, so D(i omega) winds no further than P does. Found on a geometric grid (monotone tail). The feed-forward
+    part of the numerator, c_a omega^2, does not decay against P when tau = 0: its limit is added to the peak
+    gain instead (`_feedforward_limit`), so only the rest of the numerator is asked to fall below P here."""
     w = np.geomspace(1.0, 1e7, 400)[None, :]
-    a, kk, hh, ta, x = (np.asarray(v, dtype=float).reshape(-1, 1) for v in (alpha, k, h, tau, xi))
+    cH, cv, cf, ta, x = (np.asarray(v, dtype=float).reshape(-1, 1) for v in (c_H, c_v, c_f, tau, xi))
+    ca = np.asarray(c_a, dtype=float).reshape(-1, 1)
     # tau > 0: P = tau s^3 + s^2 and the delayed part holds xi s^2; tau = 0 (neutral): P = s^2 (1 + xi e^{-s t_d}),
-    # |P| >= omega^2 (1 - |xi|), and the delayed part is (alpha + k) s + alpha/h.
-    q = np.abs(np.where(ta > 0, -x * w**2, 0.0) + 1j * (a + kk) * w + a / hh)
+    # |P| >= omega^2 (1 - |xi|), and the delayed part is c_v s + c_H.
+    q = np.abs(np.where(ta > 0, -x * w**2, 0.0) + 1j * cv * w + cH)
     p = np.where(ta > 0, w**2 * np.sqrt(1 + (ta * w) ** 2), w**2 * np.abs(1 - np.abs(x)))
-    num = np.abs(1j * kk * w + a / hh)
+    num = np.abs(1j * cf * w + cH)
+    if np.any(ca != 0):  # tau > 0: |c_a| omega^2 falls below P too
+        num = np.where((ca != 0) & (ta > 0), num + np.abs(ca) * w**2, num)
     ok = (q <= _TAIL * p) & (num <= _NUM_TAIL * p)
     # the first index after which every point dominates
     last_bad = np.where(~ok, np.arange(w.shape[1]), -1).max(axis=1)
@@ -92,31 +162,61 @@ def _grid(w_end: np.ndarray, n_lin: int, n_geo: int = 600) -> np.ndarray:
 
 
 def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000, density: float = 1.0) -> dict:
-    """Internal stability, peak gain and string stability for every parameter set (broadcast, flattened
-    and restored). Returns arrays: internally_stable, unstable_roots, peak_gain, peak_omega,
-    low_frequency_stable, string_stable.
+    """`analyse_linear` for Davis's law, with the low-frequency condition in its closed form alpha + 2k >=
+    2(1 + xi)/h (`low_frequency_stable`)."""
+    shape = np.broadcast(*(np.asarray(v) for v in (alpha, k, h, tau, td, xi))).shape
+    a, kk, hh, ta, d, x = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1)
+                           for v in (alpha, k, h, tau, td, xi)]
+    zero = np.zeros(a.size)
+    res = _analyse(a / hh, a + kk, kk, zero, zero, ta, d, x, low_frequency_stable(a, kk, hh, x), chunk_elems, density)
+    return {name: v.reshape(shape) for name, v in res.items()}
+
+
+def analyse_linear(c_H, c_v, c_f, c_a=0.0, theta=0.0, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000,
+                   density: float = 1.0) -> dict:
+    """Internal stability, peak gain and string stability of any law from its linearisation (module docstring;
+    `linear_coefficients`) for every parameter set (broadcast, flattened and restored). Returns arrays:
+    internally_stable, unstable_roots, peak_gain, peak_omega, low_frequency_stable, string_stable, resonant,
+    resonant_peak, oscillatory.
 
     Internal stability by the argument principle on the imaginary axis: with n = 3 (tau > 0) or 2
     (tau = 0) the number of roots of D in Re s > 0 is n/2 - Delta arg D(i omega)|_{0}^{inf} / pi. The
     winding is followed on a grid fine enough to resolve e^{-i omega t_d} (>= 16 points per turn) up to
     omega_end, and the rest of the way analytically (P = tau s^3 + s^2 dominates there). `density` scales
-    the number of grid points (tests check that refining the grid changes no verdict).
+    the number of grid points (tests check that refining the grid changes no verdict). D(0) = c_H must be > 0.
     """
-    shape = np.broadcast(*(np.asarray(v) for v in (alpha, k, h, tau, td, xi))).shape
-    args = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1) for v in (alpha, k, h, tau, td, xi)]
-    a, kk, hh, ta, d, x = args
-    w_end = _omega_end(a, kk, hh, ta, d, x)
-    # Grid points a cell needs: >= 16 per turn of e^{-i omega t_d}, >= 20 per rad/s, >= 1500 in all.
-    need = (density * np.maximum(1500, np.maximum(w_end * d * 16 / (2 * np.pi), w_end * 20))).astype(np.int64) + 1
+    shape = np.broadcast(*(np.asarray(v) for v in (c_H, c_v, c_f, c_a, theta, tau, td, xi))).shape
+    args = [np.broadcast_to(np.asarray(v, dtype=float), shape).reshape(-1)
+            for v in (c_H, c_v, c_f, c_a, theta, tau, td, xi)]
+    lowf = low_frequency_stable_linear(args[0], args[1], args[2], args[3], args[7])
+    res = _analyse(*args, lowf, chunk_elems, density)
+    return {name: v.reshape(shape) for name, v in res.items()}
+
+
+def _feedforward_limit(c_a, tau, xi):
+    """sup of |G(i omega)| as omega -> infinity: c_a / (1 - |xi|) where tau = 0 (P = s^2 (1 + xi e^{-s t_d})
+    then grows like the feed-forward term), 0 otherwise."""
+    with np.errstate(divide="ignore"):
+        return np.where((tau == 0) & (c_a != 0), np.abs(c_a) / np.abs(1 - np.abs(xi)), 0.0)
+
+
+def _analyse(cH, cv, cf, ca, th, ta, d, x, lowf, chunk_elems, density) -> dict:
+    """The argument principle and peak gain over chunks of cells (flat arrays), and the verdicts."""
+    w_end = _omega_end(cH, cv, cf, ca, ta, d, x)
+    # Grid points a cell needs: >= 16 per turn of e^{-i omega t_d}, >= 20 per rad/s, >= 1500 in all; and with a
+    # feed-forward delay, >= 16 per turn of e^{-i omega theta}.
+    need = (density * np.maximum(1500, np.maximum(w_end * (d + th) * 16 / (2 * np.pi), w_end * 20))).astype(
+        np.int64) + 1
     n_geo = int(600 * density)
     need = np.minimum(need, 2_000_000)
-    out = {name: np.empty(a.size) for name in ("unstable_roots", "peak_gain", "peak_omega", "resonant_peak")}
+    out = {name: np.empty(cH.size) for name in ("unstable_roots", "peak_gain", "peak_omega", "resonant_peak")}
+    args = (cH, cv, cf, ca, th, ta, d, x)
     order = np.argsort(need)  # chunks of similar size, so no cell pays for the largest grid
     lo = 0
-    while lo < a.size:
+    while lo < cH.size:
         # sorted by need: grow the chunk while its largest grid still fits in chunk_elems
         hi = lo + 1
-        while hi < a.size and (hi + 1 - lo) * (need[order[hi]] + n_geo) <= chunk_elems:
+        while hi < cH.size and (hi + 1 - lo) * (need[order[hi]] + n_geo) <= chunk_elems:
             hi += 1
         idx = order[lo:hi]
         sub = {name: np.empty(idx.size) for name in out}
@@ -124,24 +224,23 @@ def analyse(alpha, k, h, tau=0.0, td=0.0, xi=0.0, chunk_elems: int = 1_000_000, 
         for name in out:
             out[name][idx] = sub[name]
         lo = hi
+    if np.any(ca != 0):
+        out["peak_gain"] = np.maximum(out["peak_gain"], _feedforward_limit(ca, ta, x))
     neutral_bad = (ta == 0) & (d > 0) & (np.abs(x) >= 1)  # essential spectrum at Re s = ln|xi|/t_d >= 0
     roots = np.where(neutral_bad, np.maximum(out["unstable_roots"], 1), out["unstable_roots"])
     internal = roots == 0
-    lowf = low_frequency_stable(a, kk, hh, x)
     string = internal & lowf & (out["peak_gain"] <= 1 + GAIN_TOL)
     resonant = out["resonant_peak"] >= RESONANCE_THRESHOLD
-    res = dict(internally_stable=internal, unstable_roots=roots, peak_gain=out["peak_gain"],
-               peak_omega=out["peak_omega"], low_frequency_stable=lowf, string_stable=string,
-               resonant=resonant, resonant_peak=out["resonant_peak"],
-               oscillatory=string & resonant)
     # `oscillatory`: our definition of the paper's "string stable but with unacceptable acceleration
     # oscillations" (ref. [22], which we do not have): string stable, and |G(i omega)| has a resonant peak at
     # some omega > 0 (it rises somewhere, then peaks) of height >= RESONANCE_THRESHOLD. `resonant_peak` is the
     # largest |G| after the first rise (0 where |G| is monotone on the grid).
-    return {name: v.reshape(shape) for name, v in res.items()}
+    return dict(internally_stable=internal, unstable_roots=roots, peak_gain=out["peak_gain"],
+                peak_omega=out["peak_omega"], low_frequency_stable=lowf, string_stable=string,
+                resonant=resonant, resonant_peak=out["resonant_peak"], oscillatory=string & resonant)
 
 
-def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
+def _analyse_chunk(w, cH, cv, cf, ca, th, ta, d, x, out, sl):
     """Argument principle and peak gain for one chunk of parameter sets, written into `out`."""
     w_end = w[:, -1]
     s = 1j * w
@@ -149,10 +248,10 @@ def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
     lag = (ta > 0)[:, None]
     # D = P + Q: P the part that dominates at high frequency, Q the rest (see _omega_end).
     P = ta[:, None] * s**3 + s**2 + np.where(lag, 0.0, x[:, None] * s**2 * e)
-    Q = e * (np.where(lag, x[:, None] * s**2, 0.0) + (a + kk)[:, None] * s + (a / hh)[:, None])
+    Q = e * (np.where(lag, x[:, None] * s**2, 0.0) + cv[:, None] * s + cH[:, None])
     D = P + Q
-    gain = np.abs(e * (kk[:, None] * s + (a / hh)[:, None]) / D)
-    # Argument principle: unwrapped phase of D from omega = 0 (D(0) = alpha/h > 0, arg 0) to omega_end.
+    gain = np.abs(e * _numerator(s, cH[:, None], cf[:, None], ca[:, None], th[:, None]) / D)
+    # Argument principle: unwrapped phase of D from omega = 0 (D(0) = c_H > 0, arg 0) to omega_end.
     phase = np.unwrap(np.concatenate([np.zeros((w.shape[0], 1)), np.angle(D)], axis=1), axis=1)[:, -1]
     ratio_end = 1 + (Q / P)[:, -1]
     # arg P(i omega) = pi + atan(tau omega) continuously; at infinity pi + pi/2 (tau > 0) or pi (tau = 0).
@@ -163,7 +262,7 @@ def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
     n = np.where(ta > 0, 3, 2)
     out["unstable_roots"][sl] = np.maximum(0, np.rint(n / 2 - total / np.pi))
     j = np.argmax(gain, axis=1)
-    out["peak_gain"][sl], out["peak_omega"][sl] = _refine_peak(w, gain, j, a, kk, hh, ta, d, x)
+    out["peak_gain"][sl], out["peak_omega"][sl] = _refine_peak(w, gain, j, cH, cv, cf, ca, th, ta, d, x)
     # Resonance: |G| rises somewhere along omega (beyond round-off); its height is the largest |G| after
     # the first rise.
     rises = np.diff(gain, axis=1) > 1e-9 * gain[:, :-1]
@@ -172,13 +271,13 @@ def _analyse_chunk(w, a, kk, hh, ta, d, x, out, sl):
     out["resonant_peak"][sl] = np.where(after, gain[:, 1:], 0.0).max(axis=1)
 
 
-def _refine_peak(w, gain, j, a, kk, hh, ta, d, x, iterations: int = 40):
+def _refine_peak(w, gain, j, cH, cv, cf, ca, th, ta, d, x, iterations: int = 40):
     """Golden-section search for the maximum of |G| between the grid neighbours of the grid maximum."""
     rows = np.arange(w.shape[0])
     lo = w[rows, np.maximum(j - 1, 0)]
     hi = w[rows, np.minimum(j + 1, w.shape[1] - 1)]
     g = (np.sqrt(5) - 1) / 2
-    f = lambda om: np.abs(transfer(om, a, kk, hh, ta, d, x))  # noqa: E731
+    f = lambda om: np.abs(_transfer(om, cH, cv, cf, ca, th, ta, d, x))  # noqa: E731
     c, dd = hi - g * (hi - lo), lo + g * (hi - lo)
     fc, fd = f(c), f(dd)
     for _ in range(iterations):
@@ -190,6 +289,13 @@ def _refine_peak(w, gain, j, a, kk, hh, ta, d, x, iterations: int = 40):
     best_w = np.where(fc > fd, c, dd)
     best = np.maximum(np.maximum(fc, fd), gain[rows, j])
     return best, np.where(np.maximum(fc, fd) >= gain[rows, j], best_w, w[rows, j])
+
+
+def _transfer(omega, c_H, c_v, c_f, c_a, theta, tau, td, xi):
+    """G(i omega) as the chunks compute it: `transfer` at Davis's coefficients where c_a = 0."""
+    s = 1j * np.asarray(omega, dtype=float)
+    e = np.exp(-s * td)
+    return e * _numerator(s, c_H, c_f, c_a, theta) / (tau * s**3 + s**2 + e * (xi * s**2 + c_v * s + c_H))
 
 
 def _sinhc(omega, t):
@@ -257,7 +363,8 @@ def platoon_analysis(alpha, k, h, tau=0.0, td=0.0, xi=0.0, n_omega: int = 20000)
     arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in (alpha, k, h, tau, td, xi)))
     a, kk, hh, ta, d, x = (np.ascontiguousarray(v) for v in arrays)
     each = analyse(a, kk, hh, ta, d, x)
-    w_end = float(_omega_end(a, kk, hh, ta, d, x).max())
+    zero = np.zeros(a.size)
+    w_end = float(_omega_end(a / hh, a + kk, kk, zero, ta, d, x).max())
     w = np.geomspace(1e-4, w_end, n_omega)
     # |prod G| accumulated vehicle by vehicle: one row of the grid at a time keeps memory at O(n_omega)
     product = np.ones(w.size)
@@ -279,7 +386,8 @@ def cascade_peak_gain(alpha, k, h, tau, td, xi, counts, n_omega: int = 4000) -> 
     Returns the peak gain and its frequency per platoon (C,), on the geometric grid of `platoon_analysis`."""
     arrays = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (alpha, k, h, tau, td, xi)))
     T, C = arrays[0].shape
-    w_end = float(_omega_end(*(v.reshape(-1) for v in arrays)).max())
+    a, kk, hh, ta, d, x = (v.reshape(-1) for v in arrays)
+    w_end = float(_omega_end(a / hh, a + kk, kk, np.zeros(a.size), ta, d, x).max())
     w = np.geomspace(1e-4, w_end, n_omega)
     log_gain = np.zeros((C, w.size))
     for t in range(T):  # one type at a time: memory O(C n_omega)

@@ -29,8 +29,9 @@ META_KEY = b"accplat"
 PACKAGE_DIR = Path(__file__).resolve().parent
 # Modules whose source decides the numbers: any edit to them changes every cache key. Presentation (views/,
 # recording.py, figures' labels) and orchestration (experiments.py, executors.py, cli.py) are not among them.
-NUMERIC_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "config.py", "params.py", "search.py",
-                   *sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
+NUMERIC_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "config.py", "params.py", "parameter.py",
+                   "search.py", *sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")),
+                   *sorted(f"laws/{p.name}" for p in (PACKAGE_DIR / "laws").glob("*.py")))
 
 
 def code_version() -> str:

@@ -44,10 +44,26 @@ def test_the_registry_finds_every_kind_module():
     assert {"collision_boundary", "stability_map", "single"} <= set(KINDS)
 
 
-def test_the_kernel_refuses_parameter_columns_it_was_not_compiled_for():
-    """numba's cache watches kernel.py only: a params.py edit that reorders the columns must not be run silently."""
-    code = ("import accplat.params as p\n"
-            "p.KERNEL_COLUMNS = p.KERNEL_COLUMNS[::-1]\n"
-            "import accplat.kernel\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert r.returncode != 0 and "update COMPILED_COLUMNS in kernel.py" in r.stderr.strip().splitlines()[-1]
+def test_numbas_cache_is_keyed_by_the_kernel_and_law_sources(tmp_path):
+    """numba's cache watches the decorated function's own file only, and the laws' commands are compiled into the
+    kernel's loops: the cache directory is named by a hash of kernel.py and every law module, so an edit of a law
+    alone is a fresh compile (here: the key of a copy of the package with one law edited differs)."""
+    import hashlib
+    import shutil
+    from pathlib import Path
+
+    from accplat import kernel, laws
+
+    here = Path(kernel.__file__).parent
+    sources = [here / "kernel.py", *sorted((here / "laws").glob("*.py"))]
+    assert kernel._KEY == hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()[:16]
+    assert kernel._KEY in kernel._run_one._cache._cache_path
+    copy = tmp_path / "accplat"
+    shutil.copytree(here, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "laws" / "ovm.py").write_text((copy / "laws" / "ovm.py").read_text() + "\n# edited\n")
+    code = f"import sys; sys.path.insert(0, {str(tmp_path)!r}); import accplat.kernel as k; print(k._KEY)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                       env={"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() != kernel._KEY and len(r.stdout.strip()) == 16
+    assert len(laws.NAMES) == len(list((here / "laws").glob("*.py"))) - 1

@@ -1,6 +1,6 @@
-"""A family of collision boundaries (ext01, ext02): the collision_boundary search of Figs. 2 and 4, repeated for
-each value of one more parameter (the braking limit b_max, or the platoon's length), plus which vehicle collides
-first just below each boundary.
+"""A family of collision boundaries (ext01, ext02, ext04): the collision_boundary search of Figs. 2 and 4, repeated
+for each value of one more parameter (the braking limit b_max, the platoon's length, or cacc's feed-forward gain
+kappa or delay theta), plus which vehicle collides first just below each boundary.
 
 Each member is exactly a collision_boundary experiment (same scan, same bisection, same table columns), run on
 the experiment with the family parameter set; the table stacks the members with the family value as a column
@@ -19,7 +19,7 @@ from ..config import ConfigError, Experiment, choice, numbers
 from . import collision_boundary
 from .common import Progress, no_progress, run_models, snap, stack
 
-FAMILIES = ("b_max", "vehicles")  # model fields a family may vary
+FAMILIES = ("b_max", "vehicles", "kappa", "theta")  # model fields a family may vary (kappa, theta: law cacc)
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ def check(exp: Experiment) -> None:
             if v != int(v) or not last <= v <= 100000:
                 raise ConfigError(f"sweep.family_values = {v!r}: platoon lengths are whole numbers from {last} "
                                   "(the last overridden vehicle) to 100000")
-    elif min(sw.family_values) <= 0.0 or max(sw.family_values) > 100.0:
+    elif sw.family == "b_max" and (min(sw.family_values) <= 0.0 or max(sw.family_values) > 100.0):
         raise ConfigError(f"sweep.family_values = {list(sw.family_values)}: allowed > 0 and <= 100 for b_max")
 
 
@@ -95,7 +95,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
                                  sw.row: snap(sw.row, table[f"{sw.row}_collision"].to_numpy()[hit], exp.numerics.dt)},
                              a_lead, stop_at_collision=True)
             vehicle[hit], when[hit] = res["collision_vehicle"], res["collision_time"]
-        table.insert(0, sw.family, m.model.vehicles if sw.family == "vehicles" else m.model.b_max)
+        table.insert(0, sw.family, getattr(m.model, sw.family))
         table["first_collision_vehicle"] = vehicle  # at the highest colliding row value; 0: no collision there
         table["first_collision_time"] = when
         tables.append(table)

@@ -39,6 +39,10 @@ def check(exp: Experiment) -> None:
         raise ConfigError(f"sweep.y = {sw.y!r}: must differ from sweep.x")
     if sw.x_stop <= sw.x_start or sw.y_stop <= sw.y_start:
         raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
+    laws = {exp.model.law, *(dict(o.values).get("law", exp.model.law) for o in exp.vehicles)}
+    if laws != {"davis"}:  # the cascade's gain (stability.cascade_peak_gain) is written for Davis's law
+        raise ConfigError(f"model.law = {exp.model.law!r}: a collision_map's linear analysis is Davis's; every "
+                          "vehicle's law must be davis")
 
 
 def corners(exp: Experiment) -> list[dict]:

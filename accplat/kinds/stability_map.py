@@ -89,7 +89,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     base[sw.x], base[sw.y] = X, Y
     if sw.panel:
         base[sw.panel] = P
-    lin = stability.analyse(base["alpha"], base["k"], m.h, base["tau"], base["td"], base["xi"])
+    lin = stability.analyse_model(m, base, exp.leader.v0)
     _, a_lead = simulate.leader(exp)
 
     n_bisect = _bisection_steps(exp, ys[1] - ys[0])

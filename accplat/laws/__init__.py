@@ -9,7 +9,9 @@ A law module defines
                            once here rather than at every step);
     command(c0, ..., c7, H, v, v_front, a_front)
                            the commanded acceleration A before the shared actuator (clip, lag, delay, feedback): a
-                           small numba function, inlined into both of the kernel's time loops;
+                           small function of floats in the subset of Python numba compiles; accplat.kernel compiles
+                           it in place (`compile_commands`) and inlines it into both of its time loops, so that
+                           resolving a config never loads numba;
     equilibrium_headway(m, v)  H with A = 0 at speed v behind a vehicle at speed v (initial states);
     dt_bound(m)            the largest update time dt it tolerates (its fastest time constant);
     linearise(m, v)        (dA/dH, dA/dv, dA/dv_front, dA/da_front) at the equilibrium of speed v, NumPy, broadcasting
@@ -48,6 +50,14 @@ def _load(name: str) -> ModuleType:
 
 LAWS: dict[str, ModuleType] = {name: _load(name) for name in NAMES}
 LAW_ID = {name: i for i, name in enumerate(NAMES)}  # the kernel's per-vehicle law column
+
+
+def compile_commands(njit) -> None:
+    """Replace every law's `command` by its numba-compiled form (`njit`: the kernel's decorator), all before any
+    is compiled, so that a law calling another's command (cacc calls davis's) calls the compiled one. Idempotent."""
+    for module in LAWS.values():
+        if not hasattr(module.command, "py_func"):
+            module.command = njit(module.command)
 
 
 def law_params(name: str) -> tuple:

@@ -16,7 +16,6 @@ and with tau = t_d = theta = 0 the string condition becomes alpha + 2k >= 2 (1 -
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ..parameter import Param
 from . import davis
@@ -34,7 +33,6 @@ def coefficients(m):
     return (*davis.coefficients(m), m.kappa)
 
 
-@njit(inline="always", nogil=True, error_model="numpy")
 def command(alpha, k, inv_h, v_max, kappa, c5, c6, c7, H, v, v_front, a_front):
     """Davis's command plus kappa a_{n-1}(t - theta)."""
     return davis.command(alpha, k, inv_h, v_max, 0.0, 0.0, 0.0, 0.0, H, v, v_front, a_front) + kappa * a_front

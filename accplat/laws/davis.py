@@ -11,7 +11,6 @@ dA/dv_{n-1} = k, which gives Eq. 4.10's transfer function (docs/laws/davis.md).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ..parameter import Param
 
@@ -28,7 +27,6 @@ def coefficients(m):
     return m.alpha, m.k, 1.0 / m.h, m.v_max
 
 
-@njit(inline="always", nogil=True, error_model="numpy")
 def command(alpha, k, inv_h, v_max, c4, c5, c6, c7, H, v, v_front, a_front):
     """Eqs. 2.2-2.3."""
     return alpha * (min(max(H * inv_h, 0.0), v_max) - v) + k * (v_front - v)

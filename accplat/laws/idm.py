@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from ..parameter import Param
 
@@ -37,7 +36,6 @@ def coefficients(m):
     return m.a_idm, 1.0 / m.v0, m.delta, m.s0, m.T, 1.0 / (2.0 * math.sqrt(m.a_idm * m.b_idm))
 
 
-@njit(inline="always", nogil=True, error_model="numpy")
 def command(a, inv_v0, delta, s0, T, inv_2sqrt_ab, c6, c7, H, v, v_front, a_front):
     """Treiber et al. (2000), Eqs. (4)-(5)."""
     s_star = s0 + max(0.0, v * T + v * (v - v_front) * inv_2sqrt_ab)

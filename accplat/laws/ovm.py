@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from ..parameter import Param
 
@@ -35,7 +34,6 @@ def coefficients(m):
     return m.a_ov, m.V1, m.V2, m.C1, m.C2
 
 
-@njit(inline="always", nogil=True, error_model="numpy")
 def command(a_ov, V1, V2, C1, C2, c5, c6, c7, H, v, v_front, a_front):
     """Bando et al. (1995) with Helbing and Tilch's V."""
     return a_ov * (V1 + V2 * math.tanh(C1 * H - C2) - v)
