@@ -548,8 +548,8 @@ def simulate(
 
     raw = dict(kind="single",
                model=dict(law=law, a_max=a_max, tau=tau, td=td, xi=xi, vehicles=vehicles,
-                          **{name: value for name, value in dict(alpha=alpha, k=k, h=h, v_max=v_max, b_max=b_max).items()
-                             if value is not None}),
+                          **{name: value for name, value in dict(alpha=alpha, k=k, h=h, v_max=v_max,
+                                                                  b_max=b_max).items() if value is not None}),
                leader=dict(profile=leader.value, v0=v0, period=period, trace=trace),
                numerics=dict(dt=dt, duration=duration, update_order=update_order, speed_floor=speed_floor,
                              collision_threshold=collision_threshold, delay_history=delay_history),

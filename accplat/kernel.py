@@ -4,8 +4,8 @@ The law (accplat.laws: the commanded acceleration A from the headway, the speeds
 acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, delay t_d and lag tau, Eqs. 2.1,
 5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array) are separate: a law is
 a small inlined function, chosen per vehicle by its id. One fused time loop (`_run_one`) serves both actuators: the
-simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch` / `_run_runs` (summaries of many
-parameter sets, `prange` across independent runs, never across vehicles), `_run_trajectory` (full, decimated
+simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
+/ `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles), `_run_trajectory` (full, decimated
 time series of one run), and `_run_lanes`, the lanes path below, which repeats `_run_one`'s operations with
 chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates inside a
 time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
@@ -21,8 +21,8 @@ The leader (n = 0 in the paper) is its speed v_lead, driven by a per-step accele
 
 Per-vehicle parameter columns (PARAM_* indices into each run's (vehicles, columns) parameter matrix): the law id,
 its feed-forward delay in steps, a_max, b_max, tau, xi and the law's coefficients (t_d enters as an integer number
-of steps per vehicle, `delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not, and only then does
-the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); with
+of steps per vehicle, `delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not,
+and only then does the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); with
 b_max = a_max (the paper's symmetric limit) -b_max is exactly -a_max, so the numbers are the same bits.
 Shared options (same for the whole batch; modelling choices the paper leaves open, docs/modelling-choices.md):
     semi_implicit   False: explicit Euler, x and v advance with the values at t (default, "explicit").
@@ -95,13 +95,16 @@ def _generated(name: str, source: str, namespace: dict):
     return namespace[name]
 
 
-laws.compile_commands(njit(inline="always", nogil=True, error_model="numpy"))
+INLINE = dict(inline="always", nogil=True, error_model="numpy")  # the laws' commands and the generated dispatch
+laws.compile_commands(njit(**INLINE))
 _LAW_IDS = tuple(laws.LAW_ID[name] for name in laws.NAMES)
+_COMMANDS = {f"law_{laws.LAW_ID[n]}": laws.LAWS[n].command for n in laws.NAMES}
 _COMMAND_ARGS = "c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front, a_front"
 # The law's command A (before the actuator) for a runtime law id: the scalar loop's dispatch.
-_command = njit(inline="always", nogil=True, error_model="numpy")(_generated("_command", "def _command(law, " + _COMMAND_ARGS + "):\n" + "".join(
-    f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS})\n" for i in _LAW_IDS) + "    return np.nan\n",
-    dict({f"law_{laws.LAW_ID[n]}": laws.LAWS[n].command for n in laws.NAMES}, np=np)))
+_command = njit(**INLINE)(_generated(
+    "_command", f"def _command(law, {_COMMAND_ARGS}):\n" + "".join(
+        f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS})\n" for i in _LAW_IDS) + "    return np.nan\n",
+    dict(_COMMANDS, np=np)))
 
 
 @njit(**JIT)
@@ -406,11 +409,11 @@ def _lanes_vehicle(command, mode, semi_implicit, speed_floor, dt, lp, st, me, pm
 # One follower's step for a runtime (law, mode): every pair is a call with constants, so each compiles to its own
 # vectorised loop (generated from the registry of laws).
 _STEP_ARGS = "semi_implicit, speed_floor, dt, lp, st, me, pme, front"
-_lanes_step = njit(inline="always", nogil=True, error_model="numpy")(_generated("_lanes_step", "def _lanes_step(law, mode, " + _STEP_ARGS +
-                                                      "):\n" + "".join(
-    f"    if law == {i} and mode == {m}:\n        return _lanes_vehicle(law_{i}, {m}, {_STEP_ARGS})\n"
-    for i in _LAW_IDS for m in MODES) + "    return 0\n",
-    dict({f"law_{laws.LAW_ID[n]}": laws.LAWS[n].command for n in laws.NAMES}, _lanes_vehicle=_lanes_vehicle)))
+_lanes_step = njit(**INLINE)(_generated(
+    "_lanes_step", f"def _lanes_step(law, mode, {_STEP_ARGS}):\n" + "".join(
+        f"    if law == {i} and mode == {m}:\n        return _lanes_vehicle(law_{i}, {m}, {_STEP_ARGS})\n"
+        for i in _LAW_IDS for m in MODES) + "    return 0\n",
+    dict(_COMMANDS, _lanes_vehicle=_lanes_vehicle)))
 
 
 @njit(**JIT)
