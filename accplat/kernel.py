@@ -5,10 +5,10 @@ acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, de
 5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array) are separate: a law is
 a small inlined function, chosen per vehicle by its id. One fused time loop (`_run_one`) serves both actuators: the
 simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
-/ `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles), `_run_trajectory` (full, decimated
-time series of one run), and `_run_lanes`, the lanes path below, which repeats `_run_one`'s operations with
-chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates inside a
-time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
+/ `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles),
+`_run_trajectory` (full, decimated time series of one run), and `_run_lanes`, the lanes path below, which repeats
+`_run_one`'s operations with chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates
+inside a time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
 and allocate. (Measured speeds are in the README's speed section.)
 
 State of vehicle n (1-based in the paper, 0-based here) at step t:
@@ -22,8 +22,8 @@ The leader (n = 0 in the paper) is its speed v_lead, driven by a per-step accele
 Per-vehicle parameter columns (PARAM_* indices into each run's (vehicles, columns) parameter matrix): the law id,
 its feed-forward delay in steps, a_max, b_max, tau, xi and the law's coefficients (t_d enters as an integer number
 of steps per vehicle, `delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not,
-and only then does the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1, 5.2); with
-b_max = a_max (the paper's symmetric limit) -b_max is exactly -a_max, so the numbers are the same bits.
+and only then does the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1,
+5.2); with b_max = a_max (the paper's symmetric limit) -b_max is exactly -a_max, so the numbers are the same bits.
 Shared options (same for the whole batch; modelling choices the paper leaves open, docs/modelling-choices.md):
     semi_implicit   False: explicit Euler, x and v advance with the values at t (default, "explicit").
                     True: v advances first and H uses the new speeds ("semi_implicit").
