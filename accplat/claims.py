@@ -234,6 +234,71 @@ CLAIMS = {f"fig{n:02d}": f for n, f in zip(range(2, 12), (_fig02, _fig03, _fig04
 CLAIMS.update(ext01_square=_ext01_square, ext01_brake=_ext01_brake, ext02=_ext02, ext03=_ext03)
 
 
+
+def _collision_area(e: Experiment, tops: pd.DataFrame) -> dict:
+    """Per member, the area of the alpha-k region below its collision curve (trapezoids over alpha) [1/s^2]."""
+    height = np.maximum(tops - e.sweep.row_min, 0.0)
+    x = tops.index.to_numpy()
+    return {v: float(np.sum((height[v].to_numpy()[1:] + height[v].to_numpy()[:-1]) / 2 * np.diff(x)))
+            for v in tops.columns}
+
+
+def _string_lines(e: Experiment, t: pd.DataFrame, family: str) -> dict:
+    """Per member, the string-stability line over the table's alpha columns on a grid of k at the sweep's
+    resolution (stability.string_line; NaN: no k on the grid is string stable)."""
+    import dataclasses
+
+    sw = e.sweep
+    rows = np.arange(sw.row_min, sw.row_max + sw.resolution / 2, sw.resolution)
+    cols = np.sort(t["alpha"].unique())
+    return {v: stability.string_line(dataclasses.replace(e.model, **{family: float(v)}), "alpha", cols, "k", rows,
+                                     e.leader.v0) for v in sorted(t[family].unique())}
+
+
+def _ext04_kappa(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext04a: feed-forward of the predecessor's acceleration shrinks the collision region, but linear string
+    stability everywhere (kappa = 1) does not remove it."""
+    tops = _collision_tops(e, t, "kappa")
+    areas = _collision_area(e, tops)
+    lines = _string_lines(e, t, "kappa")
+    kappas = sorted(areas)
+    shrinks = all(areas[a] > areas[b] for a, b in zip(kappas, kappas[1:]))
+    top = kappas[-1]
+    stable_everywhere = bool(np.all(lines[top] == e.sweep.row_min))
+    above = {v: int(((tops[v] > lines[v] + meta["resolution"]) & np.isfinite(lines[v])).sum()) for v in kappas}
+    colliding = {v: int((tops[v] >= e.sweep.row_min).sum()) for v in kappas}
+    return dict(claim="(beyond the paper) cooperative ACC's feed-forward shrinks the collision region as kappa grows "
+                      f"but does not remove it: at kappa = {top:g} every (alpha, k) is linearly string stable and "
+                      "platoons still collide",
+                holds=shrinks and stable_everywhere and colliding[top] > 0,
+                evidence=f"collision area [1/s^2] per kappa: {', '.join(f'{v:g}: {a:.3f}' for v, a in areas.items())}; "
+                         f"columns with a collision: {', '.join(f'{v:g}: {c}' for v, c in colliding.items())} of "
+                         f"{len(tops)}; of them above the member's string-stability line: "
+                         f"{', '.join(f'{v:g}: {c}' for v, c in above.items())}; highest colliding k: "
+                         f"{', '.join(f'{v:g}: {tops[v].max():.3f}' for v in kappas)}")
+
+
+def _ext04_theta(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext04b: a communication delay takes kappa = 1's linear string stability away everywhere, yet the collision
+    region shrinks as theta grows."""
+    tops = _collision_tops(e, t, "theta")
+    areas = _collision_area(e, tops)
+    lines = _string_lines(e, t, "theta")
+    thetas = sorted(areas)
+    delayed = [v for v in thetas if v > 0]
+    lost = all(bool(np.all(np.isnan(lines[v]))) for v in delayed)
+    shrinks = all(areas[a] >= areas[b] for a, b in zip(thetas, thetas[1:]))
+    return dict(claim="(beyond the paper) with kappa = 1, any communication delay theta > 0 makes every (alpha, k) "
+                      "string unstable in the linear analysis, yet the region of collisions shrinks as theta grows",
+                holds=lost and shrinks and areas[thetas[-1]] < areas[thetas[0]],
+                evidence=f"collision area [1/s^2] per theta [s]: {', '.join(f'{v:g}: {a:.3f}' for v, a in areas.items())}"
+                         f"; columns with a string-stable k on the grid per theta: "
+                         f"{', '.join(f'{v:g}: {int(np.isfinite(lines[v]).sum())}' for v in thetas)} of {len(tops)}; "
+                         f"highest colliding k: {', '.join(f'{v:g}: {tops[v].max():.3f}' for v in thetas)}")
+
+
+CLAIMS.update(ext04_kappa=_ext04_kappa, ext04_theta=_ext04_theta)
+
 def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict) -> dict | None:
     """The claim behind a shipped figure, checked on its table; None for an experiment that is not one."""
     if name not in CLAIMS:

@@ -36,6 +36,7 @@ RESONANCE_THRESHOLD = 0.9
 # Beyond omega_end, |numerator| <= this * |P|, so |G| <= _NUM_TAIL / (1 - _TAIL) = 0.4 < RESONANCE_THRESHOLD:
 # no peak that counts can hide past the grid.
 _NUM_TAIL = 0.2
+FEEDFORWARD_OMEGA_END = 1000.0  # rad/s: how far the grid follows a law with feed-forward and no lag (_omega_end)
 
 
 def transfer(omega, alpha, k, h, tau=0.0, td=0.0, xi=0.0):
@@ -87,6 +88,17 @@ def analyse_model(model, values: dict, v) -> dict:
         return analyse(get("alpha"), get("k"), get("h"), get("tau"), get("td"), get("xi"))
     ns = SimpleNamespace(**{f.name: get(f.name) for f in dataclasses.fields(model)})
     return analyse_linear(*linear_coefficients(ns, v), tau=get("tau"), td=get("td"), xi=get("xi"))
+
+
+def string_line(model, column: str, columns, row: str, rows, v) -> np.ndarray:
+    """Per value of `column`: the smallest value on the grid `rows` (ascending) from which every larger grid
+    value of `row` is string stable (`analyse_model`), NaN where the top of the grid is not: the string-stability
+    line of a map, for laws without a closed form (cacc with a communication delay)."""
+    columns, rows = np.asarray(columns, dtype=float), np.asarray(rows, dtype=float)
+    C, R = np.meshgrid(columns, rows, indexing="ij")
+    stable = analyse_model(model, {column: C, row: R}, v)["string_stable"]
+    from_here_up = np.flip(np.logical_and.accumulate(np.flip(stable, axis=1), axis=1), axis=1)
+    return np.where(from_here_up.any(axis=1), rows[np.argmax(from_here_up, axis=1)], np.nan)
 
 
 def low_frequency_stable_linear(c_H, c_v, c_f, c_a=0.0, xi=0.0):
@@ -146,6 +158,12 @@ def _omega_end(c_H, c_v, c_f, c_a, tau, td, xi):
     end = w[0, idx]
     td = np.asarray(td, dtype=float).reshape(-1)
     ta = ta.reshape(-1)
+    # Feed-forward without a lag: |G| tends to c_a / |1 + xi e^{-i omega t_d}|, approached with terms of relative
+    # size c_f / omega that oscillate with e^{-i omega theta}; with c_a near 1 they decide |G| <= 1 at frequencies of
+    # order (c_v^2 / c_f), so the grid runs on to FEEDFORWARD_OMEGA_END, where they are below 1e-3 for the gains
+    # here, and `_feedforward_limit` adds the limit itself.
+    if np.any(ca != 0):
+        end = np.where((ca.reshape(-1) != 0) & (ta == 0), np.maximum(end, FEEDFORWARD_OMEGA_END), end)
     # Neutral case (tau = 0, t_d > 0): end where e^{-i omega t_d} = 1, so P = -omega^2 (1 + xi) is real.
     neutral = (ta == 0) & (td > 0)
     period = np.where(td > 0, 2 * np.pi / np.where(td > 0, td, 1.0), 1.0)

@@ -228,3 +228,17 @@ def test_a_mixed_platoon_of_laws_runs_in_both_loops_alike():
         for key in ("status", *simulate.SWEEP_FIELDS):
             assert np.array_equal(batch[key][r], tr[key], equal_nan=True), key
     assert math.isfinite(batch["min_headway"].min())
+
+
+@pytest.mark.parametrize("theta,k", [(0.1, 0.5), (0.5, 0.5), (0.3, 1.2)])
+def test_feedforward_without_lag_peak_gain_agrees_with_a_dense_grid(theta, k):
+    """kappa = 1 with a communication delay and no lag: |G| tends to 1 at high frequency and exceeds it on the way
+    (terms of relative size k / omega oscillating with e^{-i omega theta}); the analysis finds the peak a brute-force
+    grid of 400,000 points up to 200 rad/s finds, and calls the cell string unstable."""
+    m = model("cacc", alpha=1.0, k=k, kappa=1.0, theta=theta)
+    c = stability.linear_coefficients(m, 16.0)
+    res = stability.analyse_linear(*c)
+    w = np.linspace(1e-3, 200.0, 400_001)
+    brute = np.abs(stability.transfer_linear(w, *c)).max()
+    assert brute > 1.01 and not res["string_stable"]
+    assert float(res["peak_gain"]) == pytest.approx(brute, rel=1e-6)

@@ -13,7 +13,8 @@ from ..config import Experiment
 from .common import Recorded, finish, label, new_figure
 
 COLOURS = ("tab:red", "tab:orange", "tab:green", "tab:blue", "tab:purple", "tab:brown")
-NAMES = {"b_max": "b_max = {:g} m/s²", "vehicles": "N = {:g}"}
+NAMES = {"b_max": "b_max = {:g} m/s²", "vehicles": "N = {:g}", "kappa": "κ = {:g}", "theta": "θ = {:g} s"}
+PER_MEMBER_LINE = ("kappa", "theta")  # families whose members have their own string-stability line
 
 
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
@@ -28,7 +29,14 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         top = np.where(status == "collides_to_row_max", sw.row_max, np.where(status == "no_collision", np.nan, b))
         ax.plot(x, top, "-s", ms=3, lw=1.2, color=COLOURS[i % len(COLOURS)], label=NAMES[sw.family].format(value))
     x = table[col].to_numpy()
-    if (col, row) == ("alpha", "k"):
+    if sw.family in PER_MEMBER_LINE:  # each member's line, from its law's linear analysis on a fine grid
+        for i, value in enumerate(sorted(table[sw.family].unique())):
+            m = dataclasses.replace(model, **{sw.family: float(value)})
+            cols = np.linspace(x.min(), x.max(), 60)
+            line = stability.string_line(m, col, cols, row, np.linspace(sw.row_min, sw.row_max, 401), exp.leader.v0)
+            ax.plot(cols, line, color=COLOURS[i % len(COLOURS)], lw=1, ls="--")
+        ax.plot([], [], color="k", lw=1, ls="--", label="string stability (dashed, each member's colour)")
+    elif (col, row) == ("alpha", "k"):
         alpha = np.linspace(x.min(), x.max(), 400)
         ax.plot(alpha, (2 * (1 + model.xi) / model.h - alpha) / 2, color="k", lw=1, ls="--",
                 label=r"string stability $\alpha + 2k = 2(1+\xi)/h$")
