@@ -291,8 +291,9 @@ def _ext04_theta(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     return dict(claim="(beyond the paper) with kappa = 1, any communication delay theta > 0 makes every (alpha, k) "
                       "string unstable in the linear analysis, yet the region of collisions shrinks as theta grows",
                 holds=lost and shrinks and areas[thetas[-1]] < areas[thetas[0]],
-                evidence=f"collision area [1/s^2] per theta [s]: {', '.join(f'{v:g}: {a:.3f}' for v, a in areas.items())}"
-                         f"; columns with a string-stable k on the grid per theta: "
+                evidence="collision area [1/s^2] per theta [s]: "
+                         f"{', '.join(f'{v:g}: {a:.3f}' for v, a in areas.items())}; "
+                         "columns with a string-stable k on the grid per theta: "
                          f"{', '.join(f'{v:g}: {int(np.isfinite(lines[v]).sum())}' for v in thetas)} of {len(tops)}; "
                          f"highest colliding k: {', '.join(f'{v:g}: {tops[v].max():.3f}' for v in thetas)}")
 
