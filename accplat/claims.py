@@ -217,7 +217,8 @@ def _ext03(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     who = key.loc[list(zip(extra[sw.x], extra[sw.y])), "collision_vehicle"].value_counts() if len(extra) else {}
     stable_extra = int(key.loc[list(zip(extra[sw.x], extra[sw.y])), "internally_stable"].sum()) if len(extra) else 0
     truck = ", ".join(f"vehicle {o.first}" + (f"-{o.last}" if o.last > o.first else "") + ": " +
-                      ", ".join(f"{k} = {v:g}" for k, v in o.values) for o in e.vehicles)
+                      ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in o.values)
+                      for o in e.vehicles)
     return dict(claim=f"(beyond the paper) one sluggish vehicle ({truck}) makes platoons collide that are safe when "
                       "every vehicle is instantaneous, and it is the sluggish vehicle that collides",
                 holds=len(extra) > 0 and int(dict(who).get(e.vehicles[0].first, 0)) > len(extra) / 2,
@@ -298,7 +299,25 @@ def _ext04_theta(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                          f"highest colliding k: {', '.join(f'{v:g}: {tops[v].max():.3f}' for v in thetas)}")
 
 
-CLAIMS.update(ext04_kappa=_ext04_kappa, ext04_theta=_ext04_theta)
+def _ext05(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext05: what of Fig. 9's perturbation reaches the last vehicle, against the share of ACC vehicles."""
+    t = t.sort_values("acc_share")
+    ranges = dict(zip(t["acc_share"], t["last_speed_range"]))
+    peaks = dict(zip(t["acc_share"], t["last_peak_abs_a"]))
+    smallest = dict(zip(t["acc_share"], t["min_headway"]))
+    grows = bool(np.all(np.diff(t["last_speed_range"].to_numpy()) > 0))
+    return dict(claim="(beyond the paper) in this platoon the human drivers (IDM) damp Fig. 9's perturbation more than "
+                      "Davis's ACC vehicles with the paper's limits: the speed oscillation reaching the last vehicle "
+                      "grows with the share of ACC vehicles, and no vehicle collides",
+                holds=grows and not t["collided"].any(),
+                evidence="last vehicle's speed range [m/s] per ACC share: "
+                         f"{', '.join(f'{s:.0%}: {r:.3f}' for s, r in ranges.items())}; its peak |a| [m/s^2]: "
+                         f"{', '.join(f'{s:.0%}: {a:.3f}' for s, a in peaks.items())}; smallest headway in the "
+                         f"platoon [m]: {', '.join(f'{s:.0%}: {h:.2f}' for s, h in smallest.items())}; "
+                         f"collisions: {int(t['collided'].sum())}")
+
+
+CLAIMS.update(ext04_kappa=_ext04_kappa, ext04_theta=_ext04_theta, ext05=_ext05)
 
 def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict) -> dict | None:
     """The claim behind a shipped figure, checked on its table; None for an experiment that is not one."""

@@ -136,6 +136,11 @@ class Vehicles:
     last: int
     values: tuple[tuple[str, float], ...]
 
+    def text(self) -> str:
+        """One line for people, e.g. "3-5: law=idm, T=1.2"."""
+        return f"{self.first}-{self.last}: " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                                                         for k, v in self.values)
+
     def as_toml(self) -> dict:
         """The stored form, which parses back to the same override: from, to and the keys it sets."""
         return {"from": self.first, "to": self.last, **dict(self.values)}

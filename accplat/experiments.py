@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import __version__, catalog, store
+from . import config
 from .config import ConfigError, Experiment, config_hash, load, NAME_RE
 
 
@@ -95,9 +96,10 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
         variant = dataclasses.replace(exp, vehicles=vehicles[0]) if vehicles else exp  # a run's own overrides
         traj = (known or {}).get(label) or simulate.run_trajectory(simulate.platoon(variant, model, pert), a_lead,
                                                                     exp.numerics, every=every, D=exp.model.D)
-        overridden = {"vehicles": "; ".join(f"{o.first}-{o.last}: " + ", ".join(f"{k}={v:g}" for k, v in o.values)
-                                            for o in variant.vehicles)} if variant.vehicles else {}
-        params = {**dataclasses.asdict(model), **overridden, "leader": exp.leader.profile, "v0": exp.leader.v0,
+        overridden = {"vehicles": "; ".join(o.text() for o in variant.vehicles)} if variant.vehicles else {}
+        in_use = config.used_params(model.law, [dict(o.values).get("law", model.law) for o in variant.vehicles])
+        params = {**{k: v for k, v in dataclasses.asdict(model).items() if k in in_use}, **overridden,
+                  "leader": exp.leader.profile, "v0": exp.leader.v0,
                   "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
                   "recorded every": f"{every * exp.numerics.dt:g} s",
                   "collision threshold": exp.numerics.collision_threshold}
