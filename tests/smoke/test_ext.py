@@ -1,4 +1,4 @@
-"""Beyond the paper (ext01-ext03): the findings, asserted on the tables through the claims in accplat.claims."""
+"""Beyond the paper (ext01-ext05): the findings, asserted on the tables through the claims in accplat.claims."""
 
 import numpy as np
 
@@ -45,3 +45,40 @@ def test_ext03_one_sluggish_vehicle_collides_where_the_uniform_platoon_is_safe(f
     only = m["unsafe"] & ~u["unsafe"]
     assert only.sum() > 100 and (m.loc[only, "collision_vehicle"] == 3).mean() > 0.9
     assert u["internally_stable"].all() and not m["internally_stable"].all()
+
+
+def test_ext04_feedforward_shrinks_but_does_not_remove_the_collisions(figure_table):
+    table, meta, png = figure_table("ext04_kappa")
+    assert png.stat().st_size > 10_000 and claim("ext04_kappa", table, meta)["holds"]
+    # kappa = 0 is Fig. 2 (davis, bit for bit): the same boundary as Fig. 2's own table
+    fig02, _, _ = figure_table("fig02")
+    davis = table[table["kappa"] == 0.0].reset_index(drop=True)
+    assert davis["k_collision"].equals(fig02["k_collision"])
+    # the claim turns when kappa = 1 no longer collides, or when feed-forward stops shrinking the region
+    safe = table.copy()
+    top = safe["kappa"] == 1.0
+    safe.loc[top, "k_collision"] = float("nan")
+    assert not claim("ext04_kappa", safe, meta)["holds"]
+    grown = table.copy()
+    grown.loc[grown["kappa"] == 0.5, "k_collision"] = table.loc[table["kappa"] == 0.0, "k_collision"].to_numpy() + 0.1
+    assert not claim("ext04_kappa", grown, meta)["holds"]
+
+
+def test_ext04_a_delay_costs_string_stability_and_shrinks_the_collisions(figure_table):
+    table, meta, _ = figure_table("ext04_theta")
+    assert claim("ext04_theta", table, meta)["holds"]
+    grown = table.copy()
+    grown.loc[grown["theta"] == 0.5, "k_collision"] += 0.3
+    assert not claim("ext04_theta", grown, meta)["holds"]
+
+
+def test_ext05_the_share_of_acc_vehicles(figure_table):
+    table, meta, png = figure_table("ext05")
+    assert png.stat().st_size > 10_000 and claim("ext05", table, meta)["holds"]
+    assert list(table["acc_vehicles"]) == [0, 4, 10, 20] and not table["collided"].any()
+    doctored = table.copy()
+    doctored.loc[doctored["spacing"] == 2, "last_speed_range"] = 0.1  # 50 % ACC damping best
+    assert not claim("ext05", doctored, meta)["holds"]
+    crashed = table.copy()
+    crashed.loc[0, "collided"] = True
+    assert not claim("ext05", crashed, meta)["holds"]
