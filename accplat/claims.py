@@ -87,11 +87,17 @@ def _fig07(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                 evidence=f"xi = 0.75 region: {int(r75.sum())} of {r75.size} cells; overlap with xi = 0: {overlap0}")
 
 
-def _fig08(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
-    """Fig. 8: compared with Fig. 7 by the README; the evidence is the region sizes."""
+def _fig08(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
+    """Fig. 8: the xi = 0.75 region behind the square-wave leader is larger than behind the braking one (Fig. 7's
+    table, from `others`); open (holds None) where Fig. 7's table is not given."""
     sizes = {xi: int(_map_region(t, xi).sum()) for xi in (0.75, 0.5, 0.25, 0.0)}
-    return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)", holds=None,
-                evidence=f"stable collision-free cells per xi: {sizes} (compare with Fig. 7 in the README)")
+    ref = others.get("fig07")
+    braking = None if ref is None else int(_map_region(ref[0], 0.75).sum())
+    return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)",
+                holds=None if braking is None else sizes[0.75] > braking,
+                evidence=f"stable collision-free cells per xi: {sizes}; "
+                         + ("Fig. 7's table not given (compare with Fig. 7 in the README)" if braking is None
+                            else f"xi = 0.75 behind the braking leader (Fig. 7): {braking}"))
 
 
 def _fig09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
@@ -234,9 +240,18 @@ CLAIMS = {f"fig{n:02d}": f for n, f in zip(range(2, 12), (_fig02, _fig03, _fig04
 CLAIMS.update(ext01_square=_ext01_square, ext01_brake=_ext01_brake, ext02=_ext02, ext03=_ext03)
 
 
-def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict) -> dict | None:
-    """The claim behind a shipped figure, checked on its table; None for an experiment that is not one."""
+# Claims that compare with another experiment: name -> the experiments whose stored (table, meta) they read.
+REFERENCES = {"fig08": ("fig07",)}
+
+
+def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict, others: dict | None = None) -> dict | None:
+    """The claim behind a shipped figure, checked on its table; None for an experiment that is not one.
+    `others` maps experiment names to their stored (table, meta), for the claims in REFERENCES (without the
+    table a claim compares with, its verdict is open: holds None)."""
     if name not in CLAIMS:
         return None
-    out = CLAIMS[name](exp, table, meta)
+    if name in REFERENCES:
+        out = CLAIMS[name](exp, table, meta, {r: (others or {}).get(r) for r in REFERENCES[name]})
+    else:
+        out = CLAIMS[name](exp, table, meta)
     return dict(out, holds=None if out["holds"] is None else bool(out["holds"]))

@@ -2,6 +2,8 @@
 
 import pytest
 
+from accplat import claims, config
+
 from .conftest import claim
 
 HOLDS = ["fig03", "fig04", "fig05", "fig06", "fig07", "fig09", "fig10", "fig11"]
@@ -14,11 +16,13 @@ def test_the_papers_claim_holds(figure_table, name):
     assert verdict["holds"] is True, verdict["evidence"]
 
 
-def test_fig08_has_no_verdict_of_its_own_but_its_evidence(figure_table):
-    """Fig. 8's claim compares two figures: the manifest gives the region sizes, not a verdict."""
+def test_fig08_claim_holds_against_fig07s_table(figure_table):
+    """Fig. 8's claim compares two figures: computed from its table and Fig. 7's; open without Fig. 7's."""
     table, meta, _ = figure_table("fig08")
-    verdict = claim("fig08", table, meta)
-    assert verdict["holds"] is None and "0.75" in verdict["evidence"]
+    t7, m7, _ = figure_table("fig07")
+    verdict = claims.verdict("fig08", config.from_dict(meta["config"]), table, meta, {"fig07": (t7, m7)})
+    assert verdict["holds"] is True, verdict["evidence"]
+    assert claim("fig08", table, meta)["holds"] is None
 
 
 def test_fig02_claim_holds_for_the_band_but_not_for_the_10th_vehicle_below_a_max(figure_table):

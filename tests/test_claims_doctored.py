@@ -1,0 +1,332 @@
+"""Claims that can fail: every verdict in accplat.claims, on the real table of its shipped experiment, holds;
+the same table doctored minimally (a collided cell flipped, a boundary moved, a vehicle reaching a_max, a region
+opened) turns it. A verdict that only ever sees tables where its claim holds could be a constant.
+
+Fig. 2's claim does not hold on the real table (a finding, tests/smoke/test_claims.py): its base here is the
+real table with the 10th vehicle's peaks moved just below a_max, which holds, and the doctored ones start from it.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from accplat import claims, config, experiments, stability, store
+
+
+@pytest.fixture(scope="session")
+def stored(tmp_path_factory):
+    """The stored (table, meta) of a shipped experiment, run once per session through the package's API."""
+    results: Path = tmp_path_factory.mktemp("doctored-results")
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            exp = experiments.load_experiment(name)
+            res = experiments.run(exp, results)
+            cache[name] = store.read_table(res.path)
+        t, meta = cache[name]
+        return t.copy(), meta  # a fresh copy: a test doctors its own
+
+    return get
+
+
+def holds(name, table, meta, others=None):
+    v = claims.verdict(name, config.from_dict(meta["config"]), table, meta, others)
+    return v["holds"], v["evidence"]
+
+
+def assert_holds(name, table, meta, others=None):
+    ok, evidence = holds(name, table, meta, others)
+    assert ok is True, evidence
+
+
+def assert_fails(name, table, meta, others=None):
+    ok, evidence = holds(name, table, meta, others)
+    assert ok is False, evidence
+
+
+def test_every_claim_has_a_doctored_test():
+    """A new claim needs its tests here: test_<name>_holds and at least one doctored table that fails."""
+    tests = [n for n in globals() if n.startswith("test_")]
+    missing = [n for n in claims.CLAIMS if not any(t.startswith(f"test_{n}_") and t.endswith("_fails") for t in tests)]
+    assert not missing, f"claims without a doctored test: {missing}"
+
+
+# --- Fig. 2: boundary above the string line; the 10th vehicle below a_max above the boundary -----------------
+
+def _fig02_base(stored):
+    t, meta = stored("fig02")
+    a_max = config.from_dict(meta["config"]).model.a_max
+    col = "last_vehicle_peak_abs_a_at_safe"
+    t[col] = np.minimum(t[col], a_max - 1e-3)
+    return t, meta, a_max
+
+
+def test_fig02_real_table_fails_only_on_the_peaks(stored):
+    t, meta = stored("fig02")
+    assert_fails("fig02", t, meta)
+    base, meta, _ = _fig02_base(stored)
+    assert_holds("fig02", base, meta)
+
+
+def test_fig02_boundary_below_the_line_fails(stored):
+    t, meta, _ = _fig02_base(stored)
+    h = config.from_dict(meta["config"]).model.h
+    i = t.index[t["alpha"] >= 0.5][0]
+    t.loc[i, "k_collision"] = 1 / h - t.loc[i, "alpha"] / 2 - 0.01  # one column's boundary just below the line
+    assert_fails("fig02", t, meta)
+
+
+def test_fig02_tenth_vehicle_reaching_a_max_fails(stored):
+    t, meta, a_max = _fig02_base(stored)
+    t.loc[t.index[-1], "last_vehicle_peak_abs_a_at_safe"] = a_max
+    assert_fails("fig02", t, meta)
+
+
+# --- Fig. 3: Eq. 4.24 predicts no collision exactly for alpha > 1/h, and the kernel agrees ------------------
+
+def test_fig03_holds(stored):
+    assert_holds("fig03", *stored("fig03"))
+
+
+@pytest.mark.parametrize("where, column, value", [
+    ("above", "no_collision_predicted", False),  # Eq. 4.24 fails at one alpha > 1
+    ("below", "no_collision_predicted", True),   # ... or holds at one alpha < 1
+    ("above", "vehicle1_collided_sim", True),    # the kernel collides at one alpha > 1
+    ("below", "vehicle1_collided_sim", False),   # ... or not at one alpha < 1
+])
+def test_fig03_one_cell_flipped_fails(stored, where, column, value):
+    t, meta = stored("fig03")
+    rows = t.index[t["alpha"] > 1 + 1e-9] if where == "above" else t.index[t["alpha"] < 1 - 1e-9]
+    t.loc[rows[len(rows) // 2], column] = value
+    assert_fails("fig03", t, meta)
+
+
+# --- Fig. 4: for alpha > 1/h the boundary is k_min to the resolution ------------------------------------------
+
+def test_fig04_holds(stored):
+    assert_holds("fig04", *stored("fig04"))
+
+
+def test_fig04_boundary_moved_by_two_resolutions_fails(stored):
+    t, meta = stored("fig04")
+    h = config.from_dict(meta["config"]).model.h
+    rows = t.index[(t["status"] == "boundary") & (t["alpha"] * h > 1)]
+    i = rows[len(rows) // 2]
+    t.loc[i, "boundary"] = float(stability.k_min(t.loc[i, "alpha"], h)) + 2 * meta["resolution"]
+    assert_fails("fig04", t, meta)
+
+
+# --- Fig. 5: xi = 0.75 collides at small tau, and is stable and collision-free somewhere -------------------
+
+def test_fig05_holds(stored):
+    assert_holds("fig05", *stored("fig05"))
+
+
+def test_fig05_no_collision_at_tau_0_fails(stored):
+    t, meta = stored("fig05")
+    row = t[np.isclose(t["xi"], 0.75)]
+    t.loc[row["tau"].idxmin(), "collided"] = False
+    assert_fails("fig05", t, meta)
+
+
+def test_fig05_region_closed_fails(stored):
+    t, meta = stored("fig05")
+    row = t.index[np.isclose(t["xi"], 0.75)]
+    t.loc[row, "collided"] = True
+    assert_fails("fig05", t, meta)
+
+
+# --- Fig. 6: no xi row is stable and collision-free over the whole stable tau range --------------------------
+
+def test_fig06_holds(stored):
+    assert_holds("fig06", *stored("fig06"))
+
+
+def test_fig06_one_row_opened_fails(stored):
+    """The xi row with the fewest bad cells in the span, made stable and collision-free there."""
+    t, meta = stored("fig06")
+    span = t["tau"] <= t["tau"][t["string_stable"]].max()
+    bad = span & ~(t["string_stable"] & ~t["collided"])
+    xi = bad.groupby(t["xi"]).sum().idxmin()
+    cells = t.index[bad & (t["xi"] == xi)]
+    assert len(cells) > 0
+    t.loc[cells, "string_stable"] = True
+    t.loc[cells, "collided"] = False
+    assert_fails("fig06", t, meta)
+
+
+# --- Fig. 7: the xi = 0.75 region is small, not empty, and does not overlap the xi = 0 one -------------------
+
+def _region(t, xi):
+    return np.isclose(t["xi"], xi) & t["string_stable"] & ~t["collided"]
+
+
+def test_fig07_holds(stored):
+    assert_holds("fig07", *stored("fig07"))
+
+
+def test_fig07_overlap_with_xi_0_fails(stored):
+    t, meta = stored("fig07")
+    tau, td = t.loc[_region(t, 0.75).idxmax(), ["tau", "td"]]
+    i = t.index[np.isclose(t["xi"], 0.0) & np.isclose(t["tau"], tau) & np.isclose(t["td"], td)][0]
+    t.loc[i, ["string_stable", "collided"]] = [True, False]
+    assert_fails("fig07", t, meta)
+
+
+def test_fig07_empty_region_fails(stored):
+    t, meta = stored("fig07")
+    t.loc[_region(t, 0.75), "collided"] = True
+    assert_fails("fig07", t, meta)
+
+
+def test_fig07_region_opened_to_a_tenth_fails(stored):
+    t, meta = stored("fig07")
+    panel = np.isclose(t["xi"], 0.75)
+    need = int(np.ceil(0.1 * panel.sum())) - int(_region(t, 0.75).sum())
+    cells = t.index[panel & ~_region(t, 0.75)][:need]
+    t.loc[cells, ["string_stable", "collided"]] = [True, False]
+    assert_fails("fig07", t, meta)
+
+
+# --- Fig. 8: the square-wave xi = 0.75 region is larger than Fig. 7's ----------------------------------------
+
+def test_fig08_holds_against_fig07(stored):
+    t, meta = stored("fig08")
+    assert_holds("fig08", t, meta, {"fig07": stored("fig07")})
+    assert holds("fig08", t, meta)[0] is None  # open without Fig. 7's table
+
+
+def test_fig08_region_no_larger_than_fig07s_fails(stored):
+    t, meta = stored("fig08")
+    t7, m7 = stored("fig07")
+    excess = int(_region(t, 0.75).sum()) - int(_region(t7, 0.75).sum())
+    assert excess > 0
+    t.loc[t.index[_region(t, 0.75)][:excess], "collided"] = True  # the two regions the same size
+    assert_fails("fig08", t, meta, {"fig07": (t7, m7)})
+
+
+# --- Figs. 9, 10: vehicles 1, 2 reach a_max and no other; critical v_1 in (24, 25); the perturbation shrinks --
+
+def test_fig09_holds(stored):
+    assert_holds("fig09", *stored("fig09"))
+
+
+@pytest.mark.parametrize("vehicle, value", [(3, True), (2, False)])
+def test_fig09_a_vehicle_reaching_a_max_or_not_fails(stored, vehicle, value):
+    t, meta = stored("fig09")
+    t.loc[t["vehicle"] == vehicle, "reaches_a_max"] = value
+    assert_fails("fig09", t, meta)
+
+
+@pytest.mark.parametrize("v1", [25.01, 23.99, None])
+def test_fig09_critical_speed_outside_24_25_fails(stored, v1):
+    t, meta = stored("fig09")
+    assert_fails("fig09", t, dict(meta, critical_v1_above=v1))
+
+
+def test_fig10_holds(stored):
+    assert_holds("fig10", *stored("fig10"))
+
+
+def test_fig10_perturbation_growing_once_fails(stored):
+    t, meta = stored("fig10")
+    peaks = t.groupby("vehicle")["max_abs_dv"].first()
+    t.loc[t["vehicle"] == 10, "max_abs_dv"] = peaks.loc[9] + 1e-6  # vehicle 10 just above vehicle 9
+    assert_fails("fig10", t, meta)
+
+
+# --- Fig. 11: the instantaneous-response region has the larger area ------------------------------------------
+
+def test_fig11_holds(stored):
+    assert_holds("fig11", *stored("fig11"))
+
+
+def test_fig11_lagged_region_enlarged_fails(stored):
+    t, meta = stored("fig11")
+    # areas as the claim computes them; variant 1's boundary scaled just past variant 0's area
+    ev = holds("fig11", t, meta)[1]
+    a0, a1 = (float(x) for x in ev.split(": ")[1].split(", "))
+    f = np.sqrt(a0 / a1) * 1.01
+    lag = t["variant"] == 1
+    t.loc[lag, "dx"] *= f
+    t.loc[lag, "dv"] *= f
+    assert_fails("fig11", t, meta)
+
+
+# --- ext01: the braking limit ----------------------------------------------------------------------------------
+
+def test_ext01_square_holds(stored):
+    assert_holds("ext01_square", *stored("ext01_square"))
+
+
+def test_ext01_square_larger_b_max_colliding_higher_fails(stored):
+    """One column where b_max = 2 collides 2 resolutions higher than the symmetric limit, below the line."""
+    t, meta = stored("ext01_square")
+    e = config.from_dict(meta["config"])
+    sym = t[t["b_max"] == e.model.a_max].set_index("alpha")["k_collision"]
+    line = (2 * (1 + e.model.xi) / e.model.h - sym.index) / 2
+    ok = sym.notna() & (sym + 2 * meta["resolution"] < line)  # stays below the line: the band is untouched
+    alpha = sym.index[ok.to_numpy()][0]
+    i = t.index[(t["b_max"] == 2.0) & (t["alpha"] == alpha)][0]
+    t.loc[i, "k_collision"] = sym.loc[alpha] + 2 * meta["resolution"]
+    assert_fails("ext01_square", t, meta)
+
+
+def test_ext01_square_band_above_line_for_a_larger_b_max_fails(stored):
+    t, meta = stored("ext01_square")
+    e = config.from_dict(meta["config"])
+    sym = t[t["b_max"] == e.model.a_max].set_index("alpha")["k_collision"]
+    line = (2 * (1 + e.model.xi) / e.model.h - sym.index) / 2
+    alpha = sym.index[(sym > line + 0.05).to_numpy()][0]  # a column with the symmetric band
+    i = t.index[(t["b_max"] == 8.0) & (t["alpha"] == alpha)][0]
+    t.loc[i, "k_collision"] = sym.loc[alpha]  # b_max = 8 collides there too: a band above the line
+    assert_fails("ext01_square", t, meta)
+
+
+def test_ext01_brake_holds(stored):
+    assert_holds("ext01_brake", *stored("ext01_brake"))
+
+
+def test_ext01_brake_boundary_moved_by_two_resolutions_fails(stored):
+    t, meta = stored("ext01_brake")
+    rows = t.index[(t["b_max"] == 4.0) & t["k_collision"].notna()]
+    t.loc[rows[len(rows) // 2], "k_collision"] += 2 * meta["resolution"]
+    assert_fails("ext01_brake", t, meta)
+
+
+# --- ext02: the band above the line does not move with N ----------------------------------------------------
+
+def test_ext02_holds(stored):
+    assert_holds("ext02", *stored("ext02"))
+
+
+def test_ext02_boundary_above_line_moved_for_n_100_fails(stored):
+    t, meta = stored("ext02")
+    i = t.index[(t["vehicles"] == 100) & (t["alpha"] == t["alpha"].max())][0]  # above the line there
+    t.loc[i, "k_collision"] += 2 * meta["resolution"]
+    assert_fails("ext02", t, meta)
+
+
+# --- ext03: one sluggish vehicle adds collisions, and it is the one that collides --------------------------
+
+def test_ext03_holds(stored):
+    assert_holds("ext03", *stored("ext03"))
+
+
+def test_ext03_mixed_no_worse_than_uniform_fails(stored):
+    t, meta = stored("ext03")
+    u = t[t["variant"] == "uniform"].set_index(["alpha", "k"])["unsafe"]
+    m = t["variant"] == "mixed"
+    t.loc[m, "unsafe"] = u.loc[list(zip(t.loc[m, "alpha"], t.loc[m, "k"]))].to_numpy()
+    assert_fails("ext03", t, meta)
+
+
+def test_ext03_another_vehicle_colliding_first_fails(stored):
+    t, meta = stored("ext03")
+    e = config.from_dict(meta["config"])
+    m = (t["variant"] == "mixed") & (t["collision_vehicle"] == e.vehicles[0].first)
+    t.loc[m, "collision_vehicle"] = e.vehicles[0].first + 1
+    assert_fails("ext03", t, meta)
+
