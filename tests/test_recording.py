@@ -8,11 +8,11 @@ import time
 import numpy as np
 import pytest
 
+from rerun.chunk import RrdReader
+
 from accplat import config, simulate, store
 from accplat.recording import (QUANTITIES, Run, acceleration_colors, entity_label, kernel_collision,
                                read_properties, read_series, run_entity, saturation_events, write_recording)
-
-RrdReader = pytest.importorskip("rerun.chunk").RrdReader
 
 SAFE, UNSAFE = "alpha=2.00,k=0.830 (safe)", "alpha=0.50,k=0.300, braking leader (collision)"
 

@@ -3,6 +3,7 @@
 import base64
 import io
 import json
+import os
 import re
 
 import numpy as np
@@ -93,9 +94,14 @@ def bands(mask_rows):
     return int(((rows[1:] == 1) & (rows[:-1] == 0)).sum() + rows[0])
 
 
-@pytest.mark.skipif(report.chromium() is None, reason="Chromium not installed (Debian package `chromium`)")
 def test_chromium_shows_the_summary_and_every_figure(results, tmp_path):
+    """Skipped where Chromium is missing, but a failure in CI (CI=true), which installs it."""
     from PIL import Image
+
+    if report.chromium() is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("CI=true and Chromium is not installed (Debian package `chromium`)", pytrace=False)
+        pytest.skip("Chromium not installed (Debian package `chromium`)")
 
     res, entries = results
     CliRunner().invoke(app, ["--results-dir", str(res), "report", "--no-screenshots"])

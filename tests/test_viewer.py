@@ -1,8 +1,9 @@
 """Recordings as a person sees them: rendered by the real Rerun viewer (headless, software Vulkan), with
 assertions on the pictures. Skipped, with the reason, where the viewer or its Vulkan driver is missing
-(`.ci/run` installs them)."""
+(`.ci/run` installs them); with CI=true a missing viewer or driver fails every test instead."""
 
 import io
+import os
 
 import numpy as np
 import pytest
@@ -12,7 +13,15 @@ from accplat import experiments, recording, viewer
 from accplat.cli import app
 
 REASON = viewer.unavailable()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"headless Rerun viewer unavailable: {REASON}")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _viewer_available():
+    """Skip where the headless viewer cannot run, but fail in CI (CI=true), which installs it."""
+    if REASON is not None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"CI=true and the headless Rerun viewer is unavailable: {REASON}", pytrace=False)
+        pytest.skip(f"headless Rerun viewer unavailable: {REASON}")
 
 BOUNDARY = ["sweep.column_start=1.0", "sweep.column_stop=2.0", "sweep.column_num=2"]  # fig02, two columns
 COLLIDING = ["perturbation.dv=5.0"]  # fig09 with v_1 = 25 m/s, above its critical 24.58 m/s
