@@ -9,11 +9,12 @@ UV_VERSION ?= 0.13.15
 LOCK_VENV  := $(VENV)/lock-tool
 LOCK_FLAGS ?=
 
-.PHONY: reproduce test lint bench status lock clean clean-results help
+.PHONY: reproduce test lint bench status lock clean clean-results help mutants
 
 help:
 	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables, then results/report.html"
 	@echo "make test        lint (ruff) and run the test suite"
+	@echo "make mutants     apply each mutant of tests/mutants/mutants.toml to a scratch copy, run its tests (docs/mutants.md)"
 	@echo "make lint        ruff over accplat/ and tests/ (settings in pyproject.toml)"
 	@echo "make bench       measure the kernel against the baselines (writes results/bench.json)"
 	@echo "make status      which stored results are current, stale, missing or corrupt (exit 1 unless all current)"
@@ -46,6 +47,10 @@ reproduce: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest -q
+
+# Not part of `make test`: run it before landing a change to a numeric module (docs/mutants.md).
+mutants: $(STAMP)
+	$(BIN)/python tests/mutants/run.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check accplat tests
