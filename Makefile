@@ -49,8 +49,10 @@ test: lint
 	$(BIN)/python -m pytest -q
 
 # Not part of `make test`: run it before landing a change to a numeric module (docs/mutants.md).
+# MUTANTS_FLAGS: e.g. --verbose (how each mutant was caught), --only NAME ..., --list.
+MUTANTS_FLAGS ?=
 mutants: $(STAMP)
-	$(BIN)/python tests/mutants/run.py
+	$(BIN)/python tests/mutants/run.py $(MUTANTS_FLAGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check accplat tests

@@ -1,6 +1,7 @@
-"""Independent oracles for accplat.stability where comparing the code with itself is blind: the closed forms of
+"""Independent oracles where comparing the code with itself is blind: for accplat.stability the closed forms of
 Sec. 4 against a numerical solution of the same linear ODE, Eq. 4.24's crossover at alpha = 1/h, string
-stability on internally unstable cells whose |G| stays <= 1, and the neutral-delay rule.
+stability on internally unstable cells whose |G| stays <= 1, and the neutral-delay rule; for accplat.search a
+scan end that floating-point division puts just below an integer (mutants that tests/test_search.py missed).
 
 Each tolerance says why it is what it is: far above the oracle's own error, far below what a 1 % error in a gain
 or a bound moves.
@@ -134,3 +135,13 @@ def test_neutral_delay_with_xi_at_least_1_is_unstable(td, xi):
     0.2 it counts no root)."""
     r = stability.analyse(2.0, 1.0, 1.0, 0.0, td, xi)
     assert not r["internally_stable"] and not r["string_stable"] and r["unstable_roots"] >= 1
+
+
+def test_scan_points_keep_an_end_that_division_puts_just_below_an_integer():
+    """accplat.search: (0.3 - 0) / 0.1 is 2.9999999999999996 in floating point; the scan must still end at 0.3
+    (the 1e-9-of-a-step slack in scan_points). The existing scan test's ratios (40.000000000000001, 2.9) round
+    the lucky way, so they pass without the slack."""
+    from accplat import search
+
+    np.testing.assert_allclose(search.scan_points(0.0, 0.3, 0.1), [0.0, 0.1, 0.2, 0.3])
+    np.testing.assert_allclose(search.scan_points(0.0, 0.7, 0.1), np.arange(8) * 0.1)

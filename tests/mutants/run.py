@@ -30,7 +30,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 LIST = Path(__file__).with_name("mutants.toml")
 FIELDS = {"name", "file", "original", "replacement", "tests", "description"}
-TIMEOUT_S = 900  # one mutant's test run; a run past it counts as caught (the tests did not pass)
+TIMEOUT_S = 300  # one mutant's test run (a mutant may set timeout_s); a run past it counts as caught, "timeout"
 
 
 def load(path: Path = LIST) -> list[dict]:
@@ -39,7 +39,7 @@ def load(path: Path = LIST) -> list[dict]:
     seen = set()
     for m in mutants:
         missing = FIELDS - m.keys()
-        extra = m.keys() - FIELDS - {"k"}
+        extra = m.keys() - FIELDS - {"k", "timeout_s"}
         if missing or extra:
             raise SystemExit(f"{path.name}: mutant {m.get('name', '?')}: missing {sorted(missing)}, "
                              f"unknown {sorted(extra)}")
@@ -80,17 +80,22 @@ def scratch_copy(dest: Path) -> None:
         shutil.copy2(src, out, follow_symlinks=False)
 
 
-def run_tests(root: Path, tests: list[str], k: str | None, numba_cache: Path, results: Path) -> tuple[bool, str]:
-    """pytest on the named tests in the scratch copy; (passed, last lines of its output)."""
+def run_tests(root: Path, tests: list[str], k: str | None, numba_cache: Path, results: Path,
+              timeout_s: float = TIMEOUT_S) -> tuple[bool | None, str]:
+    """pytest on the named tests in the scratch copy; (passed, its summary: the first failing test and why, or
+    the last lines of its output). passed is None when the run took longer than timeout_s."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(numba_cache), ACCPLAT_TEST_RESULTS=str(results),
                PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
                PYTHONDONTWRITEBYTECODE="1")
     cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests] + (["-k", k] if k else [])
     try:
-        p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
+        p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        return False, f"timed out after {TIMEOUT_S} s"
+        return None, f"timed out after {timeout_s:g} s"
     lines = (p.stdout + p.stderr).strip().splitlines()
+    failed = [ln for ln in lines if ln.startswith(("FAILED ", "ERROR "))]
+    if p.returncode != 0 and failed:
+        return False, failed[0]
     return p.returncode == 0, "\n".join(lines[-15:])
 
 
@@ -107,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these mutants")
     ap.add_argument("--list", action="store_true", help="print the mutants and check them against the code; run none")
+    ap.add_argument("--verbose", action="store_true", help="print how each mutant was caught (its first failing test)")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder (its path is printed)")
     args = ap.parse_args(argv)
     start = time.perf_counter()
@@ -136,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         selections = {(tuple(m["tests"]), m.get("k")) for m in mutants}
         every_file = sorted({t for tests, _ in selections for t in tests})
         t0 = time.perf_counter()
-        ok, tail = run_tests(root, every_file, None, tmp / "numba-baseline", results)
+        ok, tail = run_tests(root, every_file, None, tmp / "numba-baseline", results, 4 * TIMEOUT_S)
         print(f"baseline (no mutant): {' '.join(every_file)}: {'pass' if ok else 'FAIL'} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
         if not ok:
@@ -149,12 +155,15 @@ def main(argv: list[str] | None = None) -> int:
             path.write_text(original.replace(m["original"], m["replacement"], 1))
             t0 = time.perf_counter()
             try:
-                passed, tail = run_tests(root, m["tests"], m.get("k"), tmp / f"numba-{i}", results)
+                passed, tail = run_tests(root, m["tests"], m.get("k"), tmp / f"numba-{i}", results,
+                                         m.get("timeout_s", TIMEOUT_S))
             finally:
                 path.write_text(original)
-            status = "survived" if passed else "caught"
+            status = "survived" if passed else "caught" if passed is False else "timeout"
             rows.append((m, status, time.perf_counter() - t0))
             print(f"  [{i + 1}/{len(mutants)}] {m['name']}: {status} ({rows[-1][2]:.0f} s)", flush=True)
+            if args.verbose or passed:
+                print("      " + tail.replace("\n", "\n      ")[:2000], flush=True)
     finally:
         if args.keep:
             print(f"scratch kept: {tmp}")
@@ -167,9 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"|{'-' * (w + 2)}|---|---|---|---|")
     for m, status, secs in rows:
         print(f"| {m['name']:<{w}} | {m['file']} | {status} | {secs:.0f} | {m['description']} |")
-    caught = sum(status == "caught" for _, status, _ in rows)
+    caught = sum(status != "survived" for _, status, _ in rows)  # a timeout: the tests did not pass
     print(f"\nrun time: {time.perf_counter() - start:.0f} s")
-    survived = [m["name"] for m, status, _ in rows if status != "caught"]
+    survived = [m["name"] for m, status, _ in rows if status == "survived"]
     if survived:
         print(f"survived: {', '.join(survived)}")
     print(f"caught: {caught} of {len(rows)}")
