@@ -95,9 +95,9 @@ def _fig08(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
     braking = None if ref is None else int(_map_region(ref[0], 0.75).sum())
     return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)",
                 holds=None if braking is None else sizes[0.75] > braking,
-                evidence=f"stable collision-free cells per xi: {sizes}; "
-                         + ("Fig. 7's table not given (compare with Fig. 7 in the README)" if braking is None
-                            else f"xi = 0.75 behind the braking leader (Fig. 7): {braking}"))
+                evidence=f"stable collision-free cells per xi: {sizes}"
+                         + (" (compare with Fig. 7 in the README)" if braking is None
+                            else f"; xi = 0.75 behind the braking leader (Fig. 7): {braking}"))
 
 
 def _fig09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
