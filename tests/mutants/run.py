@@ -175,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| {'mutant':<{w}} | file | result | s | what it does |")
     print(f"|{'-' * (w + 2)}|---|---|---|---|")
     for m, status, secs in rows:
-        print(f"| {m['name']:<{w}} | {m['file']} | {status} | {secs:.0f} | {m['description']} |")
+        desc = m["description"].replace("|", "\\|")  # a Markdown table
+        print(f"| {m['name']:<{w}} | {m['file']} | {status} | {secs:.0f} | {desc} |")
     caught = sum(status != "survived" for _, status, _ in rows)  # a timeout: the tests did not pass
     print(f"\nrun time: {time.perf_counter() - start:.0f} s")
     survived = [m["name"] for m, status, _ in rows if status == "survived"]
