@@ -247,12 +247,18 @@ def test_fig11_holds(stored):
     assert_holds("fig11", *stored("fig11"))
 
 
+def _shoelace(sub):
+    sub = sub.sort_values("angle")
+    x, y = sub["dx"].to_numpy(), sub["dv"].to_numpy()
+    return 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
+
+
 def test_fig11_lagged_region_enlarged_fails(stored):
+    """Variant 1's boundary scaled about the origin to 1 % more area than variant 0's."""
     t, meta = stored("fig11")
-    # areas as the claim computes them; variant 1's boundary scaled just past variant 0's area
-    ev = holds("fig11", t, meta)[1]
-    a0, a1 = (float(x) for x in ev.split(": ")[1].split(", "))
-    f = np.sqrt(a0 / a1) * 1.01
+    a0, a1 = (_shoelace(t[t["variant"] == v]) for v in (0, 1))
+    assert a0 > a1
+    f = np.sqrt(a0 / a1 * 1.01)
     lag = t["variant"] == 1
     t.loc[lag, "dx"] *= f
     t.loc[lag, "dv"] *= f
