@@ -87,11 +87,17 @@ def _fig07(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                 evidence=f"xi = 0.75 region: {int(r75.sum())} of {r75.size} cells; overlap with xi = 0: {overlap0}")
 
 
-def _fig08(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
-    """Fig. 8: compared with Fig. 7 by the README; the evidence is the region sizes."""
+def _fig08(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
+    """Fig. 8: the xi = 0.75 region behind the square-wave leader is larger than behind the braking one (Fig. 7's
+    table, from `others`); open (holds None) where Fig. 7's table is not given."""
     sizes = {xi: int(_map_region(t, xi).sum()) for xi in (0.75, 0.5, 0.25, 0.0)}
-    return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)", holds=None,
-                evidence=f"stable collision-free cells per xi: {sizes} (compare with Fig. 7 in the README)")
+    ref = others.get("fig07")
+    braking = None if ref is None else int(_map_region(ref[0], 0.75).sum())
+    return dict(claim="square-wave leader: the xi = 0.75 region is larger than with braking (Fig. 7)",
+                holds=None if braking is None else sizes[0.75] > braking,
+                evidence=f"stable collision-free cells per xi: {sizes}"
+                         + (" (compare with Fig. 7 in the README)" if braking is None
+                            else f"; xi = 0.75 behind the braking leader (Fig. 7): {braking}"))
 
 
 def _fig09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
@@ -245,12 +251,12 @@ def _collision_area(e: Experiment, tops: pd.DataFrame) -> dict:
 
 
 def _string_lines(e: Experiment, t: pd.DataFrame, family: str) -> dict:
-    """Per member, the string-stability line over the table's alpha columns on a grid of k at the sweep's
-    resolution (stability.string_line; NaN: no k on the grid is string stable)."""
+    """Per member, the string-stability line over the table's alpha columns on the sweep's scan grid of k
+    (stability.string_line; NaN: no k on the grid is string stable)."""
     import dataclasses
 
     sw = e.sweep
-    rows = np.arange(sw.row_min, sw.row_max + sw.resolution / 2, sw.resolution)
+    rows = np.arange(sw.row_min, sw.row_max + sw.scan_step / 2, sw.scan_step)
     cols = np.sort(t["alpha"].unique())
     return {v: stability.string_line(dataclasses.replace(e.model, **{family: float(v)}), "alpha", cols, "k", rows,
                                      e.leader.v0) for v in sorted(t[family].unique())}
@@ -266,7 +272,7 @@ def _ext04_kappa(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     shrinks = all(areas[a] > areas[b] for a, b in zip(kappas, kappas[1:]))
     top = kappas[-1]
     stable_everywhere = bool(np.all(lines[top] == e.sweep.row_min))
-    above = {v: int(((tops[v] > lines[v] + meta["resolution"]) & np.isfinite(lines[v])).sum()) for v in kappas}
+    above = {v: int(((tops[v] > lines[v] + e.sweep.scan_step) & np.isfinite(lines[v])).sum()) for v in kappas}
     colliding = {v: int((tops[v] >= e.sweep.row_min).sum()) for v in kappas}
     return dict(claim="(beyond the paper) cooperative ACC's feed-forward shrinks the collision region as kappa grows "
                       f"but does not remove it: at kappa = {top:g} every (alpha, k) is linearly string stable and "
@@ -319,9 +325,19 @@ def _ext05(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 CLAIMS.update(ext04_kappa=_ext04_kappa, ext04_theta=_ext04_theta, ext05=_ext05)
 
-def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict) -> dict | None:
-    """The claim behind a shipped figure, checked on its table; None for an experiment that is not one."""
+
+# Claims that compare with another experiment: name -> the experiments whose stored (table, meta) they read.
+REFERENCES = {"fig08": ("fig07",)}
+
+
+def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict, others: dict | None = None) -> dict | None:
+    """The claim behind a shipped figure, checked on its table; None for an experiment that is not one.
+    `others` maps experiment names to their stored (table, meta), for the claims in REFERENCES (without the
+    table a claim compares with, its verdict is open: holds None)."""
     if name not in CLAIMS:
         return None
-    out = CLAIMS[name](exp, table, meta)
+    if name in REFERENCES:
+        out = CLAIMS[name](exp, table, meta, {r: (others or {}).get(r) for r in REFERENCES[name]})
+    else:
+        out = CLAIMS[name](exp, table, meta)
     return dict(out, holds=None if out["holds"] is None else bool(out["holds"]))

@@ -194,14 +194,19 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
     """One experiment's line in results/manifest.json: where its outputs are, their checksums, its claim."""
     import hashlib
 
-    from .claims import verdict
+    from .claims import REFERENCES, verdict
 
     table, meta = store.read_table(result.path)
+    others = {}  # the stored tables a claim compares with (Fig. 8's with Fig. 7's), where they are current
+    for ref in REFERENCES.get(exp.name, ()):
+        ref_path = result.path.parent.parent / ref / f"{key(load_experiment(ref))}.parquet"
+        if store.cached(ref_path, ref_path.stem):
+            others[ref] = store.read_table(ref_path)
     return dict(name=exp.name, title=exp.title, kind=exp.kind, hash=result.hash, table=str(result.path),
                 table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(), data_sha256=meta["data_sha256"],
                 recording=str(result.recording) if result.recording else None,
                 figure=str(figure) if figure else None, wall_s=meta["timings"]["wall_s"],
-                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, exp, table, meta),
+                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, exp, table, meta, others),
                 environment=meta.get("environment"))  # the table's own (None for tables from before it was stored)
 
 

@@ -36,7 +36,7 @@ RESONANCE_THRESHOLD = 0.9
 # Beyond omega_end, |numerator| <= this * |P|, so |G| <= _NUM_TAIL / (1 - _TAIL) = 0.4 < RESONANCE_THRESHOLD:
 # no peak that counts can hide past the grid.
 _NUM_TAIL = 0.2
-FEEDFORWARD_OMEGA_END = 1000.0  # rad/s: how far the grid follows a law with feed-forward and no lag (_omega_end)
+FEEDFORWARD_OMEGA_END = 200.0  # rad/s: how far the grid follows a law with feed-forward and no lag (_omega_end)
 
 
 def transfer(omega, alpha, k, h, tau=0.0, td=0.0, xi=0.0):
@@ -160,8 +160,8 @@ def _omega_end(c_H, c_v, c_f, c_a, tau, td, xi):
     ta = ta.reshape(-1)
     # Feed-forward without a lag: |G| tends to c_a / |1 + xi e^{-i omega t_d}|, approached with terms of relative
     # size c_f / omega that oscillate with e^{-i omega theta}; with c_a near 1 they decide |G| <= 1 at frequencies of
-    # order (c_v^2 / c_f), so the grid runs on to FEEDFORWARD_OMEGA_END, where they are below 1e-3 for the gains
-    # here, and `_feedforward_limit` adds the limit itself.
+    # order c_v^2 / c_f (a few rad/s for the gains of the paper's maps, 20 rad/s for k = 0.05), so the grid runs on
+    # to FEEDFORWARD_OMEGA_END, and `_feedforward_limit` adds the limit itself.
     if np.any(ca != 0):
         end = np.where((ca.reshape(-1) != 0) & (ta == 0), np.maximum(end, FEEDFORWARD_OMEGA_END), end)
     # Neutral case (tau = 0, t_d > 0): end where e^{-i omega t_d} = 1, so P = -omega^2 (1 + xi) is real.

@@ -234,7 +234,7 @@ def test_a_mixed_platoon_of_laws_runs_in_both_loops_alike():
 def test_feedforward_without_lag_peak_gain_agrees_with_a_dense_grid(theta, k):
     """kappa = 1 with a communication delay and no lag: |G| tends to 1 at high frequency and exceeds it on the way
     (terms of relative size k / omega oscillating with e^{-i omega theta}); the analysis finds the peak a brute-force
-    grid of 400,000 points up to 200 rad/s finds, and calls the cell string unstable."""
+    grid of 400,000 points up to 200 rad/s (FEEDFORWARD_OMEGA_END) finds, and calls the cell string unstable."""
     m = model("cacc", alpha=1.0, k=k, kappa=1.0, theta=theta)
     c = stability.linear_coefficients(m, 16.0)
     res = stability.analyse_linear(*c)

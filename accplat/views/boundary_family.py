@@ -32,8 +32,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     if sw.family in PER_MEMBER_LINE:  # each member's line, from its law's linear analysis on a fine grid
         for i, value in enumerate(sorted(table[sw.family].unique())):
             m = dataclasses.replace(model, **{sw.family: float(value)})
-            cols = np.linspace(x.min(), x.max(), 60)
-            line = stability.string_line(m, col, cols, row, np.linspace(sw.row_min, sw.row_max, 401), exp.leader.v0)
+            cols = np.unique(x)
+            line = stability.string_line(m, col, cols, row, np.linspace(sw.row_min, sw.row_max, 81), exp.leader.v0)
             ax.plot(cols, line, color=COLOURS[i % len(COLOURS)], lw=1, ls="--")
         ax.plot([], [], color="k", lw=1, ls="--", label="string stability (dashed, each member's colour)")
     elif (col, row) == ("alpha", "k"):
