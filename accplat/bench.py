@@ -50,6 +50,15 @@ MODELS = {
     "simple": dict(model="simple", alpha=2.0, k=1.0, h=1.0),
     "general": dict(model="general", alpha=2.0, k=1.0, h=1.0, tau=0.3, td=0.3, xi=0.75),
 }
+# One row per control law (accplat.laws), simple actuator, through the lanes on one core; each law at a speed
+# inside its range (ovm's equilibrium exists only below V1 + V2 = 14.7 m/s). davis is the "simple" row's model.
+LAW_MODELS = {
+    "davis": dict(MODELS["simple"], law="davis"),
+    "cacc": dict(MODELS["simple"], law="cacc", kappa=0.5, theta=0.1),
+    "idm": dict(model="simple", law="idm", b_max=9.0),
+    "ovm": dict(model="simple", law="ovm", a_ov=2.0),
+}
+LAW_V0 = {"ovm": 10.0}
 
 # How much each measurement simulates. Kernel rows always use the full 300 s for one platoon; the batch and the
 # baselines use fewer steps where noted (throughput does not depend on the run length once it is past the
@@ -82,11 +91,30 @@ _JIT_PROBE = (
 
 
 def experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
-    """The benchmark experiment: 10 vehicles behind the square-wave leader, `steps` steps of 0.01 s."""
-    raw = dict(kind="single", model=dict(MODELS[model], vehicles=VEHICLES),
-               leader=dict(profile="square-wave", v0=V0, period=PERIOD),
+    """The benchmark experiment: 10 vehicles behind the square-wave leader, `steps` steps of 0.01 s (`model`: a key
+    of MODELS, or of LAW_MODELS)."""
+    raw = dict(kind="single", model=dict(MODELS.get(model) or LAW_MODELS[model], vehicles=VEHICLES),
+               leader=dict(profile="square-wave", v0=LAW_V0.get(model, V0), period=PERIOD),
                numerics=dict(dt=DT, duration=steps * DT))
     return config.resolve(raw, "bench")
+
+
+def _laws(sizes: dict, repeats: int) -> dict:
+    """Per law: the batch through the lanes on one core [vehicle-steps/s], the laws interleaved round by round
+    (each round times every law once after a warm-up), so a slow spell of the machine hits all of them."""
+    _, a_full = square_wave(FULL_STEPS)
+    a_batch = a_full[: sizes["batch_steps"]]
+    runs = {}
+    for law in LAW_MODELS:
+        exp = experiment(law)
+        runs[law] = (batch_platoons(exp, sizes["batch"]), exp.numerics)
+        simulate.run_batch(runs[law][0][: kernel.LANES], a_batch[:10], exp.numerics)  # compile or load
+    times = {law: [] for law in LAW_MODELS}
+    with _threads(1):
+        for _ in range(max(3, repeats)):
+            for law, (plats, num) in runs.items():
+                times[law].append(_median_seconds(lambda: simulate.run_batch(plats, a_batch, num), 1))
+    return {law: sizes["batch"] * VEHICLES * a_batch.size / statistics.median(t) for law, t in times.items()}
 
 
 def square_wave(steps: int = FULL_STEPS) -> tuple[float, np.ndarray]:
@@ -542,6 +570,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
                  "simulate.run_batch (argument packing included)")
     with _cpu_probe() as load:
         kernel_rows = {model: _kernel(model, size, repeats, notes) for model in MODELS}
+        law_rows = _laws(size, repeats)
         base = _baselines(size, repeats, notes)
     if load["others"] is not None and load["others"] > 0.25:
         notes.append(f"other processes used {load['others']:.2f} CPUs on average while this process timed the "
@@ -568,7 +597,9 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
     notes.append("ratios use the simple model; kernel_batch_vs_numpy_batch compares one core with NumPy's one "
                  "core, kernel_batch_all_cores_vs_numpy_batch uses every core for the kernel")
     notes.append(f"bench wall time {time.perf_counter() - started:.1f} s")
-    result = _finite(dict(kernel=kernel_rows, baselines=base, ratios=ratios, jit=jit, reproduce=rep,
+    notes.append("laws: the same batch through the lanes on one core for each law (cacc: kappa = 0.5, theta = 0.1 s; "
+                 "idm: Treiber et al.'s parameters; ovm: a_ov = 2/s behind a leader at 10 m/s), interleaved")
+    result = _finite(dict(kernel=kernel_rows, laws=law_rows, baselines=base, ratios=ratios, jit=jit, reproduce=rep,
                           machine=_machine(load_at_start), notes=notes))
     _write_atomic(Path("results") / "bench.json" if results_dir is None else Path(results_dir) / "bench.json",
                   result)
@@ -640,6 +671,12 @@ def format_table(result: dict) -> str:
         lines.append(f"  {label:{w}} {_num(k['simple'].get(key)):>12} {_num(k['general'].get(key)):>12}")
     lines.append(f"  {'parallel speed-up':{w}} {_num(r['parallel_speedup_simple'], 'x'):>12} "
                  f"{_num(r['parallel_speedup_general'], 'x'):>12}")
+    laws = result.get("laws") or {}
+    if laws:
+        lines += ["", f"control laws, batch (lanes), 1 core {'':{w - 36}} {'steps/s':>12} {'vs davis':>12}"]
+        for law, rate in laws.items():
+            lines.append(f"  {law:{w}} {_num(rate):>12} {_num(_ratio(rate, laws.get('davis')), 'x'):>12}")
+        lines.append("")
     for key, label in (("numpy_one_platoon", "numpy, one platoon"), ("numpy_batch", "numpy, batch"),
                        ("python_one_platoon", "pure Python, one platoon"),
                        ("sumo_one_platoon", "SUMO ACC, one platoon (*)")):
