@@ -99,7 +99,7 @@ class Leader:
 
 @dataclass(frozen=True)
 class Numerics:
-    """The choices the paper leaves open (docs/modelling-choices.md), each with the default we use."""
+    """The choices the paper leaves open (docs/model.md), each with the default we use."""
 
     dt: float = number(0.01, gt=0.0, le=1.0, doc="update time [s]")
     duration: float = number(300.0, gt=0.0, le=1e6, doc="simulated time [s]")

@@ -9,7 +9,7 @@ simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d =
 `_run_trajectory` (full, decimated time series of one run), and `_run_lanes`, the lanes path below, which repeats
 `_run_one`'s operations with chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates
 inside a time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
-and allocate. (Measured speeds are in the README's speed section.)
+and allocate. (Measured speeds are in docs/performance.md.)
 
 State of vehicle n (1-based in the paper, 0-based here) at step t:
     H[n]  headway H_n = x_{n-1} - x_n - D (Eq. 4.14).  We integrate H itself, dH_n/dt = v_{n-1} - v_n,
@@ -24,7 +24,7 @@ its feed-forward delay in steps, a_max, b_max, tau, xi and the law's coefficient
 of steps per vehicle, `delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not,
 and only then does the time loop read each vehicle's own values. Commands are clipped to [-b_max, a_max] (Eqs. 2.1,
 5.2); with b_max = a_max (the paper's symmetric limit) -b_max is exactly -a_max, so the numbers are the same bits.
-Shared options (same for the whole batch; modelling choices the paper leaves open, docs/modelling-choices.md):
+Shared options (same for the whole batch; modelling choices the paper leaves open, docs/model.md):
     semi_implicit   False: explicit Euler, x and v advance with the values at t (default, "explicit").
                     True: v advances first and H uses the new speeds ("semi_implicit").
     speed_floor     True: a speed that would go negative is set to 0 (a vehicle stops, it never reverses).
@@ -124,7 +124,7 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     ff = 0 the same step's, already computed front to back (the leader's: a_lead of the step, 0 after the last).
     """
     # A mixed platoon reads each vehicle's parameters inside the vehicle loop; a uniform one keeps vehicle 0's
-    # (the branch on `mixed` is the same at every step; the README's speed section says what it costs).
+    # (the branch on `mixed` is the same at every step; docs/performance.md says what it costs).
     mixed = _is_mixed(p, nd)
     law, ff = int(p[0, PARAM_LAW]), int(p[0, PARAM_FF_STEPS])
     a_max, b_max, tau, xi = p[0, PARAM_A_MAX], p[0, PARAM_B_MAX], p[0, PARAM_TAU], p[0, PARAM_XI]
@@ -306,7 +306,7 @@ def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_i
 # the same order, so the numbers are the same bits. The runs of a chunk share each vehicle's delay steps nd and
 # model branch (MODE_*), so the branch and the ring slots are the same in every lane.
 
-LANES = 32  # runs per chunk, a compile-time constant (see the README's speed section for the measurement)
+LANES = 32  # runs per chunk, a compile-time constant (docs/performance.md has the measurement)
 
 # The branches of `_run_one`'s command step; with tau > 0 and nd = 0 the delay line is skipped, since
 # _run_one reads back the command it has just written.

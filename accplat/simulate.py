@@ -108,7 +108,7 @@ def _outputs(status: np.ndarray, event_time: np.ndarray, event_vehicle: np.ndarr
 
 
 # A chunk of lanes costs LANES runs' work whatever its number of real runs; below this many, the scalar kernel
-# is cheaper (see the README's speed section). Both give the same bits.
+# is cheaper (see docs/performance.md). Both give the same bits.
 MIN_LANES_RUNS = kernel.LANES // 4
 
 

@@ -8,7 +8,7 @@ shared actuator (tau, t_d, xi) vehicle n answers its predecessor's speed through
     G(s) = e^{-s t_d} (f_a e^{-s theta} s^2 + f_f s + f_H) / D(s),
     D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 - f_v s + f_H).
 
-For Davis's law (f_H = alpha/h, f_v = -(alpha + k), f_f = k, f_a = 0) this is (docs/modelling-choices.md)
+For Davis's law (f_H = alpha/h, f_v = -(alpha + k), f_f = k, f_a = 0) this is (docs/model.md)
 
     G(s) = e^{-s t_d} (k s + alpha/h) / D(s),
     D(s) = tau s^3 + s^2 + e^{-s t_d} (xi s^2 + (alpha + k) s + alpha/h),
@@ -30,7 +30,7 @@ _TAIL = 0.5
 # A gain within this of 1 counts as <= 1: G(0) = 1 exactly, and round-off near omega -> 0 is ~1e-15.
 GAIN_TOL = 1e-9
 # "Unacceptable acceleration oscillations" (ref. [22], which we do not have): a resonant peak of |G(i omega)|
-# at omega > 0 at least this high (docs/modelling-choices.md). Without a threshold the class is ill-posed with a
+# at omega > 0 at least this high (docs/model.md). Without a threshold the class is ill-posed with a
 # delay: |D(i omega)| then wiggles at every frequency, so |G| is never monotone.
 RESONANCE_THRESHOLD = 0.9
 # Beyond omega_end, |numerator| <= this * |P|, so |G| <= _NUM_TAIL / (1 - _TAIL) = 0.4 < RESONANCE_THRESHOLD:

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from accplat import baselines, bench, config, simulate
+from accplat import baselines, bench, config, laws, simulate
 from accplat.config import Perturbation
 
 MODELS = {
@@ -99,7 +99,8 @@ def test_run_bench_quick_writes_json(tmp_path):
     result = bench.run_bench(quick=True, repeats=1, results_dir=tmp_path, sizes=small)
     on_disk = json.loads((tmp_path / "bench.json").read_text())
     assert on_disk == result
-    assert set(result) == {"kernel", "baselines", "ratios", "jit", "reproduce", "machine", "notes"}
+    assert set(result) == {"kernel", "laws", "baselines", "ratios", "jit", "reproduce", "machine", "notes"}
+    assert set(result["laws"]) == set(laws.NAMES) and all(v > 0 for v in result["laws"].values())
     for model in ("simple", "general"):
         assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_all_cores",
                                                 "scalar_batch_one_core", "scalar_batch_all_cores"}

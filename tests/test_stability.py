@@ -23,7 +23,7 @@ def test_string_stability_line_of_the_simple_model():
 @pytest.mark.parametrize("alpha,k,h,xi", [(2.0, 1.0, 1.0, 0.0), (2.0, 1.0, 1.0, 0.5), (2.0, 1.0, 1.0, 0.75),
                                           (1.0, 0.8, 1.0, 0.2), (3.0, 0.5, 2.0, 0.1), (0.5, 1.5, 0.7, 0.0)])
 def test_tau_max_at_zero_delay(alpha, k, h, xi):
-    """The numerical verdict flips at the closed-form tau_max (docs/modelling-choices.md) within 0.5 %."""
+    """The numerical verdict flips at the closed-form tau_max (docs/model.md) within 0.5 %."""
     tm = float(st.tau_max(alpha, k, h, xi))
     r = st.analyse(alpha, k, h, np.array([tm * 0.995, tm * 1.005]), 0.0, xi)
     assert list(r["string_stable"]) == [True, False]
