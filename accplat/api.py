@@ -29,12 +29,10 @@ needs when called.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -110,29 +108,6 @@ def set_options(overrides: dict[str, Any]) -> list[str]:
 # ---------------------------------------------------------------------------------------------- run and load
 
 
-@contextlib.contextmanager
-def _keeping_matplotlib_backend():
-    """The figures' module (accplat.views.common) selects Agg when first imported, as the CLI only writes files;
-    a notebook's backend (inline, where the kernel set MPLBACKEND) comes back after the call that imported it."""
-    loaded = "accplat.views.common" in sys.modules
-    mpl = sys.modules.get("matplotlib")
-    # the raw setting, as matplotlib reads it itself: reading rcParams["backend"] would resolve it
-    before = dict.get(mpl.rcParams, "backend") if mpl else os.environ.get("MPLBACKEND")
-    try:
-        yield
-    finally:
-        if not loaded and "accplat.views.common" in sys.modules and isinstance(before, str) \
-                and before.lower() != "agg":
-            import matplotlib
-
-            shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
-            with contextlib.suppress(ImportError, ValueError):  # a backend that cannot start here stays Agg
-                if shell is not None and before.endswith("backend_inline"):
-                    shell.run_line_magic("matplotlib", "inline")  # also puts back IPython's display of figures
-                else:
-                    matplotlib.use(before)
-
-
 @dataclass(frozen=True, eq=False)
 class Result:
     """A stored experiment result: its table, its provenance metadata (config, hash, code version, timings,
@@ -179,8 +154,7 @@ def run(name: str, *, results_dir: str | os.PathLike | None = None, force: bool 
     from . import experiments, store
 
     exp = experiments.load_experiment(name, set_options(overrides))
-    with _keeping_matplotlib_backend():
-        result = experiments.run(exp, _results_dir(results_dir), force=force, record=record, yes=yes)
+    result = experiments.run(exp, _results_dir(results_dir), force=force, record=record, yes=yes)
     table, meta = store.read_table(result.path)
     return Result(name, table, meta, result.path, result.hash, result.cache_hit, result.recording)
 

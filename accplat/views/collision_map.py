@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from ..config import Experiment
@@ -38,7 +39,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     contour where every vehicle's loop stops being internally stable, and the string-stability line."""
     sw = exp.sweep
     names = [v for v in ("uniform", "mixed") if v in set(table["variant"])]
-    fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 5.4), squeeze=False)
+    fig = Figure(figsize=(6.2 * len(names), 5.4))
+    axes = fig.subplots(1, len(names), squeeze=False)
     fig.subplots_adjust(bottom=0.3, top=0.8, left=0.07, right=0.98, wspace=0.15)
     extra = only_mixed(table, sw.x, sw.y) if len(names) == 2 else pd.DataFrame(columns=[sw.x, sw.y])
     for ax, name in zip(axes[0], names):
@@ -64,8 +66,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         n_unsafe = int(sub["unsafe"].sum())
         ax.set_title(f"{name}: {n_unsafe} of {len(sub)} cells collide", fontsize=9)
     handles = [Patch(color=c, label=t) for c, t in zip(COLOURS, CLASSES)]
-    handles += [plt.Line2D([], [], color="tab:blue", label="edge of internal stability (every vehicle's loop)"),
-                plt.Line2D([], [], color="k", ls="--", label="uniform string-stability line")]
+    handles += [Line2D([], [], color="tab:blue", label="edge of internal stability (every vehicle's loop)"),
+                Line2D([], [], color="k", ls="--", label="uniform string-stability line")]
     fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=7, bbox_to_anchor=(0.5, 0.96))
     fig.suptitle(exp.title, fontsize=10, y=0.995)
     save_captioned(fig, exp.caption + f" {len(extra)} cells collide only in the mixed platoon; "

@@ -6,14 +6,13 @@ import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+# Figures are made as plain Figure objects, never through pyplot: saving one needs no GUI backend, and importing
+# the views leaves a notebook's backend (inline) as it was.
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..params import label  # noqa: E402,F401  (re-exported for the views)
-from ..store import atomic_write_bytes  # noqa: E402
+from ..params import label  # noqa: F401  (re-exported for the views)
+from ..store import atomic_write_bytes
 
 
 
@@ -33,7 +32,8 @@ class Recorded:
 
 def new_figure(height: float = 5.6):
     """One axes on the house's figure size, with room below for the caption."""
-    fig, ax = plt.subplots(figsize=(7.2, height))
+    fig = Figure(figsize=(7.2, height))
+    ax = fig.subplots()
     fig.subplots_adjust(bottom=0.27, top=0.93, left=0.11, right=0.97)
     return fig, ax
 
@@ -44,7 +44,6 @@ def save_captioned(fig, caption: str, config_hash: str, out: Path, *, width: int
     fig.text(0.01, y, "\n".join(textwrap.wrap(caption, width)) + f"\nconfig hash {config_hash}",
              fontsize=6.5, va="bottom", ha="left", color="0.25")
     atomic_write_bytes(out, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
-    plt.close(fig)
 
 
 def finish(fig, ax, exp, meta: dict, out: Path, note: str) -> None:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 
 from ..config import Experiment
 from .common import Recorded, new_figure, save_captioned
@@ -19,7 +19,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     a_max = exp.model.a_max
     summary = table.groupby("vehicle").first()
     if sw.style == "panels":
-        fig, axes = plt.subplots(len(vehicles), 1, figsize=(7.2, 2.3 * len(vehicles) + 1.6), sharex=True)
+        fig = Figure(figsize=(7.2, 2.3 * len(vehicles) + 1.6))
+        axes = fig.subplots(len(vehicles), 1, sharex=True)
         axes = np.atleast_1d(axes)
         fig.subplots_adjust(bottom=0.2, top=0.93, left=0.1, right=0.9, hspace=0.25)
         for ax, n in zip(axes, vehicles):

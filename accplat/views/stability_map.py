@@ -5,10 +5,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
@@ -31,7 +31,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     n = len(panels)
     ncols = min(n, 2)
     nrows = (n + ncols - 1) // ncols
-    fig, axes = plt.subplots(nrows, ncols, figsize=(6.2 * ncols if n > 1 else 7.2, 4.3 * nrows + 1.4), squeeze=False)
+    fig = Figure(figsize=(6.2 * ncols if n > 1 else 7.2, 4.3 * nrows + 1.4))
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     fig.subplots_adjust(bottom=0.09 + 0.5 / (nrows + 1), top=0.86 if nrows == 1 else 0.9, left=0.08, right=0.98,
                         hspace=0.3, wspace=0.15)
     xs, ys = np.sort(table[xname].unique()), np.sort(table[yname].unique())
