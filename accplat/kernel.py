@@ -333,7 +333,8 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # acceleration received ff > 0 steps late. The delay lines ring[slot, follower, lane] (commands) and
 # acc_ring[slot, follower, lane] (applied accelerations of the vehicle ahead) are separate arrays, copied to
 # F_DELAYED (a_d(t - t_d)) and F_AFRONT before each step and from F_COMMAND and F_ACC after it, so that the hot
-# loop touches st and lp only.
+# loop touches st and lp only. Within a step F_COMMAND first holds the law's command A, from the law's own loop
+# (`_lanes_command`), which the actuator's loop (`_lanes_vehicle`) reads and replaces by the delayed command a_d.
 F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC, F_AFRONT = range(10)
 N_FIELDS = 10
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
@@ -353,15 +354,30 @@ def run_mode(tau, nd):
 
 
 @njit(inline="always", **JIT)
-def _lanes_vehicle(command, mode, semi_implicit, speed_floor, dt, lp, st, me, pme, front):
-    """One follower, one step, every lane: `_run_one`'s command (the law's `command`, then Eqs. 5.1-5.2),
-    kinematics and summaries fused in one loop over lanes. `me` is the follower's offset in st (the vehicle ahead
-    is the block before; its F_V_OLD and F_V are its speeds at t and t + dt), `pme` the offset of its parameters
-    in lp, `front` the offset of the predecessor's acceleration it reads (the block ahead's F_ACC, or its own
-    F_AFRONT), all np.uint64. The summaries are updated even from a non-finite state, where `_run_one` stops
-    first: the caller re-runs such a run through it. Returns the number of lanes with an event (a non-finite
-    state, or H <= threshold), which the caller sorts out. Inlined with a constant law and `mode`, so each pair
-    compiles to its own loop."""
+def _lanes_command(command, lp, st, me, pme, front):
+    """One follower's law, one step, every lane: its command A from the state at t into F_COMMAND. `me` is the
+    follower's offset in st (the vehicle ahead is the block before; its F_V_OLD is its speed at t, as it has been
+    advanced already), `pme` the offset of its parameters in lp, `front` the offset of the predecessor's
+    acceleration it reads (the block ahead's F_ACC, or its own F_AFRONT), all np.uint64. Inlined with a constant
+    law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and per actuator
+    branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast (measured: with
+    the 16 fused (law, branch) loops of four laws in one chunk, davis's ran 35 % slower than before there were
+    laws; split, 17 %, the cost of the extra loop and of A's store and load)."""
+    ahead = me - _BLOCK
+    for ln in range(_LANES):
+        st[me + _COMMAND + ln] = command(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln],
+                                       lp[pme + _C3 + ln], lp[pme + _C4 + ln], lp[pme + _C5 + ln],
+                                       lp[pme + _C6 + ln], lp[pme + _C7 + ln], st[me + _H + ln], st[me + _V + ln],
+                                       st[ahead + _V_OLD + ln], st[front + ln])
+
+
+@njit(inline="always", **JIT)
+def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
+    """One follower, one step, every lane: `_run_one`'s actuator (Eqs. 5.1-5.2) on the law's command in F_COMMAND,
+    kinematics and summaries fused in one loop over lanes (`me`, `pme` as for `_lanes_command`). The summaries are
+    updated even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run through it.
+    Returns the number of lanes with an event (a non-finite state, or H <= threshold), which the caller sorts out.
+    Inlined with a constant `mode`, so each branch compiles to its own loop."""
     ahead = me - _BLOCK
     events = 0
     for ln in range(_LANES):
@@ -369,9 +385,7 @@ def _lanes_vehicle(command, mode, semi_implicit, speed_floor, dt, lp, st, me, pm
         h_i = st[me + _H + ln]
         v_ahead, v_ahead_new = st[ahead + _V_OLD + ln], st[ahead + _V + ln]
         a_max, lo = lp[pme + _A_MAX + ln], -lp[pme + _B_MAX + ln]  # the clip [-b_max, a_max] of Eqs. 2.1, 5.2
-        A = command(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln], lp[pme + _C3 + ln],
-                    lp[pme + _C4 + ln], lp[pme + _C5 + ln], lp[pme + _C6 + ln], lp[pme + _C7 + ln],
-                    h_i, v_i, v_ahead, st[front + ln])
+        A = st[me + _COMMAND + ln]
         if mode == MODE_INSTANT:
             a_i = _clip(A * lp[pme + _INV_1XI + ln], lo, a_max)
             a_next = a_i
@@ -406,14 +420,12 @@ def _lanes_vehicle(command, mode, semi_implicit, speed_floor, dt, lp, st, me, pm
     return events
 
 
-# One follower's step for a runtime (law, mode): every pair is a call with constants, so each compiles to its own
-# vectorised loop (generated from the registry of laws).
-_STEP_ARGS = "semi_implicit, speed_floor, dt, lp, st, me, pme, front"
-_lanes_step = njit(**INLINE)(_generated(
-    "_lanes_step", f"def _lanes_step(law, mode, {_STEP_ARGS}):\n" + "".join(
-        f"    if law == {i} and mode == {m}:\n        return _lanes_vehicle(law_{i}, {m}, {_STEP_ARGS})\n"
-        for i in _LAW_IDS for m in MODES) + "    return 0\n",
-    dict(_COMMANDS, _lanes_vehicle=_lanes_vehicle)))
+# One follower's law for a runtime law id, generated from the registry of laws: each arm a call with a constant
+# law, so that each law's loop is its own.
+_lanes_law = njit(**INLINE)(_generated(
+    "_lanes_law", "def _lanes_law(law, lp, st, me, pme, front):\n" + "".join(
+        f"    {'if' if j == 0 else 'elif'} law == {i}:\n        _lanes_command(law_{i}, lp, st, me, pme, front)\n"
+        for j, i in enumerate(_LAW_IDS)), dict(_COMMANDS, _lanes_command=_lanes_command)))
 
 
 @njit(**JIT)
@@ -544,7 +556,16 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
             front = me + _AFRONT if ff[i] > 0 else me - _BLOCK + _ACC
-            events = _lanes_step(law[i], modes[i], semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, front)
+            _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
+            mode = modes[i]
+            if mode == MODE_INSTANT:
+                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
+            elif mode == MODE_DELAY:
+                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
+            elif mode == MODE_LAG:
+                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
+            else:
+                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
             if events == 0:
                 continue
             s = st[i + 1]
