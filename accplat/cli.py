@@ -533,6 +533,10 @@ def simulate(
                           "results directory (relative paths are taken from it); open with `rerun PATH`.")] = None,
         rrd_every: Annotated[int, typer.Option(help="Record every n-th step in --rrd.")] = 10,
         yes: Annotated[bool, typer.Option("--yes", help="Allow a run above 2e10 vehicle-steps.")] = False,
+        after_collision: Annotated[bool, typer.Option(
+            "--after-collision", help="Run on past the first collision to the end (vehicles then pass through each "
+                                      "other): the summaries and --rrd cover the whole run, not physics after the "
+                                      "crash. Default: stop at the first collision.")] = False,
         set_: Annotated[Optional[list[str]], typer.Option(
             "--set", help="Override a value of the run's config as in `run`, e.g. a mixed platoon: "
                           "--set 'vehicles=[{index=3, tau=0.5, td=0.3}]' (vehicle 3 with its own lag and "
@@ -541,7 +545,9 @@ def simulate(
 
     The options build a `single` experiment (the same config, validation, work limit and hash as an experiment
     file). Reports whether and when a collision (H <= threshold, Eq. 3.1) first occurs and in which vehicle, and
-    per vehicle the minimum headway, peak |a| and the speed range. Nothing is stored unless --rrd is given.
+    per vehicle the minimum headway, peak |a| and the speed range. The run stops at the first collision: the
+    summaries (and --rrd's recording) cover it up to and including the collision step, unless --after-collision
+    is given. Nothing is stored unless --rrd is given.
     """
     from . import config, experiments
     from .kinds import KINDS
@@ -568,14 +574,17 @@ def simulate(
             fail(f"--rrd-every = {rrd_every}: allowed >= 1")
     experiments.check_work(exp, yes)
     single = KINDS["single"]
+    stop = not after_collision
     if rrd is None:
-        table, info = single.run(exp)
+        table, info = single.run(exp, stop_at_collision=stop)
     else:  # one run gives both the summary and the recorded time series
-        traj = single.trajectory(exp, every=rrd_every)
+        traj = single.trajectory(exp, every=rrd_every, stop_at_collision=stop)
         table, info = single.summary(exp, traj)
         experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every, known={"run": traj})
+    stopped = bool(info["collided"]) and stop
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
-               collision_vehicle=info["collision_vehicle"], min_headway=float(table["min_headway"].min()),
+               collision_vehicle=info["collision_vehicle"], stopped_at_collision=stopped,
+               min_headway=float(table["min_headway"].min()),
                **{name: table[col].tolist() for name, col in (
                    ("min_headway_per_vehicle", "min_headway"), ("peak_abs_acceleration", "peak_abs_a"),
                    ("min_speed", "min_speed"), ("max_speed", "max_speed"))})
@@ -593,6 +602,11 @@ def simulate(
     else:
         verdict = "no collision"
     typer.echo(f"{verdict}; minimum headway {out['min_headway']:.4g} m")
+    if stopped:
+        typer.echo("stopped at the collision: the numbers below cover the run up to it (--after-collision: run on)")
+    elif info["collided"]:
+        typer.echo("ran on after the collision (--after-collision): vehicles pass through each other, and the "
+                   "numbers below include the run after the crash")
     typer.echo(f"{'vehicle':>7} {'min H [m]':>11} {'at t [s]':>9} {'peak|a|':>8} {'min v':>8} {'max v':>8}")
     for r in table.itertuples():
         typer.echo(f"{r.vehicle:7d} {r.min_headway:11.4g} {r.min_headway_time:9.2f} {r.peak_abs_a:8.4f} "

@@ -623,21 +623,39 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
 
 @njit(**JIT)
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                    history_initial, every, out_H, out_v, out_a, out_v_lead, out_x_lead, summary):
+                    history_initial, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead, summary):
     """One run; record H, v, a of every follower and the leader's speed and position (x_lead(0) = 0)
-    every `every` steps, t = 0 first, through the same `_run_one` as the batch (no collision stop).
-    Followers' positions follow from H (Eq. 4.14). summary (7, N) receives the batch's per-vehicle
-    summaries (min H, its time, peak |a|, min v, max v, final v, final H). Returns (rows written, status,
-    event time, 0-based event vehicle) as `_run_one` (-1.0, -1 if no event)."""
+    every `every` steps, t = 0 first, through the same `_run_one` as the batch, which stops at the first collision
+    when `stop_at_collision` is set (as the batch does) and at a divergence always. Followers' positions follow
+    from H (Eq. 4.14). summary (7, N) receives the batch's per-vehicle summaries (min H, its time, peak |a|,
+    min v, max v, final v, final H), up to and including the step of the stop when the run stopped. Returns (rows
+    written, status, event time, 0-based event vehicle) as `_run_one` (-1.0, -1 if no event).
+
+    Rows written: all of them (a_lead.size // every + 1) for a run to the end; for a run that stopped in the step
+    from t to t + dt, the rows up to and including t's (the state at the stop is in the summaries, not a row:
+    `_run_one` stops inside the step, vehicles behind the stopping one not advanced). A collision in the initial
+    state stops before any step: its one row is the initial state (H0, v0, a0 as the acceleration)."""
     H, v = H0.copy(), v0.copy()
     stats = np.empty((5, H0.shape[0]))
     status, t, n = _run_one(params, delay_steps, H, v, a0.copy(), v_lead0, a_lead, dt, semi_implicit, speed_floor,
-                            threshold, history_initial, False, stats, every, out_H, out_v, out_a, out_v_lead,
-                            out_x_lead)
+                            threshold, history_initial, stop_at_collision, stats, every, out_H, out_v, out_a,
+                            out_v_lead, out_x_lead)
     summary[:5, :] = stats
     summary[5, :] = v
     summary[6, :] = H
-    return a_lead.shape[0] // every + 1, status, t, n
+    rows = a_lead.shape[0] // every + 1
+    if status == STATUS_DIVERGED or (status == STATUS_COLLIDED and stop_at_collision):
+        stopped_step = int(np.round(t / dt)) - 1  # the step that began at stopped_step * dt; -1: the initial state
+        if stopped_step < 0:
+            out_H[0, :] = H0
+            out_v[0, :] = v0
+            out_a[0, :] = a0
+            out_v_lead[0] = v_lead0
+            out_x_lead[0] = 0.0
+            rows = 1
+        else:
+            rows = stopped_step // every + 1
+    return rows, status, t, n
 
 
 numba.config.CACHE_DIR = _previous_cache_dir  # the locators above are fixed; leave numba's setting as it was

@@ -168,11 +168,18 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     return out
 
 
-def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1, D: float = 0.0) -> dict:
+def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1, D: float = 0.0,
+                   stop_at_collision: bool = False) -> dict:
     """Full time series of one run, every `every`-th step: t, H, v, a, x (N columns) and the leader's v, x;
-    and what `run_batch` reports for the run (collisions at num.collision_threshold, never stopping): status,
-    collided, diverged, collision_time (NaN if none), collision_vehicle (1-based, 0 if none) and the
-    BATCH_FIELDS as (N,) arrays."""
+    and what `run_batch` reports for the run (collisions at num.collision_threshold): status, collided, diverged,
+    collision_time (NaN if none), collision_vehicle (1-based, 0 if none) and the BATCH_FIELDS as (N,) arrays;
+    `rows`, the number of rows of the time series, and `stopped`, whether the run ended before its last step.
+
+    By default the run goes on through a collision (vehicles pass through each other) to the end. With
+    stop_at_collision it stops in the step of the first collision, as run_batch(..., stop_at_collision=True)
+    does: the summaries then cover the run up to and including that step, and the time series holds only the
+    rows recorded before it (t < collision_time), so nothing after the stop is in the arrays. A divergence
+    (non-finite state) stops a run either way, the time series cut the same way."""
     if every < 1:
         raise ValueError("every must be >= 1")
     steps = a_lead.size
@@ -187,11 +194,14 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
         np.ascontiguousarray(per_vehicle, dtype=np.float64), np.ascontiguousarray(delays, dtype=np.int64),
         np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
         np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0), np.ascontiguousarray(a_lead, dtype=np.float64),
-        float(num.dt), semi, floor, float(num.collision_threshold), hist, np.int64(every), H, v, a, v_lead, x_lead,
-        summary)
-    assert n == rows
+        float(num.dt), semi, floor, float(num.collision_threshold), hist, bool(stop_at_collision), np.int64(every),
+        H, v, a, v_lead, x_lead, summary)
+    assert 1 <= n <= rows
+    stopped = status == kernel.STATUS_DIVERGED or (status == kernel.STATUS_COLLIDED and bool(stop_at_collision))
+    H, v, a, v_lead, x_lead = H[:n], v[:n], a[:n], v_lead[:n], x_lead[:n]
     x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
-    result = dict(t=np.arange(rows) * every * num.dt, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead)
+    result = dict(t=np.arange(n) * every * num.dt, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead, rows=int(n),
+                  stopped=bool(stopped))
     result.update({key: value[0] for key, value in _outputs(np.array([status]), np.array([event_time]),
                                                             np.array([event_vehicle])).items()})
     result.update(zip(BATCH_FIELDS, summary))

@@ -30,12 +30,14 @@ def planned_runs(exp: Experiment) -> int:
     return 1
 
 
-def trajectory(exp: Experiment, every: int) -> dict:
-    """The platoon's time series every `every`-th step, with its status and per-vehicle summaries."""
+def trajectory(exp: Experiment, every: int, stop_at_collision: bool = False) -> dict:
+    """The platoon's time series every `every`-th step, with its status and per-vehicle summaries; with
+    stop_at_collision, up to the first collision only (accplat.simulate.run_trajectory)."""
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     _, a_lead = simulate.leader(exp)
-    return simulate.run_trajectory(simulate.platoon(exp), a_lead, exp.numerics, every=every, D=exp.model.D)
+    return simulate.run_trajectory(simulate.platoon(exp), a_lead, exp.numerics, every=every, D=exp.model.D,
+                                   stop_at_collision=stop_at_collision)
 
 
 def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
@@ -50,9 +52,15 @@ def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
     return table, info
 
 
-def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+def run(exp: Experiment, progress: Progress = no_progress,
+        stop_at_collision: bool = False) -> tuple[pd.DataFrame, dict]:
     """One platoon: per-vehicle summary (vehicle 1 first). No time series is kept (one row at t = 0 and one at the
-    end), so this is the batch's run on the scalar path, the same numbers bit for bit."""
-    table, info = summary(exp, trajectory(exp, every=max(1, round(exp.numerics.duration / exp.numerics.dt))))
+    end), so this is the batch's run on the scalar path, the same numbers bit for bit.
+
+    An experiment's table (`accplat run`) covers the whole run, through a collision (stop_at_collision False, as
+    it always has: its data does not change); `accplat simulate` stops at the first collision unless told
+    otherwise."""
+    every = max(1, round(exp.numerics.duration / exp.numerics.dt))
+    table, info = summary(exp, trajectory(exp, every=every, stop_at_collision=stop_at_collision))
     progress(1, 1)
     return table, info
