@@ -177,9 +177,12 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
 
     By default the run goes on through a collision (vehicles pass through each other) to the end. With
     stop_at_collision it stops in the step of the first collision, as run_batch(..., stop_at_collision=True)
-    does: the summaries then cover the run up to and including that step, and the time series holds only the
-    rows recorded before it (t < collision_time), so nothing after the stop is in the arrays. A divergence
-    (non-finite state) stops a run either way, the time series cut the same way."""
+    does: the summaries then cover the run up to and including that step (bit for bit the batch's), and the time
+    series ends at the collision: the rows recorded before it (every `every`-th step, t < collision_time) and a
+    last row at t = collision_time, the whole platoon's state then (a second kernel call over the steps up to the
+    collision; its `a` is the acceleration each vehicle would apply next, with the leader's taken as 0 there).
+    Nothing after the collision is in the arrays. A divergence (non-finite state) stops a run either way; its
+    time series ends at the last row recorded before it."""
     if every < 1:
         raise ValueError("every must be >= 1")
     steps = a_lead.size
@@ -199,9 +202,17 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
     assert 1 <= n <= rows
     stopped = status == kernel.STATUS_DIVERGED or (status == kernel.STATUS_COLLIDED and bool(stop_at_collision))
     H, v, a, v_lead, x_lead = H[:n], v[:n], a[:n], v_lead[:n], x_lead[:n]
+    t = np.arange(n) * every * num.dt
+    done = int(round(event_time / num.dt))  # the steps run up to the stop
+    if stopped and status == kernel.STATUS_COLLIDED and done > 0:
+        # The state at the collision: the same run over `done` steps, recorded at t = 0 and at its end.
+        last = run_trajectory(p, a_lead[:done], num, every=done, D=D)
+        H, v, a = np.vstack([H, last["H"][-1:]]), np.vstack([v, last["v"][-1:]]), np.vstack([a, last["a"][-1:]])
+        v_lead, x_lead = np.r_[v_lead, last["v_lead"][-1]], np.r_[x_lead, last["x_lead"][-1]]
+        t = np.r_[t, event_time]
+        n += 1
     x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
-    result = dict(t=np.arange(n) * every * num.dt, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead, rows=int(n),
-                  stopped=bool(stopped))
+    result = dict(t=t, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead, rows=int(n), stopped=bool(stopped))
     result.update({key: value[0] for key, value in _outputs(np.array([status]), np.array([event_time]),
                                                             np.array([event_vehicle])).items()})
     result.update(zip(BATCH_FIELDS, summary))
