@@ -95,19 +95,23 @@ def find(name: str) -> Entry:
     return known[name]
 
 
-def copy_shipped(source: str, name: str, directory: Path | None = None) -> Path:
+def copy_shipped(source: str, name: str, directory: Path | None = None, shadow: bool = False) -> Path:
     """Copy the shipped experiment `source` to `directory`/`name`.toml (default: the user folder,
     $ACCPLAT_EXPERIMENTS or ./experiments, created if missing) and return the new path.
 
-    Refuses an invalid name, an unknown source and an existing target. The copy is written to a temp file and
-    hard-linked into place, which fails rather than overwrites if the target appeared meanwhile: no partial file
-    under the final name, no temp file left behind.
+    Refuses an invalid name, an unknown source, an existing target, and the name of a shipped experiment unless
+    `shadow` (a user file of that name takes the shipped one's place, see `entries`: asked for, never by
+    accident). The copy is written to a temp file and hard-linked into place, which fails rather than overwrites
+    if the target appeared meanwhile: no partial file under the final name, no temp file left behind.
     """
     if not NAME_RE.match(name):
         raise ConfigError(f"NAME = {name!r}: must match [a-z0-9_-]+")
     shipped = shipped_dir()
     if not NAME_RE.match(source) or not (shipped / f"{source}.toml").is_file():
         raise ConfigError(f"--from {source!r}: not a shipped experiment; allowed: {', '.join(names_in(shipped))}")
+    if not shadow and (shipped / f"{name}.toml").is_file():
+        raise ConfigError(f"NAME = {name!r}: a shipped experiment's name; the copy would replace the shipped {name} "
+                          f"wherever this folder is used; choose another NAME, or pass --shadow to mean it")
     if directory is None:
         env = os.environ.get("ACCPLAT_EXPERIMENTS")
         directory = Path(env) if env else Path.cwd() / "experiments"

@@ -258,14 +258,21 @@ def laws_cmd():
 @app.command()
 @user_errors
 def new(name: Annotated[str, typer.Argument(help="The new experiment's name ([a-z0-9_-]+).")],
-        from_: Annotated[str, typer.Option("--from", help="The shipped experiment to copy, e.g. fig04.")]):
+        from_: Annotated[str, typer.Option("--from", help="The shipped experiment to copy, e.g. fig04.")],
+        shadow: Annotated[bool, typer.Option(
+            "--shadow", help="Allow NAME to be a shipped experiment's: the copy then replaces the shipped one "
+                             "wherever this folder is used (`accplat list` says so).")] = False):
     """Copy a shipped experiment to ./experiments/NAME.toml (or $ACCPLAT_EXPERIMENTS) to edit; never overwrites.
 
-    Then change a number and `accplat run NAME`; the file takes precedence over a shipped one of the same name.
+    Then change a number and `accplat run NAME`. NAME must not be a shipped experiment's unless --shadow is given:
+    a user file takes precedence over a shipped one of the same name.
     """
     from . import catalog
 
-    typer.echo(f"{name}: copied the shipped {from_} -> {catalog.copy_shipped(from_, name)}")
+    path = catalog.copy_shipped(from_, name, shadow=shadow)
+    replaces = f" (replaces the shipped {name} here: --shadow)" if shadow and name in catalog.names_in(
+        catalog.shipped_dir()) else ""
+    typer.echo(f"{name}: copied the shipped {from_} -> {path}{replaces}")
 
 
 @app.command()

@@ -126,6 +126,20 @@ def test_new_refuses_bad_names_and_writes_nothing(folder, args, words):
     assert list(folder.iterdir()) == []
 
 
+def test_new_refuses_a_shipped_name_unless_asked_to_shadow_it(folder):
+    """`new fig02 --from fig04` would quietly put Fig. 4's config under Fig. 2's name: one line, exit 2, nothing."""
+    for args in (["new", "fig02", "--from", "fig04"], ["new", "fig04", "--from", "fig04"]):
+        one_line_error(CliRunner().invoke(app, args), "fig0", "shipped", "--shadow")
+        assert list(folder.iterdir()) == []
+    r = CliRunner().invoke(app, ["new", "fig02", "--from", "fig04", "--shadow"])
+    assert r.exit_code == 0 and "replaces the shipped fig02" in r.output, r.output
+    copy = folder / "experiments" / "fig02.toml"
+    assert copy.read_bytes() == (catalog.shipped_dir() / "fig04.toml").read_bytes()
+    assert catalog.entries()["fig02"].shadows == catalog.shipped_dir() / "fig02.toml"
+    r = CliRunner().invoke(app, ["new", "mine", "--from", "fig04", "--shadow"])  # --shadow on a new name: a copy
+    assert r.exit_code == 0 and "replaces" not in r.output, r.output
+
+
 def test_new_into_a_file_is_a_clean_error(folder):
     (folder / "experiments").write_text("not a folder")
     one_line_error(CliRunner().invoke(app, ["new", "ok", "--from", "fig04"]), "experiments", "not a directory")
