@@ -9,11 +9,13 @@ UV_VERSION ?= 0.13.15
 LOCK_VENV  := $(VENV)/lock-tool
 LOCK_FLAGS ?=
 
-.PHONY: reproduce test lint bench status lock clean clean-results help mutants
+.PHONY: reproduce test test-fast lint bench status lock clean clean-results help mutants
 
 help:
 	@echo "make reproduce   build every figure (results/figures/*.png) from cached or fresh tables, then results/report.html"
-	@echo "make test        lint (ruff) and run the test suite"
+	@echo "make test        lint (ruff) and run the whole test suite (what CI runs: before landing a change)"
+	@echo "make test-fast   lint and the tests not marked slow (pytest -m 'not slow': no full figures, wheel, viewer,"
+	@echo "                 browser, SUMO or runs of seconds), for the edit-test loop: about a minute on 2 cores"
 	@echo "make mutants     apply each mutant of tests/mutants/mutants.toml to a scratch copy, run its tests (docs/mutants.md)"
 	@echo "make lint        ruff over accplat/ and tests/ (settings in pyproject.toml)"
 	@echo "make bench       measure the kernel against the baselines (writes results/bench.json)"
@@ -47,6 +49,10 @@ reproduce: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest -q
+
+# The markers are registered in pyproject.toml; tests/conftest.py marks whole files and folders slow.
+test-fast: lint
+	$(BIN)/python -m pytest -q -m "not slow"
 
 # Not part of `make test`: run it before landing a change to a numeric module (docs/mutants.md).
 # MUTANTS_FLAGS: e.g. --verbose (how each mutant was caught), --only NAME ..., --list.

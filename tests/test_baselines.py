@@ -93,6 +93,7 @@ def test_check_baselines_passes_and_detects_a_mismatch(monkeypatch):
         bench.check_baselines(steps=300, n_batch=2)
 
 
+@pytest.mark.slow
 def test_run_bench_quick_writes_json(tmp_path):
     small = dict(batch=32, batch_steps=300, numpy_one_steps=300, numpy_batch_steps=100, python_steps=100,
                  sumo_steps=100, check_steps=200, check_batch=2, min_time=0.0)

@@ -167,10 +167,12 @@ def _region(t, xi):
     return np.isclose(t["xi"], xi) & t["string_stable"] & ~t["collided"]
 
 
+@pytest.mark.slow
 def test_fig07_holds(stored):
     assert_holds("fig07", *stored("fig07"))
 
 
+@pytest.mark.slow
 def test_fig07_overlap_with_xi_0_fails(stored):
     t, meta = stored("fig07")
     tau, td = t.loc[_region(t, 0.75).idxmax(), ["tau", "td"]]
@@ -179,12 +181,14 @@ def test_fig07_overlap_with_xi_0_fails(stored):
     assert_fails("fig07", t, meta)
 
 
+@pytest.mark.slow
 def test_fig07_empty_region_fails(stored):
     t, meta = stored("fig07")
     t.loc[_region(t, 0.75), "collided"] = True
     assert_fails("fig07", t, meta)
 
 
+@pytest.mark.slow
 def test_fig07_region_opened_to_a_tenth_fails(stored):
     t, meta = stored("fig07")
     panel = np.isclose(t["xi"], 0.75)
@@ -196,12 +200,14 @@ def test_fig07_region_opened_to_a_tenth_fails(stored):
 
 # --- Fig. 8: the square-wave xi = 0.75 region is larger than Fig. 7's ----------------------------------------
 
+@pytest.mark.slow
 def test_fig08_holds_against_fig07(stored):
     t, meta = stored("fig08")
     assert_holds("fig08", t, meta, {"fig07": stored("fig07")})
     assert holds("fig08", t, meta)[0] is None  # open without Fig. 7's table
 
 
+@pytest.mark.slow
 def test_fig08_region_no_larger_than_fig07s_fails(stored):
     t, meta = stored("fig08")
     t7, m7 = stored("fig07")
@@ -267,10 +273,12 @@ def test_fig11_lagged_region_enlarged_fails(stored):
 
 # --- ext01: the braking limit ----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_ext01_square_holds(stored):
     assert_holds("ext01_square", *stored("ext01_square"))
 
 
+@pytest.mark.slow
 def test_ext01_square_larger_b_max_colliding_higher_fails(stored):
     """One column where b_max = 2 collides 2 resolutions higher than the symmetric limit, below the line."""
     t, meta = stored("ext01_square")
@@ -284,6 +292,7 @@ def test_ext01_square_larger_b_max_colliding_higher_fails(stored):
     assert_fails("ext01_square", t, meta)
 
 
+@pytest.mark.slow
 def test_ext01_square_band_above_line_for_a_larger_b_max_fails(stored):
     t, meta = stored("ext01_square")
     e = config.from_dict(meta["config"])
@@ -308,10 +317,12 @@ def test_ext01_brake_boundary_moved_by_two_resolutions_fails(stored):
 
 # --- ext02: the band above the line does not move with N ----------------------------------------------------
 
+@pytest.mark.slow
 def test_ext02_holds(stored):
     assert_holds("ext02", *stored("ext02"))
 
 
+@pytest.mark.slow
 def test_ext02_boundary_above_line_moved_for_n_100_fails(stored):
     t, meta = stored("ext02")
     i = t.index[(t["vehicles"] == 100) & (t["alpha"] == t["alpha"].max())][0]  # above the line there
@@ -321,10 +332,12 @@ def test_ext02_boundary_above_line_moved_for_n_100_fails(stored):
 
 # --- ext03: one sluggish vehicle adds collisions, and it is the one that collides --------------------------
 
+@pytest.mark.slow
 def test_ext03_holds(stored):
     assert_holds("ext03", *stored("ext03"))
 
 
+@pytest.mark.slow
 def test_ext03_mixed_no_worse_than_uniform_fails(stored):
     t, meta = stored("ext03")
     u = t[t["variant"] == "uniform"].set_index(["alpha", "k"])["unsafe"]
@@ -333,6 +346,7 @@ def test_ext03_mixed_no_worse_than_uniform_fails(stored):
     assert_fails("ext03", t, meta)
 
 
+@pytest.mark.slow
 def test_ext03_another_vehicle_colliding_first_fails(stored):
     t, meta = stored("ext03")
     e = config.from_dict(meta["config"])
@@ -344,26 +358,31 @@ def test_ext03_another_vehicle_colliding_first_fails(stored):
 
 # --- ext04: cooperative ACC --------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_ext04_kappa_holds(stored):
     assert_holds("ext04_kappa", *stored("ext04_kappa"))
 
 
+@pytest.mark.slow
 def test_ext04_kappa_no_collision_left_at_kappa_1_fails(stored):
     t, meta = stored("ext04_kappa")
     t.loc[t["kappa"] == 1.0, "k_collision"] = np.nan
     assert_fails("ext04_kappa", t, meta)
 
 
+@pytest.mark.slow
 def test_ext04_kappa_region_not_shrinking_with_kappa_fails(stored):
     t, meta = stored("ext04_kappa")
     t.loc[t["kappa"] == 0.5, "k_collision"] = t.loc[t["kappa"] == 0.0, "k_collision"].to_numpy() + 0.1
     assert_fails("ext04_kappa", t, meta)
 
 
+@pytest.mark.slow
 def test_ext04_theta_holds(stored):
     assert_holds("ext04_theta", *stored("ext04_theta"))
 
 
+@pytest.mark.slow
 def test_ext04_theta_region_growing_with_the_delay_fails(stored):
     t, meta = stored("ext04_theta")
     t.loc[t["theta"] == 0.5, "k_collision"] += 0.3

@@ -35,6 +35,7 @@ def table_hash(exp, executor=None):
     return store.data_sha256(table)
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_in_process_table_bit_for_bit(client):
     exp = config.resolve(RAW, "dask")
     here = table_hash(exp)

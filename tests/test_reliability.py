@@ -77,6 +77,7 @@ def started_sweep(p):
     raise AssertionError(f"the run ended without reporting a sweep in progress: {lines}, {p.communicate()}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_run_leaves_no_table_and_the_next_run_succeeds(exps, tmp_path, sig):
     results = tmp_path / "results"
@@ -99,6 +100,7 @@ def test_killed_run_leaves_no_table_and_the_next_run_succeeds(exps, tmp_path, si
     assert not list((results / "slow").glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_two_processes_on_the_same_config_both_succeed_and_leave_one_table(exps, tmp_path):
     results = tmp_path / "results"
     procs = [cli(exps, results, "run", "quick") for _ in range(2)]
@@ -137,6 +139,7 @@ def data_hash(exps, results, threads):
     return json.loads(show.stdout)["data_sha256"]
 
 
+@pytest.mark.slow
 def test_same_config_same_data_across_processes_and_thread_counts(exps, tmp_path):
     first = data_hash(exps, tmp_path / "a", 1)
     assert first == data_hash(exps, tmp_path / "b", 2) == data_hash(exps, tmp_path / "a", 2)

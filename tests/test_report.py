@@ -94,6 +94,7 @@ def bands(mask_rows):
     return int(((rows[1:] == 1) & (rows[:-1] == 0)).sum() + rows[0])
 
 
+@pytest.mark.slow  # a browser
 def test_chromium_shows_the_summary_and_every_figure(results, tmp_path):
     """Skipped where Chromium is missing, but a failure in CI (CI=true), which installs it."""
     from PIL import Image
