@@ -205,6 +205,7 @@ class Trajectory:
     min_headway: float
     config: dict = field(repr=False)  # the resolved `single` experiment (Experiment.to_dict())
     hash: str = ""  # its cache key, as an experiment file of the same config would have
+    stopped_at_collision: bool = False  # the run stopped at its first collision (the default)
 
     def summary(self) -> dict:
         """What `accplat simulate --json` prints, as a dict."""
@@ -213,7 +214,8 @@ class Trajectory:
                     collision_vehicle=self.collision_vehicle, min_headway=self.min_headway,
                     min_headway_per_vehicle=pv["min_headway"].tolist(),
                     peak_abs_acceleration=pv["peak_abs_a"].tolist(),
-                    min_speed=pv["min_speed"].tolist(), max_speed=pv["max_speed"].tolist())
+                    min_speed=pv["min_speed"].tolist(), max_speed=pv["max_speed"].tolist(),
+                    stopped_at_collision=self.stopped_at_collision)
 
     def __repr__(self) -> str:
         """One line: the outcome and the size, not the series."""
@@ -264,7 +266,7 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
              period: float = Leader.period, trace: str = "",
              perturb_vehicle: int = 1, perturb_dx: float = 0.0, perturb_dv: float = 0.0,
              per_vehicle: list[dict] | None = None, every: int = 10, yes: bool = False,
-             **model_and_numerics: Any) -> Trajectory:
+             after_collision: bool = False, **model_and_numerics: Any) -> Trajectory:
     """One platoon, as `accplat simulate` runs it: the same `single` config, validation and work limit.
 
     `law`, `vehicles` (followers), `duration` [s], `leader` (square-wave, brake-to-stop, steady, csv with
@@ -275,7 +277,9 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
     delay_history, delay_rounding); `section__key=value` reaches any other (model__v0 is idm's desired speed).
     `model`: simple or general; by default general as soon as any vehicle has tau, td or xi. `per_vehicle`: the
     [[vehicles]] list of a mixed platoon, e.g. [{"index": 3, "tau": 0.5}]. `every`: record every n-th step
-    (the summaries cover every step). `yes`: allow a run above the work limit.
+    (the summaries cover every step). `yes`: allow a run above the work limit. As `accplat simulate`, the run
+    stops at the first collision (its last row is the collision step; the summaries cover the run up to it);
+    `after_collision=True` runs on, vehicles passing through each other.
     """
     import numpy as np
     import pandas as pd
@@ -295,13 +299,13 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
     exp = config.resolve(raw, "simulate", base_dir=Path.cwd())
     experiments.check_work(exp, yes)
     single = KINDS["single"]
-    traj = single.trajectory(exp, every=every)
+    traj = single.trajectory(exp, every=every, stop_at_collision=not after_collision)
     per_vehicle_table, info = single.summary(exp, traj)
 
     t, H, v, a, x = traj["t"], traj["H"], traj["v"], traj["a"], traj["x"]
     rows, n = H.shape
     _, a_lead = sim.leader(exp)
-    steps = np.arange(rows) * every
+    steps = np.rint(t / exp.numerics.dt).astype(np.int64)  # the last row of a stopped run: the collision step
     lead_a = np.where(steps < a_lead.size, a_lead[np.minimum(steps, a_lead.size - 1)], 0.0)
     series = pd.DataFrame({
         "time": np.repeat(t, n + 1),
@@ -313,7 +317,7 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
     })
     return Trajectory(series, per_vehicle_table, info["collided"], info["diverged"], info["collision_time"],
                       info["collision_vehicle"], float(per_vehicle_table["min_headway"].min()), exp.to_dict(),
-                      experiments.key(exp))
+                      experiments.key(exp), bool(info["collided"] and not after_collision))
 
 
 # ---------------------------------------------------------------------------------------------- stability

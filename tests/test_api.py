@@ -92,10 +92,17 @@ def test_simulate_matches_the_cli_and_is_tidy(tmp_path):
                           "--vehicles", "4", "--duration", "60", "--json"],
                          capture_output=True, text=True, cwd=tmp_path, check=True)
     assert traj.summary() == json.loads(cli.stdout)
-    t = traj.table
+    on = api.simulate(alpha=0.5, k=0.5, vehicles=4, duration=60.0, every=10, after_collision=True)
+    cli_on = subprocess.run([sys.executable, "-m", "accplat", "simulate", "--alpha", "0.5", "--k", "0.5",
+                             "--vehicles", "4", "--duration", "60", "--json", "--after-collision"],
+                            capture_output=True, text=True, cwd=tmp_path, check=True)
+    assert on.summary() == json.loads(cli_on.stdout) and not on.stopped_at_collision
+    assert traj.stopped_at_collision and traj.min_headway > on.min_headway  # the crash's aftermath left out
+    t = on.table
     assert list(t.columns) == ["time", "vehicle", "position", "speed", "acceleration", "headway"]
     assert len(t) == (6000 // 10 + 1) * 5 and sorted(t.vehicle.unique()) == [0, 1, 2, 3, 4]
-    lead, first = t[t.vehicle == 0], t[t.vehicle == 1]
+    assert traj.table.time.max() == pytest.approx(traj.collision_time)
+    lead, first = t[t.vehicle == 0], t[t.vehicle == 1]  # the run on to the end
     assert lead.headway.isna().all() and lead.position.iloc[0] == 0.0
     assert first.position.to_numpy() == pytest.approx(lead.position.to_numpy() - first.headway.to_numpy() - 5.0)
     assert traj.collided and traj.collision_vehicle == 1 and 40 < traj.collision_time < 41
