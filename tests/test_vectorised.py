@@ -1,0 +1,48 @@
+"""The lanes loop stays vectorised: LLVM turns the loop over a chunk's runs into packed double arithmetic (AVX2's
+ymm or AVX-512's zmm registers) only while it can prove that nothing the loop writes overlaps what it reads, and a
+refactor can lose that silently (the numbers stay the same, the speed halves). Compiled in a fresh numba cache,
+since a function loaded from the cache has no assembly to inspect."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+CODE = """
+import json, re
+import numpy as np
+from accplat import config, kernel, leaders, simulate
+from accplat.config import Perturbation
+for model in (dict(model="simple"), dict(model="general", tau=0.3, td=0.3, xi=0.75)):
+    exp = config.resolve(dict(kind="single", model=dict(model, vehicles=4), numerics=dict(duration=1.0)), "v")
+    _, a = leaders.square_wave(16.0, 1.0, 20.0, 0.01, 100)
+    plats = [simulate.platoon(exp, perturbation=Perturbation(dx=float(d))) for d in np.linspace(0, 1, 40)]
+    simulate.run_batch(plats, a, exp.numerics)
+asm = "".join(kernel._run_lanes.inspect_asm().values())
+ops = r"v(?:mul|add|sub|max|min|fmadd\\w*)pd"
+print(json.dumps(dict(packed=len(re.findall(ops + r"\\s+[^\\n]*%[yz]mm", asm)),
+                      scalar=len(re.findall(r"v(?:mul|add|sub)sd", asm)))))
+"""
+
+
+def _has_avx() -> bool:
+    try:
+        return " avx2 " in Path("/proc/cpuinfo").read_text() or " avx512f " in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _has_avx(), reason="no AVX2 or AVX-512 on this CPU: nothing packed to look for")
+def test_the_lanes_loop_compiles_to_packed_double_arithmetic(tmp_path):
+    r = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=600,
+                       cwd=Path(__file__).resolve().parents[1],  # the tree under test (python -c imports from cwd)
+                       env={"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path), "HOME": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    counts = json.loads(r.stdout.strip().splitlines()[-1])
+    # Vectorised, the eight lanes loops (four laws' commands, four actuator branches) hold about 300 packed
+    # operations; with signed indices (numba's wraparound hides the access pattern) 48 are left (seen).
+    assert counts["packed"] >= 100, counts
