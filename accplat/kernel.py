@@ -362,7 +362,7 @@ def _lanes_command(command, lp, st, me, pme, front):
     law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and per actuator
     branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast (measured: with
     the 16 fused (law, branch) loops of four laws in one chunk, davis's ran 35 % slower than before there were
-    laws; split, 17 %, the cost of the extra loop and of A's store and load)."""
+    laws; split, 20 %, the cost of the extra loop and of A's store and load)."""
     ahead = me - _BLOCK
     for ln in range(_LANES):
         st[me + _COMMAND + ln] = command(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln],
