@@ -125,7 +125,7 @@ def _config_json(exp: Experiment) -> dict:
 
 def key(exp: Experiment) -> str:
     """The experiment's cache key: its config hash under the current code version."""
-    return config_hash(exp, store.code_version())
+    return config_hash(exp, store.code_version(exp.kind))
 
 
 # Work above this many vehicle-steps (several minutes on a 2-core machine) needs an explicit --yes.
@@ -182,7 +182,7 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     else:
         table, info = KINDS[exp.kind].run(exp, **kwargs)
     wall = time.perf_counter() - start
-    meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(),
+    meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(exp.kind),
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
                 environment=store.environment(), **info)
     store.write_table(path, table, meta)

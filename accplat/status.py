@@ -112,7 +112,7 @@ def experiment_status(name: str, results_dir: Path, directory: Path | None = Non
         return dict(record, state="stale", detail=f"{len(older)} older table(s), none readable")
     old_path, old_meta = newest
     return dict(record, state="stale", detail=f"newest stored table: {old_path}",
-                changes=what_changed(old_meta, config, store.code_version()))
+                changes=what_changed(old_meta, config, store.code_version(exp.kind)))
 
 
 def up_to_date(record: dict) -> bool:

@@ -27,19 +27,51 @@ from .errors import OutputError, os_reason
 
 META_KEY = b"accplat"
 PACKAGE_DIR = Path(__file__).resolve().parent
-# Modules whose source decides the numbers: any edit to them changes every cache key. Presentation (views/,
-# recording.py, figures' labels) and orchestration (experiments.py, executors.py, cli.py) are not among them.
-NUMERIC_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "config.py", "params.py", "parameter.py",
-                   "search.py", *sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")),
-                   *sorted(f"laws/{p.name}" for p in (PACKAGE_DIR / "laws").glob("*.py")))
+# Modules whose source decides the numbers of every table: the kernel and its wrappers, the laws, the linear
+# analysis, the config. Presentation (views/, recording.py, figures' labels) and orchestration (experiments.py,
+# executors.py, cli.py) are not among them. A table's key adds its own kind's module and the kind modules that one
+# imports (`kind_modules`), so adding a kind, or editing another, leaves it as it is.
+CORE_MODULES = ("kernel.py", "simulate.py", "leaders.py", "stability.py", "config.py", "params.py", "parameter.py",
+                "search.py", *sorted(f"laws/{p.name}" for p in (PACKAGE_DIR / "laws").glob("*.py")))
+NUMERIC_MODULES = CORE_MODULES + tuple(sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
 
 
-def code_version() -> str:
-    """accplat's version plus a hash of the numeric modules' source: the code part of every cache key."""
-    h = hashlib.sha256(__version__.encode())
-    for name in NUMERIC_MODULES:
-        h.update((PACKAGE_DIR / name).read_bytes())
-    return f"{__version__}+{h.hexdigest()[:12]}"
+def kind_modules(kind: str, package_dir: Path | None = None) -> tuple[str, ...]:
+    """The kind's module, the registry, and every kind module it imports (`from .name import`, `from . import
+    name`), transitively: the kind code a table of that kind depends on."""
+    import re
+
+    root = (package_dir or PACKAGE_DIR) / "kinds"
+    todo, seen = [kind, "__init__"], set()
+    while todo:
+        name = todo.pop()
+        if name in seen or not (root / f"{name}.py").is_file():
+            continue
+        seen.add(name)
+        text = (root / f"{name}.py").read_text(encoding="utf-8")
+        todo += re.findall(r"^from \.(\w+) import", text, re.M)
+        for group in re.findall(r"^from \. import ([\w, ]+)", text, re.M):
+            todo += [n.strip() for n in group.split(",")]
+    return tuple(sorted(f"kinds/{n}.py" for n in seen))
+
+
+_VERSIONS: dict = {}
+
+
+def code_version(kind: str | None = None) -> str:
+    """accplat's version plus a hash of the source the numbers depend on: the core modules and, for a kind, its own
+    kind modules (`kind_modules`); without a kind, every kind (`accplat --version`). Computed once per process
+    for the same files (a file's size and modification time key the cached value)."""
+    names = CORE_MODULES + (kind_modules(kind) if kind else tuple(n for n in NUMERIC_MODULES
+                                                                  if n.startswith("kinds/")))
+    paths = [PACKAGE_DIR / n for n in names]
+    stamp = (kind, str(PACKAGE_DIR), tuple((p.stat().st_size, p.stat().st_mtime_ns) for p in paths))
+    if stamp not in _VERSIONS:
+        h = hashlib.sha256(__version__.encode())
+        for p in paths:
+            h.update(p.read_bytes())
+        _VERSIONS[stamp] = f"{__version__}+{h.hexdigest()[:12]}"
+    return _VERSIONS[stamp]
 
 
 def git_commit() -> str | None:

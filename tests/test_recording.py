@@ -43,7 +43,7 @@ def two_runs():
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory, two_runs):
     exp, runs = two_runs
-    cfg, h = exp.to_dict(), config.config_hash(exp, store.code_version())
+    cfg, h = exp.to_dict(), config.config_hash(exp, store.code_version(exp.kind))
     path = tmp_path_factory.mktemp("rrd") / "fig" / f"{h}.rrd"
     out = write_recording(path, runs, name="fig-test", config=cfg, config_hash=h,
                           map_points=dict(x=[1.0, 2.0, 3.0], y=[0.2, 0.4, 0.6], verdict=[True, False, True],

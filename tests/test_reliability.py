@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from accplat import config, store
+from accplat import config, experiments, store
 from accplat.cli import app
 from accplat.config import ConfigError
 
@@ -145,18 +145,25 @@ def test_same_config_same_data_across_processes_and_thread_counts(exps, tmp_path
     assert first == data_hash(exps, tmp_path / "b", 2) == data_hash(exps, tmp_path / "a", 2)
 
 
-def test_a_numeric_edit_changes_every_cache_key_and_a_view_edit_none(tmp_path, monkeypatch):
+def test_a_tables_key_covers_the_code_its_numbers_depend_on(tmp_path, monkeypatch):
+    """fig04's key (a collision_boundary table) changes with the kernel, a law or its own kind, and not when a kind
+    is added or another kind is edited; views are never hashed."""
     for name in store.NUMERIC_MODULES:
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes((store.PACKAGE_DIR / name).read_bytes())
-    assert "kinds/collision_boundary.py" in store.NUMERIC_MODULES
     assert not any(name.startswith("views/") for name in store.NUMERIC_MODULES)
     monkeypatch.setattr(store, "PACKAGE_DIR", tmp_path)
-    before = store.code_version()
-    for edited in ("kernel.py", "kinds/collision_boundary.py"):
+    kind = experiments.load_experiment("fig04").kind
+    assert kind == "collision_boundary"
+    before = store.code_version(kind)
+    (tmp_path / "kinds" / "unrelated_new_kind.py").write_text("# a new kind\n")
+    (tmp_path / "kinds" / "acc_share.py").write_text((tmp_path / "kinds" / "acc_share.py").read_text() + "\n# edited\n")
+    assert store.code_version(kind) == before
+    assert store.code_version("boundary_family") != store.code_version(kind)  # it imports collision_boundary too
+    for edited in ("kernel.py", "laws/ovm.py", "kinds/collision_boundary.py"):
         (tmp_path / edited).write_text((tmp_path / edited).read_text() + "\n# edited\n")
-        assert store.code_version() != before
-        before = store.code_version()
+        assert store.code_version(kind) != before, edited
+        before = store.code_version(kind)
 
 
 # --- property-based: random configs and options -------------------------------------------------------
