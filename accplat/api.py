@@ -151,11 +151,11 @@ def run(name: str, *, results_dir: str | os.PathLike | None = None, force: bool 
     `record`: also write the Rerun recording beside the table (as the CLI does). `yes`: allow a sweep above
     the work limit.
     """
-    from . import experiments, store
+    from . import experiments
 
     exp = experiments.load_experiment(name, set_options(overrides))
     result = experiments.run(exp, _results_dir(results_dir), force=force, record=record, yes=yes)
-    table, meta = store.read_table(result.path)
+    table, meta = result.stored.read()
     return Result(name, table, meta, result.path, result.hash, result.cache_hit, result.recording)
 
 
@@ -163,19 +163,19 @@ def run(name: str, *, results_dir: str | os.PathLike | None = None, force: bool 
 def load(name: str, *, results_dir: str | os.PathLike | None = None, **overrides: Any) -> Result:
     """The stored result of an experiment's current config (with `overrides`, as in `run`), without running
     anything: a ConfigError if it is not stored yet, or no longer matches (stale code, corrupt file)."""
-    from . import experiments, store
+    from . import experiments
 
     exp = experiments.load_experiment(name, set_options(overrides))
     folder = _results_dir(results_dir)
-    h = experiments.key(exp)
-    path = store.table_path(folder, exp.name, h)
-    problem = store.check_cached(path, h, experiments._config_json(exp))
+    handle = experiments.Stored(exp, folder)
+    h, path = handle.hash, handle.path
+    problem = handle.problem()
     if problem is not None:
         how = f"accplat.run({name!r}{''.join(f', {k}={v!r}' for k, v in overrides.items())})"
         raise ConfigError(f"no stored table for {name} with this config (hash {h}) under {folder}: {problem}; "
                           f"run {how} or `accplat run {name}` first")
-    table, meta = store.read_table(path)
-    rrd = experiments.recording_path(path)
+    table, meta = handle.read()
+    rrd = handle.recording
     return Result(name, table, meta, path, h, True, rrd if rrd.is_file() else None)
 
 

@@ -323,7 +323,7 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
     for name in experiments.reproduce_order(experiments.available()):
         exp, result = _run_one(name, [], force)
         _report(name, result)
-        figure = experiments.plot(exp, STATE["results"]) if experiments.has_figure(exp) else None
+        figure = experiments.plot(exp, STATE["results"], result.stored) if experiments.has_figure(exp) else None
         if figure:
             typer.echo(f"{name}: figure -> {figure}")
         entries.append(experiments.manifest_entry(exp, result, figure))
@@ -348,12 +348,12 @@ def view(name: Annotated[str, typer.Argument(help="Experiment name, or a path to
     import shutil
     import subprocess
 
-    from . import experiments, store
+    from . import experiments
 
     path = Path(name)
     if path.suffix != ".rrd":
         exp = experiments.load_experiment(name, set_ or [])
-        path = experiments.recording_path(store.table_path(STATE["results"], exp.name, experiments.key(exp)))
+        path = experiments.Stored(exp, STATE["results"]).recording
         if not path.is_file():
             fail(f"no recording for {name} with this config; run `accplat run {name}` first")
     elif not path.is_file():

@@ -60,6 +60,53 @@ class RunResult:
     kernel_runs: int | None
     recording: Path | None = None
     note: str | None = None  # why a stored table was not reused, when one was there
+    stored: "Stored | None" = None  # the handle on the table, holding its one read
+
+
+class Stored:
+    """The stored result of one experiment's config, the one place that goes from a config to its table: the hash,
+    the paths (table, recording, figure), whether it is current and why not (checked once), and the table and
+    metadata (read once, by that check or on demand). `run`, `plot`, the manifest, `accplat status` and the API
+    use it, so `reproduce` reads each table once."""
+
+    def __init__(self, exp: Experiment, results_dir: Path):
+        """The handle on `exp`'s table under `results_dir` (nothing is read yet)."""
+        self.exp, self.results_dir = exp, Path(results_dir)
+        self.hash = key(exp)
+        self.path = store.table_path(self.results_dir, exp.name, self.hash)
+        self._checked, self._problem, self._read = False, None, None
+
+    @property
+    def recording(self) -> Path:
+        """Where the recording of this table goes."""
+        return recording_path(self.path)
+
+    @property
+    def figure(self) -> Path:
+        """Where the experiment's figure goes."""
+        return figure_path(self.results_dir, self.exp.name)
+
+    def problem(self) -> str | None:
+        """None when the stored table is current (reads back, hash, config, data checksum); else why not."""
+        if not self._checked:
+            self._problem, self._read = store.check_stored(self.path, self.hash, _config_json(self.exp))
+            self._checked = True
+        return self._problem
+
+    @property
+    def current(self) -> bool:
+        """Whether a usable table of this config is stored."""
+        return self.problem() is None
+
+    def read(self) -> tuple:
+        """(table, meta) of the stored table, read once."""
+        if self._read is None:
+            self._read = store.read_table(self.path)
+        return self._read
+
+    def written(self, table, meta: dict) -> None:
+        """The table just written under this handle's path: current, and its contents known."""
+        self._checked, self._problem, self._read = True, None, (table, meta)
 
 
 def recording_path(table: Path) -> Path:
@@ -159,17 +206,17 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     same, bit for bit."""
     from .kinds import KINDS  # numba compiles on first use: keep it out of `accplat --help`
 
-    h = key(exp)
-    path = store.table_path(results_dir, exp.name, h)
-    problem = store.check_cached(path, h, _config_json(exp))
+    handle = Stored(exp, results_dir)
+    h, path = handle.hash, handle.path
+    problem = handle.problem()
     note = None if problem in (None, "missing") else f"stored table {path.name} {problem}: recomputing"
     if not force and problem is None:
-        meta = store.read_meta(path)
-        rrd = recording_path(path)
+        table, meta = handle.read()
+        rrd = handle.recording
         if record and not rrd.is_file():
-            write_recording(exp, store.read_table(path)[0], rrd, h)
+            write_recording(exp, table, rrd, h)
         return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"),
-                         rrd if rrd.is_file() else None)
+                         rrd if rrd.is_file() else None, stored=handle)
     check_work(exp, yes)
     start = time.perf_counter()
     kwargs = {"progress": progress} if progress else {}
@@ -186,8 +233,9 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
                 environment=store.environment(), **info)
     store.write_table(path, table, meta)
-    rrd = write_recording(exp, table, recording_path(path), h) if record else None
-    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note)
+    handle.written(*store.read_table(path))  # as stored (the metadata gains its data checksum on the way)
+    rrd = write_recording(exp, table, handle.recording, h) if record else None
+    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note, stored=handle)
 
 
 def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> dict:
@@ -196,12 +244,12 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
 
     from .claims import REFERENCES, verdict
 
-    table, meta = store.read_table(result.path)
+    table, meta = (result.stored or Stored(exp, result.path.parent.parent)).read()
     others = {}  # the stored tables a claim compares with (Fig. 8's with Fig. 7's), where they are current
     for ref in REFERENCES.get(exp.name, ()):
-        ref_path = result.path.parent.parent / ref / f"{key(load_experiment(ref))}.parquet"
-        if store.cached(ref_path, ref_path.stem):
-            others[ref] = store.read_table(ref_path)
+        other = Stored(load_experiment(ref), result.path.parent.parent)
+        if other.current:
+            others[ref] = other.read()
     return dict(name=exp.name, title=exp.title, kind=exp.kind, hash=result.hash, table=str(result.path),
                 table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(), data_sha256=meta["data_sha256"],
                 recording=str(result.recording) if result.recording else None,
@@ -230,7 +278,7 @@ def has_figure(exp: Experiment) -> bool:
     return VIEWS[exp.kind].draw is not None
 
 
-def plot(exp: Experiment, results_dir: Path) -> Path:
+def plot(exp: Experiment, results_dir: Path, stored: Stored | None = None) -> Path:
     """Draw the figure from the stored table of this exact config; never runs a simulation. The view gets the
     typed Experiment rebuilt from the table's metadata, so it draws what was computed (with the experiment's
     current title and caption)."""
@@ -239,12 +287,11 @@ def plot(exp: Experiment, results_dir: Path) -> Path:
 
     if not has_figure(exp):
         raise ConfigError(f"{exp.name}: experiments of kind {exp.kind!r} have no figure (their table is the result)")
-    h = key(exp)
-    path = store.table_path(results_dir, exp.name, h)
-    if not store.cached(path, h, _config_json(exp)):
-        raise ConfigError(f"no stored table for {exp.name} with this config (hash {h}); "
+    handle = stored or Stored(exp, results_dir)
+    if not handle.current:
+        raise ConfigError(f"no stored table for {exp.name} with this config (hash {handle.hash}); "
                           f"run `accplat run {exp.name}` first")
-    table, meta = store.read_table(path)
+    table, meta = handle.read()
     out = figure_path(results_dir, exp.name)
     # the numbers as computed, the presentation (title, caption) as the experiment file has it now
     shown = dataclasses.replace(from_dict(meta["config"]), name=exp.name, title=exp.title, caption=exp.caption)

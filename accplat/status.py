@@ -91,15 +91,14 @@ def experiment_status(name: str, results_dir: Path, directory: Path | None = Non
         exp = experiments.load_experiment(name, directory=directory)
     except ConfigError as e:
         return dict(record, state="invalid", detail=str(e))
-    h = experiments.key(exp)
-    path = store.table_path(results_dir, name, h)
-    config = experiments._config_json(exp)
-    problem = store.check_cached(path, h, config)
+    handle = experiments.Stored(exp, results_dir)
+    path, config = handle.path, experiments._config_json(exp)
+    problem = handle.problem()
     record["table"] = str(path)
     if problem is None:
-        record.update(state="current", recording=output_state(experiments.recording_path(path), path))
+        record.update(state="current", recording=output_state(handle.recording, path))
         if experiments.has_figure(exp):
-            record["figure"] = output_state(experiments.figure_path(results_dir, name), path)
+            record["figure"] = output_state(handle.figure, path)
         return record
     if problem != "missing":
         return dict(record, state="corrupt", detail=problem)

@@ -235,26 +235,32 @@ def data_sha256(table: pd.DataFrame) -> str:
     return hashlib.sha256(sink.getvalue().to_pybytes()).hexdigest()
 
 
-def check_cached(path: Path, config_hash: str, config: dict | None = None) -> str | None:
-    """None if `path` is a usable cache hit for this hash (and config); else why not, in a few words.
+def check_stored(path: Path, config_hash: str, config: dict | None = None) -> tuple[str | None, tuple | None]:
+    """(None, (table, meta)) if `path` is a usable cache hit for this hash (and config); else (why not, in a few
+    words, None). The table is read once, for the check and for whoever uses it.
 
     Usable: it reads back whole, its stored hash is the one asked for, its stored config (when given: the keys
     given, e.g. the numeric part) is the one asked for, and its data hash matches the one stored at write time.
     """
     if not path.is_file():
-        return "missing"
+        return "missing", None
     try:
         table, meta = read_table(path)
     except Exception as e:  # noqa: BLE001 - any unreadable file is a miss, recomputed and replaced
-        return f"unreadable ({type(e).__name__})"
+        return f"unreadable ({type(e).__name__})", None
     if meta.get("hash") != config_hash:
-        return "stored hash differs"
+        return "stored hash differs", None
     stored = {k: (meta.get("config") or {}).get(k) for k in (config or {})}  # the keys asked about only
     if config is not None and json.dumps(stored, sort_keys=True) != json.dumps(config, sort_keys=True):
-        return "stored config does not match its hash"
+        return "stored config does not match its hash", None
     if meta.get("data_sha256") not in (None, data_sha256(table)):
-        return "data does not match its stored checksum"
-    return None
+        return "data does not match its stored checksum", None
+    return None, (table, meta)
+
+
+def check_cached(path: Path, config_hash: str, config: dict | None = None) -> str | None:
+    """None if `path` is a usable cache hit for this hash (and config); else why not (`check_stored`)."""
+    return check_stored(path, config_hash, config)[0]
 
 
 def cached(path: Path, config_hash: str, config: dict | None = None) -> bool:

@@ -67,12 +67,13 @@ def test_status_through_a_reproduction_and_edits(exps, tmp_path):
 def test_status_reports_a_code_change(exps, tmp_path, monkeypatch):
     results = tmp_path / "results"
     assert cli(results, "reproduce").exit_code == 0
-    old = store.code_version()
-    monkeypatch.setattr(store, "code_version", lambda: "0.1.0+000000000000")
+    old = {name: store.read_meta(p)["code_version"] for name in ("quick", "one")
+           for p in (results / name).glob("*.parquet")}
+    monkeypatch.setattr(store, "code_version", lambda kind=None: "0.1.0+000000000000")
     code, st = status(results)
     assert code == 1
-    for e in st.values():
-        assert e["state"] == "stale" and e["changes"] == [f"code version: {old} -> 0.1.0+000000000000"]
+    for name, e in st.items():
+        assert e["state"] == "stale" and e["changes"] == [f"code version: {old[name]} -> 0.1.0+000000000000"]
 
 
 def test_status_corrupt_and_outdated_outputs(exps, tmp_path):

@@ -1,4 +1,5 @@
 import os
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -66,3 +67,28 @@ def test_tampered_data_is_not_a_cache_hit(tmp_path):
     forged = pa.table({"a": [1.0, 3.0]}).replace_schema_metadata(arrow.schema.metadata)
     pq.write_table(forged, path)
     assert store.check_cached(path, "abc") == "data does not match its stored checksum"
+
+
+def test_a_warm_reproduce_reads_each_table_once(tmp_path, monkeypatch):
+    """The run, the figure and the manifest share one handle on the stored table (experiments.Stored): a
+    reproduce whose every table is a cache hit reads each table once, for its check."""
+    from collections import Counter
+
+    from typer.testing import CliRunner
+
+    from accplat import store
+    from accplat.cli import app
+
+    exps = tmp_path / "experiments"
+    exps.mkdir()
+    source = (Path(__file__).resolve().parents[1] / "experiments" / "fig03.toml").read_text()
+    (exps / "fig03.toml").write_text(source.replace("alpha_num = 40", "alpha_num = 5"))
+    env = {"ACCPLAT_EXPERIMENTS": str(exps)}
+    args = ["--results-dir", str(tmp_path / "results"), "reproduce"]
+    assert CliRunner().invoke(app, args, env=env).exit_code == 0
+    reads = Counter()
+    real = store.read_table
+    monkeypatch.setattr(store, "read_table", lambda path: reads.update([path.name]) or real(path))
+    r = CliRunner().invoke(app, args, env=env)
+    assert r.exit_code == 0 and "cache hit" in r.output
+    assert list(reads.values()) == [1], reads
