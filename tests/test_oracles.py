@@ -145,3 +145,27 @@ def test_scan_points_keep_an_end_that_division_puts_just_below_an_integer():
 
     np.testing.assert_allclose(search.scan_points(0.0, 0.3, 0.1), [0.0, 0.1, 0.2, 0.3])
     np.testing.assert_allclose(search.scan_points(0.0, 0.7, 0.1), np.arange(8) * 0.1)
+
+
+def test_a_headway_reaching_the_threshold_exactly_is_a_collision_in_both_loops():
+    """Eq. 3.1 is H <= threshold: a follower closing at 0.5 m/s on a stopped leader from 0.25 m, with no command
+    (alpha = k = 0), reaches H = 0 exactly after four steps of 0.125 s (every number is a binary fraction, so the
+    arithmetic is exact). Both time loops must call that step the collision; with H < threshold they would call
+    the next one."""
+    import numpy as np
+
+    from accplat import kernel, laws, simulate
+    from accplat.config import Numerics
+
+    row = np.zeros(kernel.N_PARAMS)
+    row[kernel.PARAM_LAW] = laws.LAW_ID["davis"]
+    row[kernel.PARAM_A_MAX] = row[kernel.PARAM_B_MAX] = 1.0
+    row[kernel.PARAM_C0 + 2], row[kernel.PARAM_C0 + 3] = 1.0, 32.0  # 1/h, v_max; alpha = k = 0
+    p = simulate.Platoon(row, 0, np.array([0.25]), np.array([0.5]), np.zeros(1), 0.0)
+    num = Numerics(dt=0.125, duration=2.0, collision_threshold=0.0)
+    a_lead = np.zeros(16)
+    for runs in (1, kernel.LANES):  # the scalar path for one run, the lanes for a full chunk
+        res = simulate.run_batch([p] * runs, a_lead, num, stop_at_collision=True)
+        assert res["collided"].all() and (res["collision_time"] == 0.5).all(), runs
+    tr = simulate.run_trajectory(p, a_lead, num)
+    assert tr["collided"] and tr["collision_time"] == 0.5 and tr["H"][4, 0] == 0.0
