@@ -230,6 +230,22 @@ def list_cmd():
         typer.echo(f"user:    {user.resolve()}")
 
 
+@app.command()
+@user_errors
+def compare(a: Annotated[Path, typer.Argument(help="A results folder (or its manifest.json).")],
+            b: Annotated[Path, typer.Argument(help="Another results folder (or manifest.json).")],
+            as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False):
+    """Compare two reproductions per experiment: identical data; or the same classes (booleans, statuses) with
+    the largest float difference per column; or the cells whose class flipped. Exit 0 unless a class flips."""
+    from .compare import compare as run_compare
+    from .compare import format_report
+
+    result = run_compare(a, b)
+    typer.echo(json.dumps(result) if as_json else format_report(result))
+    if any(r["verdict"] not in ("identical", "same classes") for r in result.values()):
+        raise typer.Exit(1)
+
+
 @app.command("laws")
 @user_errors
 def laws_cmd():
