@@ -242,3 +242,14 @@ def test_feedforward_without_lag_peak_gain_agrees_with_a_dense_grid(theta, k):
     brute = np.abs(stability.transfer_linear(w, *c)).max()
     assert brute > 1.01 and not res["string_stable"]
     assert float(res["peak_gain"]) == pytest.approx(brute, rel=1e-6)
+
+
+def test_a_feedforward_gain_just_above_1_is_string_unstable_past_the_grid():
+    """kappa = 1 + 1e-6 without lag or delays: |G| crosses 1 only near omega = sqrt((alpha^2 + 2 alpha k) / (2e-6)),
+    about 1000 rad/s, past the grid's end (FEEDFORWARD_OMEGA_END), and tends to kappa > 1: the high-frequency
+    limit (stability._feedforward_limit) is what calls the cell unstable."""
+    m = model("cacc", alpha=1.0, k=0.5, kappa=1.0 + 1e-6, theta=0.0)
+    res = stability.analyse_linear(*stability.linear_coefficients(m, 16.0))
+    assert float(res["peak_gain"]) >= 1.0 + 1e-6 and not res["string_stable"]
+    assert np.abs(stability.transfer_linear(np.linspace(1e-3, stability.FEEDFORWARD_OMEGA_END, 20001),
+                                            *stability.linear_coefficients(m, 16.0))).max() < 1.0
