@@ -103,9 +103,10 @@ def test_run_bench_quick_writes_json(tmp_path):
     assert set(result) == {"kernel", "laws", "baselines", "ratios", "jit", "reproduce", "machine", "notes"}
     assert set(result["laws"]) == set(laws.NAMES) and all(v > 0 for v in result["laws"].values())
     for model in ("simple", "general"):
-        assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_all_cores",
-                                                "scalar_batch_one_core", "scalar_batch_all_cores"}
-        assert all(v > 0 for v in result["kernel"][model].values())
+        assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_one_core_spread",
+                                                "batch_all_cores", "scalar_batch_one_core", "scalar_batch_all_cores"}
+        assert all(v > 0 for k, v in result["kernel"][model].items() if k != "batch_one_core_spread")
+        assert result["kernel"][model]["batch_one_core_spread"] >= 0
     assert set(result["baselines"]) == {"numpy_one_platoon", "numpy_batch", "python_one_platoon", "sumo_one_platoon"}
     assert all(result["baselines"][key] > 0 for key in ("numpy_one_platoon", "numpy_batch", "python_one_platoon"))
     assert {"kernel_vs_numpy_one_platoon", "kernel_batch_vs_numpy_batch", "kernel_vs_python_one_platoon"} \
@@ -120,3 +121,22 @@ def test_run_bench_quick_writes_json(tmp_path):
     table = bench.format_table(result)
     assert "targets" in table and "kernel vs numpy, one platoon" in table
     assert not list(tmp_path.glob(".bench.json.*"))  # no temp file left behind
+
+
+def test_a_missed_target_with_a_wide_spread_is_noisy_not_missed():
+    """The per-core verdict: met at or above the target; [MISSED] below it only when the repeats agree (spread
+    within NOISY_SPREAD); [noisy] below it when they do not."""
+    def result(rate, spread):
+        row = dict(batch_one_core=rate, batch_one_core_spread=spread)
+        return dict(kernel=dict(simple=row, general=row), jit=dict(help_s=0.5),
+                    ratios={k: 1.0 for k in ("parallel_speedup_simple", "parallel_speedup_general",
+                                             "kernel_vs_numpy_one_platoon", "kernel_batch_vs_numpy_batch",
+                                             "kernel_batch_all_cores_vs_numpy_batch")})
+
+    def simple(res):
+        return bench.targets(res)[0][2]
+
+    assert simple(result(6e8, 0.5)) is True
+    assert simple(result(4e8, 0.05)) is False
+    assert simple(result(4e8, 0.30)) == "noisy"
+    assert "spread 30%" in bench.targets(result(4e8, 0.30))[0][1]
