@@ -691,7 +691,7 @@ def format_table(result: dict) -> str:
                  f"{_num(r['parallel_speedup_general'], 'x'):>12}")
     laws = result.get("laws") or {}
     if laws:
-        lines += ["", f"control laws, batch (lanes), 1 core {'':{w - 36}} {'steps/s':>12} {'vs davis':>12}"]
+        lines += ["", f"control laws, batch (lanes), 1 core {'':{w - 36}} {'steps/s':>12} {'rate/davis':>12}"]
         for law, rate in laws.items():
             lines.append(f"  {law:{w}} {_num(rate):>12} {_num(_ratio(rate, laws.get('davis')), 'x'):>12}")
         lines.append("")
