@@ -453,7 +453,7 @@ def check_feedforward(model, num: Numerics, delay_rounding: str = "reject") -> i
     """The law's delay on the predecessor's acceleration, in steps (a multiple of dt, as t_d)."""
     from .laws import feedforward_delay
 
-    theta = feedforward_delay(model)
+    theta = float(feedforward_delay(model))
     steps = theta / num.dt
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) and delay_rounding == "reject":
         raise ConfigError(f"model.theta = {theta!r}: must be a multiple of numerics.dt = {num.dt!r} "

@@ -303,15 +303,14 @@ def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_i
 # A chunk of LANES runs advances one time step at a time with its state shaped (vehicle, field, lane), so the
 # innermost loop is over independent runs and LLVM turns it into vector instructions (AVX2/AVX-512), which
 # `_run_one`'s loop over coupled vehicles cannot be. Per run, every floating-point operation is `_run_one`'s, in
-# the same order, so the numbers are the same bits. The runs of a chunk share each vehicle's delay steps nd and
-# model branch (MODE_*), so the branch and the ring slots are the same in every lane.
+# the same order, so the numbers are the same bits. The runs of a chunk share each vehicle's law, delay steps nd,
+# feed-forward steps and model branch (MODE_*), so the loops and the ring slots are the same in every lane.
 
 LANES = 32  # runs per chunk, a compile-time constant (docs/performance.md has the measurement)
 
 # The branches of `_run_one`'s command step; with tau > 0 and nd = 0 the delay line is skipped, since
 # _run_one reads back the command it has just written.
 MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
-MODES = (MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY)
 
 # A chunk's arrays are flat, lane fastest, and indexed with np.uint64 offsets in the hot loop: numba adds a
 # negative-index wraparound to signed indices, which hides the access pattern from LLVM, and with everything

@@ -65,11 +65,10 @@ def _numerator(s, c_H, c_f, c_a, theta):
 
 def linear_coefficients(model, v) -> tuple:
     """(c_H, c_v, c_f, c_a, theta) of a model's law at the equilibrium of speed v; `model` may hold arrays."""
-    from .laws import LAWS
+    from .laws import LAWS, feedforward_delay
 
-    law = LAWS[model.law]
-    f_H, f_v, f_f, f_a = law.linearise(model, v)
-    theta = np.asarray(getattr(law, "feedforward_delay", lambda m: 0.0)(model), dtype=float)
+    f_H, f_v, f_f, f_a = LAWS[model.law].linearise(model, v)
+    theta = np.asarray(feedforward_delay(model), dtype=float)
     return f_H, -np.asarray(f_v), f_f, f_a, theta + np.zeros_like(np.asarray(f_H, dtype=float))
 
 

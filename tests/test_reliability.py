@@ -159,11 +159,13 @@ def test_a_tables_key_covers_the_code_its_numbers_depend_on(tmp_path, monkeypatc
     (tmp_path / "kinds" / "unrelated_new_kind.py").write_text("# a new kind\n")
     (tmp_path / "kinds" / "acc_share.py").write_text((tmp_path / "kinds" / "acc_share.py").read_text() + "\n# edited\n")
     assert store.code_version(kind) == before
-    assert store.code_version("boundary_family") != store.code_version(kind)  # it imports collision_boundary too
-    for edited in ("kernel.py", "laws/ovm.py", "kinds/collision_boundary.py"):
+    assert {"kinds/collision_boundary.py", "kinds/common.py"} <= set(store.kind_modules("boundary_family"))
+    family = store.code_version("boundary_family")
+    for edited in ("kernel.py", "laws/ovm.py", "kinds/common.py", "kinds/collision_boundary.py"):
         (tmp_path / edited).write_text((tmp_path / edited).read_text() + "\n# edited\n")
         assert store.code_version(kind) != before, edited
-        before = store.code_version(kind)
+        assert store.code_version("boundary_family") != family, edited  # it imports collision_boundary
+        before, family = store.code_version(kind), store.code_version("boundary_family")
 
 
 # --- property-based: random configs and options -------------------------------------------------------

@@ -60,11 +60,6 @@ def compile_commands(njit) -> None:
             module.command = njit(module.command)
 
 
-def law_params(name: str) -> tuple:
-    """The parameter declarations of one law."""
-    return LAWS[name].PARAMS
-
-
 def coefficient_row(m) -> tuple[float, ...]:
     """The law's coefficients of model `m`, padded with zeros to N_COEF."""
     c = tuple(float(x) for x in LAWS[m.law].coefficients(m))
@@ -73,7 +68,8 @@ def coefficient_row(m) -> tuple[float, ...]:
     return c + (0.0,) * (N_COEF - len(c))
 
 
-def feedforward_delay(m) -> float:
-    """The law's delay on the predecessor's acceleration [s] (0 for laws that do not read it)."""
+def feedforward_delay(m):
+    """The law's delay on the predecessor's acceleration [s] (0 for laws that do not read it); `m` may hold
+    arrays of parameters."""
     f = getattr(LAWS[m.law], "feedforward_delay", None)
-    return float(f(m)) if f else 0.0
+    return f(m) if f else 0.0
