@@ -306,7 +306,7 @@ def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: con
     outputs = (np.empty(R, dtype=np.int64), np.empty(R), np.empty(R, dtype=np.int64),
                *(np.empty((R, N)) for _ in simulate.BATCH_FIELDS))
     kernel._run_batch(*(np.ascontiguousarray(x) for x in stacked), np.ascontiguousarray(a_lead), float(num.dt), semi,
-                      floor, float(num.collision_threshold), hist, False, *outputs)
+                      floor, float(num.collision_threshold), hist, False, False, *outputs)
 
 
 def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:

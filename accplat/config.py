@@ -123,7 +123,17 @@ class Perturbation:
     dv: float = number(0.0, ge=-1e3, le=1e3, doc="speed offset [m/s]")
 
 
-SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation}
+@dataclass(frozen=True)
+class Road:
+    """Where the platoon drives (accplat.road, docs/model.md): the open road behind the scripted [leader], or a ring
+    of circumference `length` on which vehicle 1 follows vehicle N and nobody is scripted."""
+
+    kind: str = choice("open", choices=("open", "ring"),
+                       doc="open: behind the [leader]; ring: a closed circuit, vehicle 1 follows vehicle N")
+    length: float = number(230.0, gt=0.0, le=1e7, doc="the ring's circumference [m] (kind = ring)")
+
+
+SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation, "road": Road}
 
 
 @dataclass(frozen=True)
@@ -155,6 +165,7 @@ class Experiment:
     numerics: Numerics
     perturbation: Perturbation
     sweep: Any
+    road: Road = Road()
     title: str = ""
     caption: str = ""
     trace_sha256: str = ""  # content hash of a CSV leader trace, so editing the file changes the key
@@ -166,6 +177,12 @@ class Experiment:
         d["vehicles"] = [v.as_toml() for v in self.vehicles]
         keep = used_params(self.model.law, [dict(v.values).get("law", self.model.law) for v in self.vehicles])
         d["model"] = {key: value for key, value in d["model"].items() if key in keep}
+        # what does not change a number is not stored: the open road's ring length, a ring's (absent) leader
+        if self.road.kind == "open":
+            d.pop("road")
+        else:
+            d.pop("leader")
+            d.pop("trace_sha256")
         return d
 
     def numeric_dict(self) -> dict:
@@ -321,7 +338,10 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     model, leader, num = with_b_max(sections["model"]), sections["leader"], sections["numerics"]
     check_law_keys("model", model.law, raw.get("model", {}))
     check_model(model, num)
-    if "v_max" in params.LAW_PARAMS[model.law] and leader.v0 > model.v_max:
+    road = sections["road"]
+    if road.kind == "ring":
+        check_ring(raw, kinds.KINDS[kind], num)
+    elif "v_max" in params.LAW_PARAMS[model.law] and leader.v0 > model.v_max:
         raise ConfigError(f"leader.v0 = {leader.v0!r} is out of range: allowed <= model.v_max = {model.v_max!r}")
     if num.duration < num.dt:
         raise ConfigError(f"numerics.duration = {num.duration!r} is out of range: allowed >= numerics.dt = {num.dt!r}")
@@ -330,7 +350,7 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     pert = sections["perturbation"]
     if pert.vehicle > model.vehicles:
         raise ConfigError(f"perturbation.vehicle = {pert.vehicle}: allowed 1..model.vehicles")
-    if leader.profile != "csv" and leader.v0 + pert.dv < 0:
+    if road.kind == "open" and leader.profile != "csv" and leader.v0 + pert.dv < 0:
         raise ConfigError(f"perturbation.dv = {pert.dv!r} is out of range: allowed >= -leader.v0 = {-leader.v0!r} "
                           "(no vehicle starts with a negative speed)")
     b_given = isinstance(raw.get("model"), dict) and "b_max" in raw["model"]
@@ -338,7 +358,9 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     leader, trace_sha = _resolve_trace(leader, model, base_dir)
     exp = Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num, perturbation=pert, sweep=sweep,
                      title=raw.get("title", ""), caption=raw.get("caption", ""), trace_sha256=trace_sha,
-                     vehicles=overrides)
+                     vehicles=overrides, road=road)
+    if road.kind == "ring":
+        ring_state(exp)  # the ring holds its vehicles, and the perturbation keeps them apart
     kinds.KINDS[kind].check(exp)
     check_corners(exp, kinds.KINDS[kind].corners(exp))
     return exp
@@ -348,13 +370,40 @@ def from_dict(d: dict) -> Experiment:
     """The typed Experiment back from its `to_dict()` (as stored in a table's metadata), every section checked."""
     from . import kinds
 
-    sections = {s: build_section(cls, s, d[s]) for s, cls in SECTIONS.items()}
+    sections = {s: build_section(cls, s, d.get(s, {})) for s, cls in SECTIONS.items()}  # to_dict drops the unused
     sections["model"] = with_b_max(sections["model"])
     sweep = build_section(kinds.KINDS[d["kind"]].Sweep, "sweep", d["sweep"])
     overrides = parse_vehicles(d.get("vehicles", []), sections["model"], sections["numerics"], True)
     return Experiment(name=d["name"], kind=d["kind"], sweep=sweep, title=d.get("title", ""),
                       caption=d.get("caption", ""), trace_sha256=d.get("trace_sha256", ""), vehicles=overrides,
                       **sections)
+
+
+def check_ring(raw: dict, kind, num: Numerics) -> None:
+    """What a ring refuses: a scripted leader, the semi-implicit order (vehicle 1 would need vehicle N's new speed
+    before vehicle N has one), and a kind that runs on the open road only (its ROADS)."""
+    if "leader" in raw:
+        raise ConfigError("leader: a ring has no scripted leader (road.kind = 'ring'; vehicle 1 follows vehicle N); "
+                          "remove the [leader] section")
+    if num.update_order != "explicit":
+        raise ConfigError(f"numerics.update_order = {num.update_order!r}: a ring runs the explicit order only "
+                          "(allowed: 'explicit')")
+    roads = getattr(kind, "ROADS", ("open",))
+    if "ring" not in roads:
+        raise ConfigError(f"road.kind = 'ring': kind {kind.__name__.rsplit('.', 1)[-1]!r} runs on the open road "
+                          "only; the ring kinds are ring and ring_map")
+
+
+def ring_state(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None):
+    """The ring's initial (H, v) for the experiment (or the given model and perturbation): its uniform flow with the
+    perturbation applied (accplat.road); ConfigError, one line, where there is none."""
+    from . import road
+
+    model = model or exp.model
+    pert = perturbation or exp.perturbation
+    models = vehicle_models(model, exp.vehicles) if exp.vehicles else [model] * model.vehicles
+    H, v = road.ring_flow(models, exp.road.length, model.D)
+    return road.perturb_ring(H, v, pert.vehicle, pert.dx, pert.dv)
 
 
 def with_b_max(model: Model) -> Model:

@@ -2,8 +2,8 @@
 
 The law (accplat.laws: the commanded acceleration A from the headway, the speeds and the predecessor's
 acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, delay t_d and lag tau, Eqs. 2.1,
-5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array) are separate: a law is
-a small inlined function, chosen per vehicle by its id. One fused time loop (`_run_one`) serves both actuators: the
+5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array, or a ring, where
+vehicle 1 follows vehicle N) are separate: a law is a small inlined function, chosen per vehicle by its id. One fused time loop (`_run_one`) serves both actuators: the
 simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
 / `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles),
 `_run_trajectory` (full, decimated time series of one run), and `_run_lanes`, the lanes path below, which repeats
@@ -108,7 +108,7 @@ _command = njit(**INLINE)(_generated(
 
 
 @njit(**JIT)
-def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, threshold, history_initial,
+def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, threshold, history_initial, on_ring,
              stop_at_collision, stats, every, out_H, out_v, out_a, out_v_lead, out_x_lead):
     """Advance one platoon from (H, v, a, v_lead) through the leader's accelerations, in place.
 
@@ -122,6 +122,12 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     lag, a(t + dt) by Euler on Eq. 5.1; (2) the kinematics; (3) the checks on the new state. A law that reads the
     predecessor's acceleration (cacc) gets the one it applied during the step that began ff steps ago: with
     ff = 0 the same step's, already computed front to back (the leader's: a_lead of the step, 0 after the last).
+
+    On a ring (`on_ring`, explicit order only) vehicle 0 follows vehicle N-1, nobody is scripted and a_lead only
+    counts the steps: vehicle 0's predecessor speed is v[N-1] at t, and the acceleration it reads is what vehicle
+    N-1 applied during the step that began ff steps ago when ff >= 1, and during the previous step when ff = 0
+    (vehicle N-1's command of the same step comes after vehicle 0's; 0 before t = 0). out_v_lead and out_x_lead
+    then record vehicle 0's speed and its position, from x = 0 at t = 0.
     """
     # A mixed platoon reads each vehicle's parameters inside the vehicle loop; a uniform one keeps vehicle 0's
     # (the branch on `mixed` is the same at every step; docs/performance.md says what it costs).
@@ -138,7 +144,7 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     nd_i = nd[0]  # the delay steps of the vehicle at hand (vehicle 0's in a uniform platoon)
     n_ring = nd.max() + 1
     ring = np.zeros((n_ring, n_veh))  # delay line of commands a_d; zero history = equilibrium
-    acting = np.empty(n_veh)  # the acceleration acting during the current step
+    acting = np.zeros(n_veh)  # the acceleration acting during the current step (0 before t = 0)
     ff_max = 0
     for i in range(n_veh):
         ff_max = max(ff_max, int(p[i, PARAM_FF_STEPS]))
@@ -147,7 +153,7 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     # zero before t = 0, the equilibrium
     acc_ring = np.zeros((n_acc, n_veh))
     if history_initial:
-        v_front, a_front = v_lead, 0.0
+        v_front, a_front = (v[n_veh - 1] if on_ring else v_lead), 0.0
         for i in range(n_veh):
             if nd[i] > 0:  # the command of the initial state fills vehicle i's delay line
                 A = _command(int(p[i, PARAM_LAW]), p[i, PARAM_C0], p[i, PARAM_C0 + 1], p[i, PARAM_C0 + 2],
@@ -167,8 +173,11 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     for step in range(n_steps + 1):
         write = step % n_ring
         read = (step + 1) % n_ring  # the slot written n_ring - 1 steps ago: a_d(t - t_d); = write when nd = 0
-        v_front = v_lead
-        a_front = a_lead[step] if step < n_steps else 0.0
+        if on_ring:  # vehicle N-1 at t, and what it applied during the previous step
+            v_front, a_front = v[n_veh - 1], acting[n_veh - 1]
+        else:
+            v_front = v_lead
+            a_front = a_lead[step] if step < n_steps else 0.0
         for i in range(n_veh):
             if mixed:  # vehicle i's own parameters and delay line slot
                 law, ff = int(p[i, PARAM_LAW]), int(p[i, PARAM_FF_STEPS])
@@ -203,14 +212,14 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
             a_front = a_i
         if ff_max > 0 and step < n_steps:
             slot = step % n_acc
-            acc_ring[slot, 0] = a_lead[step]
+            acc_ring[slot, 0] = acting[n_veh - 1] if on_ring else a_lead[step]
             for i in range(1, n_veh):
                 acc_ring[slot, i] = acting[i - 1]
         if every > 0 and step % every == 0:
             out_H[row, :] = H
             out_v[row, :] = v
             out_a[row, :] = acting
-            out_v_lead[row] = v_lead
+            out_v_lead[row] = v[0] if on_ring else v_lead
             out_x_lead[row] = x_lead
             row += 1
         if step == n_steps:
@@ -218,8 +227,12 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         new_lead = v_lead + a_lead[step] * dt
         if speed_floor and new_lead < 0.0:
             new_lead = 0.0
-        v_front = new_lead if semi_implicit else v_lead
-        x_lead += v_front * dt
+        if on_ring:  # explicit order: vehicle N-1's speed at t (it is advanced last, below)
+            v_front = v[n_veh - 1]
+            x_lead += v[0] * dt
+        else:
+            v_front = new_lead if semi_implicit else v_lead
+            x_lead += v_front * dt
         t = (step + 1) * dt
         for i in range(n_veh):
             v_old = v[i]
@@ -250,7 +263,7 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
 
 @njit(**JIT)
 def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-              history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
+              history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
               peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Run r of a batch through `_run_one`; write its status, event and summaries into row r of the outputs."""
     n_veh = H0.shape[1]
@@ -261,7 +274,7 @@ def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_impl
     no_rows = np.empty((0, n_veh))
     no_row = np.empty(0)
     st, t, n = _run_one(params[r], delay_steps[r], H, v, a, v_lead0[r], a_lead, dt, semi_implicit, speed_floor,
-                        threshold, history_initial, stop_at_collision, stats, 0, no_rows, no_rows, no_rows,
+                        threshold, history_initial, on_ring, stop_at_collision, stats, 0, no_rows, no_rows, no_rows,
                         no_row, no_row)
     status[r], event_time[r], event_vehicle[r] = st, t, n
     min_headway[r, :] = stats[0]
@@ -275,7 +288,7 @@ def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_impl
 
 @njit(parallel=True, **JIT)
 def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
-               threshold, history_initial, stop_at_collision,
+               threshold, history_initial, on_ring, stop_at_collision,
                status, event_time, event_vehicle, min_headway, min_headway_time, peak_abs_a,
                min_speed, max_speed, final_speed, final_headway):
     """Run R independent platoons (prange across runs, never across vehicles): params (R, vehicles, columns),
@@ -283,18 +296,18 @@ def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implic
     event_vehicle: first collision (or divergence) time and 0-based vehicle, -1 if none."""
     for r in prange(H0.shape[0]):
         _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                  history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                  history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
                   min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
 
 @njit(parallel=True, **JIT)
 def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-              history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
+              history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
               peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """`_run_batch` for the runs `runs` (indices into the batch) only, one per thread."""
     for j in prange(runs.shape[0]):
         _run_into(runs[j], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
-                  threshold, history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                  threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
                   min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
 # ----------------------------------------------------------------------------------------------------------
@@ -326,10 +339,10 @@ LP_A_MAX, LP_B_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(6)
 LP_C0 = 6
 N_LANE_PARAMS = LP_C0 + N_COEF
 PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
-# st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only), 1..N the
-# followers; F_V_OLD is the speed at t once F_V holds the speed at t + dt, F_ACC the acceleration the vehicle
-# applies during the step (what a follower with feed-forward at ff = 0 reads), F_AFRONT the predecessor's
-# acceleration received ff > 0 steps late. The delay lines ring[slot, follower, lane] (commands) and
+# st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only; on a ring
+# a copy of vehicle N's, made at the start of each step), 1..N the followers; F_V_OLD is the speed at t once F_V
+# holds the speed at t + dt, F_ACC the acceleration the vehicle applies during the step (what a follower with
+# feed-forward at ff = 0 reads), F_AFRONT the predecessor's acceleration received ff > 0 steps late. The delay lines ring[slot, follower, lane] (commands) and
 # acc_ring[slot, follower, lane] (applied accelerations of the vehicle ahead) are separate arrays, copied to
 # F_DELAYED (a_d(t - t_d)) and F_AFRONT before each step and from F_COMMAND and F_ACC after it, so that the hot
 # loop touches st and lp only. Within a step F_COMMAND first holds the law's command A, from the law's own loop
@@ -442,7 +455,7 @@ def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, 
 
 @njit(**JIT)
 def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                 history_initial, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                 history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Advance the runs `runs` (1 to LANES indices into the batch, all with the same law, nd, ff and mode vehicle
     by vehicle: `lane_chunks`) together, one per lane, and write their outputs as `_run_batch` does. Lanes past
@@ -494,7 +507,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             # tau > 0 for this vehicle in every lane of the chunk or in none
             q[LP_DT_TAU, ln] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
         st[0, F_V, ln] = v_lead0[r]
-        v_front, a_front = v_lead0[r], 0.0
+        v_front, a_front = (v0[r, n_veh - 1] if on_ring else v_lead0[r]), 0.0
         for i in range(n_veh):
             s = st[i + 1]
             s[F_H, ln], s[F_V, ln], s[F_A, ln] = H0[r, i], v0[r, i], a0[r, i]
@@ -544,13 +557,18 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             for i in range(n_veh):
                 if ff[i] > 0:
                     st[i + 1, F_AFRONT, :] = acc_ring[(step + n_acc - ff[i]) % n_acc, i]
-        for ln in range(LANES):
-            new_lead = st[0, F_V, ln] + a_lead[step] * dt
-            if speed_floor and new_lead < 0.0:
-                new_lead = 0.0
-            st[0, F_V_OLD, ln] = st[0, F_V, ln]
-            st[0, F_V, ln] = new_lead
-            st[0, F_ACC, ln] = a_lead[step]
+        if on_ring:  # block 0 stands for vehicle N-1 at t, and what it applied during the previous step
+            st[0, F_V_OLD, :] = st[n_veh, F_V, :]
+            st[0, F_V, :] = st[n_veh, F_V, :]
+            st[0, F_ACC, :] = st[n_veh, F_ACC, :]
+        else:
+            for ln in range(LANES):
+                new_lead = st[0, F_V, ln] + a_lead[step] * dt
+                if speed_floor and new_lead < 0.0:
+                    new_lead = 0.0
+                st[0, F_V_OLD, ln] = st[0, F_V, ln]
+                st[0, F_V, ln] = new_lead
+                st[0, F_ACC, ln] = a_lead[step]
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
@@ -577,7 +595,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                     stop = True  # non-finite step, which _run_one's never do)
                     if ln < n_real:
                         _run_into(runs[ln], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
-                                  speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
+                                  speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time,
                                   event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
                                   final_speed, final_headway)
                 elif s[F_H, ln] <= lp[0, LP_THR, ln]:
@@ -596,6 +614,8 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             ring[step % n_ring] = st[1:, F_COMMAND, :]
         if ff_max > 0:
             acc_ring[step % n_acc] = st[:n_veh, F_ACC, :]
+            if on_ring:  # vehicle 0 hears vehicle N-1's acceleration of this step
+                acc_ring[step % n_acc, 0] = st[n_veh, F_ACC, :]
     for ln in range(n_real):
         if not done[ln]:
             _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
@@ -604,13 +624,13 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
 
 @njit(parallel=True, **JIT)
 def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
-               speed_floor, threshold, history_initial, stop_at_collision, status, event_time, event_vehicle,
+               speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle,
                min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """`_run_batch` through the lanes path, the same outputs bit for bit: chunk c is the runs
     order[chunk_lo[c]:chunk_hi[c]] (see `lane_chunks`), one chunk per thread (prange across chunks)."""
     for c in prange(chunk_lo.shape[0]):
         _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt,
-                     semi_implicit, speed_floor, threshold, history_initial, stop_at_collision, status, event_time,
+                     semi_implicit, speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time,
                      event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
                      final_headway)
 
@@ -643,7 +663,7 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
 
 @njit(**JIT)
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                    history_initial, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead, summary):
+                    history_initial, on_ring, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead, summary):
     """One run; record H, v, a of every follower and the leader's speed and position (x_lead(0) = 0)
     every `every` steps, t = 0 first, through the same `_run_one` as the batch, which stops at the first collision
     when `stop_at_collision` is set (as the batch does) and at a divergence always. Followers' positions follow
@@ -658,7 +678,7 @@ def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_i
     H, v = H0.copy(), v0.copy()
     stats = np.empty((5, H0.shape[0]))
     status, t, n = _run_one(params, delay_steps, H, v, a0.copy(), v_lead0, a_lead, dt, semi_implicit, speed_floor,
-                            threshold, history_initial, stop_at_collision, stats, every, out_H, out_v, out_a,
+                            threshold, history_initial, on_ring, stop_at_collision, stats, every, out_H, out_v, out_a,
                             out_v_lead, out_x_lead)
     summary[:5, :] = stats
     summary[5, :] = v

@@ -11,9 +11,10 @@ import numpy as np
 
 from . import kernel
 from . import laws
-from .config import (Experiment, Model, Numerics, Perturbation, check_feedforward, check_timing, law_of,
+from . import road
+from .config import (Experiment, Model, Numerics, Perturbation, check_feedforward, check_timing, law_of, ring_state,
                      vehicle_models, with_b_max)
-from .leaders import leader_arrays
+from .leaders import leader_arrays, n_steps
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
                 "final_speed", "final_headway")
@@ -53,7 +54,8 @@ def perturb(H: np.ndarray, v: np.ndarray, p: Perturbation) -> tuple[np.ndarray, 
 class Platoon:
     """Everything one kernel run needs, as arrays: parameters, initial state, leader. `params` and `delay_steps`
     are the platoon's own; a mixed platoon also has one row and one delay per vehicle (`vehicle_params`,
-    `vehicle_delay_steps`), which the kernel then takes instead."""
+    `vehicle_delay_steps`), which the kernel then takes instead. On a ring (`ring_length` > 0, its circumference)
+    vehicle 1 follows vehicle N and v_lead0 is unused."""
 
     params: np.ndarray  # (N_PARAMS,)
     delay_steps: int
@@ -63,6 +65,7 @@ class Platoon:
     v_lead0: float
     vehicle_params: np.ndarray | None = None  # (vehicles, N_PARAMS), or None: every vehicle has `params`
     vehicle_delay_steps: np.ndarray | None = None  # (vehicles,)
+    ring_length: float = 0.0  # the ring's circumference [m]; 0: the open road behind the leader
 
     def rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The kernel's per-vehicle parameter matrix (vehicles, N_PARAMS) and delay steps (vehicles,)."""
@@ -85,19 +88,32 @@ def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbat
         models = vehicle_models(model, exp.vehicles)
         rows = np.array([param_row(m, num) for m in models])
         delays = np.array([check_timing(m.tau, m.td, num.dt, num.delay_rounding) for m in models], dtype=np.int64)
+    if exp.road.kind == "ring":  # the uniform flow that fills the ring, perturbed (accplat.road)
+        H, v = ring_state(exp, model, perturbation)
+        return Platoon(param_row(model, num), nd, H, v, np.zeros(H.size), 0.0, rows, delays, exp.road.length)
     H, v, a = equilibrium(models, exp.leader.v0)
     H, v = perturb(H, v, perturbation)
     return Platoon(param_row(model, num), nd, H, v, a, exp.leader.v0, rows, delays)
 
 
 def leader(exp: Experiment) -> tuple[float, np.ndarray]:
-    """The experiment's leader: initial speed and per-step accelerations."""
+    """The experiment's leader: initial speed and per-step accelerations (on a ring, with no leader, zeros that
+    only count the steps)."""
+    if exp.road.kind == "ring":
+        return 0.0, np.zeros(n_steps(exp.numerics.duration, exp.numerics.dt))
     return leader_arrays(exp.leader, exp.model.a_max, exp.numerics.duration, exp.numerics.dt)
 
 
 def _options(num: Numerics) -> tuple[bool, bool, bool]:
     """The kernel's flags for the numerics options: semi-implicit order, speed floor, initial delay history."""
     return num.update_order == "semi_implicit", bool(num.speed_floor), num.delay_history == "initial"
+
+
+def _on_ring(p: Platoon, num: Numerics) -> bool:
+    """Whether the platoon runs on a ring, which takes the explicit order only (config refuses the other)."""
+    if p.ring_length > 0 and num.update_order != "explicit":
+        raise ValueError("a ring runs the explicit update order only")
+    return p.ring_length > 0
 
 
 def _outputs(status: np.ndarray, event_time: np.ndarray, event_vehicle: np.ndarray) -> dict[str, np.ndarray]:
@@ -127,6 +143,9 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     N = platoons[0].H0.size
     if any(p.H0.size != N for p in platoons):
         raise ValueError("all platoons in one batch must have the same number of vehicles")
+    on_ring = _on_ring(platoons[0], num)
+    if any((p.ring_length > 0) != on_ring for p in platoons):
+        raise ValueError("all platoons in one batch must be on the same road (open, or a ring)")
     f64 = lambda xs: np.ascontiguousarray(np.array(xs, dtype=np.float64))  # noqa: E731
     if all(p.vehicle_params is None for p in platoons):  # uniform platoons: one row each, repeated per vehicle
         params = f64(np.repeat(f64([p.params for p in platoons]).reshape(R, 1, kernel.N_PARAMS), N, axis=1))
@@ -145,7 +164,7 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     semi, floor, hist = _options(num)
     a_lead = np.ascontiguousarray(a_lead, dtype=np.float64)
     args = (params, nd, H0, v0, a0, v_lead0, a_lead, float(num.dt), semi, floor, float(num.collision_threshold),
-            hist, bool(stop_at_collision))
+            hist, on_ring, bool(stop_at_collision))
     outputs = (status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
     order, lo, hi = kernel.lane_chunks(params, nd)
     wide = hi - lo >= MIN_LANES_RUNS
@@ -197,7 +216,8 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
         np.ascontiguousarray(per_vehicle, dtype=np.float64), np.ascontiguousarray(delays, dtype=np.int64),
         np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
         np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0), np.ascontiguousarray(a_lead, dtype=np.float64),
-        float(num.dt), semi, floor, float(num.collision_threshold), hist, bool(stop_at_collision), np.int64(every),
+        float(num.dt), semi, floor, float(num.collision_threshold), hist, _on_ring(p, num), bool(stop_at_collision),
+        np.int64(every),
         H, v, a, v_lead, x_lead, summary)
     assert 1 <= n <= rows
     stopped = status == kernel.STATUS_DIVERGED or (status == kernel.STATUS_COLLIDED and bool(stop_at_collision))
@@ -211,7 +231,10 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
         v_lead, x_lead = np.r_[v_lead, last["v_lead"][-1]], np.r_[x_lead, last["x_lead"][-1]]
         t = np.r_[t, event_time]
         n += 1
-    x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
+    if p.ring_length > 0:  # x_lead is vehicle 1's position; positions wrap around the ring
+        x = road.ring_positions(x_lead, H, D, p.ring_length)
+    else:
+        x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
     result = dict(t=t, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead, rows=int(n), stopped=bool(stopped))
     result.update({key: value[0] for key, value in _outputs(np.array([status]), np.array([event_time]),
                                                             np.array([event_vehicle])).items()})

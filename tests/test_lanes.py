@@ -92,14 +92,15 @@ def per_vehicle(params, nd, H0, v0, a0, v_lead0):
     return np.ascontiguousarray(params), np.ascontiguousarray(nd, dtype=np.int64), H0, v0, a0, v_lead0
 
 
-def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, hist=False, stop=False, lanes=None):
+def run(kind, batch, a_lead, dt=0.01, semi=False, floor=True, threshold=0.0, hist=False, stop=False, lanes=None,
+        ring=False):
     """All outputs of the scalar kernel (`_run_batch`) or the lanes kernel (`_run_lanes`, every chunk however
     few runs it has) on one batch."""
     params, nd, H0, v0, a0, v_lead0 = per_vehicle(*batch)
     R = H0.shape[0]
     out = [np.full(R, -7, dtype=np.int64), np.full(R, -7.0), np.full(R, -7, dtype=np.int64)] + \
         [np.full((R, N_VEH), -7.0) for _ in simulate.BATCH_FIELDS]
-    args = (params, nd, H0, v0, a0, v_lead0, a_lead, dt, semi, floor, threshold, hist, stop)
+    args = (params, nd, H0, v0, a0, v_lead0, a_lead, dt, semi, floor, threshold, hist, ring, stop)
     if kind == "scalar":
         kernel._run_batch(*args, *out)
     else:

@@ -11,6 +11,9 @@ from ..config import Experiment
 from .common import Progress, no_progress
 
 
+ROADS = ("open", "ring")  # one platoon runs on either road
+
+
 @dataclass(frozen=True)
 class Sweep:
     """One platoon, no sweep: the table is its per-vehicle summary."""

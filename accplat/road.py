@@ -1,0 +1,109 @@
+"""The road's geometry: the ring's uniform flow, its perturbation and the vehicles' positions around it.
+
+On the open road (the default) the platoon follows a scripted leader and starts at the leader's speed with each
+follower at its law's equilibrium headway (accplat.simulate.equilibrium). On a ring of circumference L nobody is
+scripted: vehicle 1 follows vehicle N, H_1 = x_N + L - x_1 - D, and the headways always sum to L - N D. Its uniform
+flow is every vehicle at one speed v_e with its law's equilibrium headway for v_e, the headways filling the ring:
+for a uniform platoon H_e = L / N - D, the flow Sugiyama et al. (2008) start from. NumPy only (no numba), so that
+config can check a ring before anything runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ConfigError
+
+SPEED_CEILING = 1000.0  # m/s: no equilibrium speed is sought above the configs' largest speed
+
+
+def _command(m):
+    """The law's command as a plain Python function of (H, v, v_front, a_front), at model m's coefficients."""
+    from . import laws
+
+    law = laws.LAWS[m.law]
+    command = getattr(law.command, "py_func", law.command)  # the Python source, where the kernel compiled it
+    c = laws.coefficient_row(m)
+    return lambda H, v, v_front, a_front: command(*c, H, v, v_front, a_front)
+
+
+def _bisect(below, lo: float, hi: float) -> float:
+    """The point in [lo, hi] where `below` (True at lo, False at hi) turns False, to the last bit."""
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            return lo
+        if below(mid):
+            lo = mid
+        else:
+            hi = mid
+
+
+def top_speed(m) -> float:
+    """The speed a vehicle of model m settles at with nothing ahead (davis: v_max; idm: v0; ovm: V1 + V2): where
+    its command at a headway of 1e9 m, behind a vehicle at its own speed, turns negative."""
+    command = _command(m)
+    return _bisect(lambda v: command(1e9, v, v, 0.0) > 0.0, 0.0, SPEED_CEILING)
+
+
+def ring_flow(models: list, length: float, D: float) -> tuple[np.ndarray, np.ndarray]:
+    """The uniform flow on a ring of circumference `length` [m] of vehicles of length D, `models` vehicle 1 first:
+    (headways, speeds). The common speed v_e is where the vehicles' equilibrium headways sum to length - N D
+    (bisection to the last bit); a uniform platoon's headways are then exactly length / N - D. ConfigError, one
+    line, where the ring is too short for the vehicles, or too long for an equilibrium below every vehicle's top
+    speed (a mixed ring; a uniform one then runs at the top speed, every vehicle free)."""
+    n = len(models)
+    gaps = length - n * D
+    if gaps <= 0.0:
+        raise ConfigError(f"road.length = {length!r} is too short: allowed > model.vehicles * model.D = {n * D!r} m "
+                          f"({n} vehicles of length {D!r} m)")
+    uniform = all(m == models[0] for m in models)
+    from . import laws
+
+    laws_of = {m: laws.LAWS[m.law] for m in models}
+
+    def total(v):
+        return sum(float(laws_of[m].equilibrium_headway(m, v)) for m in models)
+
+    standstill = total(0.0)
+    if not standstill < gaps:
+        raise ConfigError(f"road.length = {length!r} is too short: the vehicles' headways at standstill alone fill "
+                          f"{standstill + n * D:.6g} m")
+    top = min(top_speed(m) for m in models)
+    below = lambda v: np.isfinite(total(v)) and total(v) < gaps  # noqa: E731
+    if below(top):
+        if not uniform:
+            raise ConfigError(f"road.length = {length!r} is too long: a mixed ring has no uniform flow below its "
+                              f"slowest top speed ({top:.6g} m/s)")
+        return np.full(n, length / n - D), np.full(n, top)
+    v = _bisect(below, 0.0, top)
+    if uniform:
+        return np.full(n, length / n - D), np.full(n, v)
+    H = np.array([float(laws_of[m].equilibrium_headway(m, v)) for m in models])
+    return H * (gaps / H.sum()), np.full(n, v)
+
+
+def perturb_ring(H: np.ndarray, v: np.ndarray, vehicle: int, dx: float, dv: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vehicle `vehicle` (1-based) moved dx forward (dx < 0: back) and its speed raised by dv: its headway shrinks
+    by dx and the next one's (vehicle 1's for vehicle N: the ring closes) grows by dx. ConfigError, one line, where
+    that puts two vehicles on top of each other or a speed below 0."""
+    H, v = H.copy(), v.copy()
+    j = vehicle - 1
+    after = (j + 1) % H.size
+    H[j] -= dx
+    H[after] += dx
+    v[j] += dv
+    if H[j] <= 0.0 or H[after] <= 0.0:
+        raise ConfigError(f"perturbation.dx = {dx!r} is out of range: on this ring allowed {-(H[after] - dx):.6g} < dx "
+                          f"< {H[j] + dx:.6g} m (beyond, vehicle {vehicle} overlaps a neighbour)")
+    if v[j] < 0.0:
+        raise ConfigError(f"perturbation.dv = {dv!r} is out of range: allowed >= {-(v[j] - dv):.6g} m/s (no vehicle "
+                          "starts with a negative speed)")
+    return H, v
+
+
+def ring_positions(x1: np.ndarray, H: np.ndarray, D: float, length: float) -> np.ndarray:
+    """Positions around the ring, in [0, length): vehicle 1 at x1 (unwrapped, per row), vehicle n at
+    x_{n-1} - D - H_n (Eq. 4.14), everything modulo the circumference."""
+    x = x1[:, None] - np.concatenate([np.zeros((H.shape[0], 1)), np.cumsum(H[:, 1:] + D, axis=1)], axis=1)
+    return np.mod(x, length)
