@@ -3,7 +3,8 @@
 The law (accplat.laws: the commanded acceleration A from the headway, the speeds and the predecessor's
 acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, delay t_d and lag tau, Eqs. 2.1,
 5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array, or a ring, where
-vehicle 1 follows vehicle N) are separate: a law is a small inlined function, chosen per vehicle by its id. One fused time loop (`_run_one`) serves both actuators: the
+vehicle 1 follows vehicle N) are separate: a law is a small inlined function, chosen per vehicle by its id. One
+fused time loop (`_run_one`) serves both actuators: the
 simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
 / `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles),
 `_run_trajectory` (full, decimated time series of one run), and `_run_lanes`, the lanes path below, which repeats
@@ -263,7 +264,8 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
 
 @njit(**JIT)
 def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-              history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
+              history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
+              min_headway_time,
               peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Run r of a batch through `_run_one`; write its status, event and summaries into row r of the outputs."""
     n_veh = H0.shape[1]
@@ -302,12 +304,14 @@ def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implic
 
 @njit(parallel=True, **JIT)
 def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-              history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway, min_headway_time,
+              history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
+              min_headway_time,
               peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """`_run_batch` for the runs `runs` (indices into the batch) only, one per thread."""
     for j in prange(runs.shape[0]):
         _run_into(runs[j], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
-                  threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
+                  threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle,
+                  min_headway,
                   min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
 # ----------------------------------------------------------------------------------------------------------
@@ -342,7 +346,8 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only; on a ring
 # a copy of vehicle N's, made at the start of each step), 1..N the followers; F_V_OLD is the speed at t once F_V
 # holds the speed at t + dt, F_ACC the acceleration the vehicle applies during the step (what a follower with
-# feed-forward at ff = 0 reads), F_AFRONT the predecessor's acceleration received ff > 0 steps late. The delay lines ring[slot, follower, lane] (commands) and
+# feed-forward at ff = 0 reads), F_AFRONT the predecessor's acceleration received ff > 0 steps late. The delay
+# lines ring[slot, follower, lane] (commands) and
 # acc_ring[slot, follower, lane] (applied accelerations of the vehicle ahead) are separate arrays, copied to
 # F_DELAYED (a_d(t - t_d)) and F_AFRONT before each step and from F_COMMAND and F_ACC after it, so that the hot
 # loop touches st and lp only. Within a step F_COMMAND first holds the law's command A, from the law's own loop
@@ -595,7 +600,8 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                     stop = True  # non-finite step, which _run_one's never do)
                     if ln < n_real:
                         _run_into(runs[ln], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
-                                  speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time,
+                                  speed_floor, threshold, history_initial, on_ring, stop_at_collision, status,
+                                  event_time,
                                   event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
                                   final_speed, final_headway)
                 elif s[F_H, ln] <= lp[0, LP_THR, ln]:
@@ -630,7 +636,8 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
     order[chunk_lo[c]:chunk_hi[c]] (see `lane_chunks`), one chunk per thread (prange across chunks)."""
     for c in prange(chunk_lo.shape[0]):
         _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt,
-                     semi_implicit, speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time,
+                     semi_implicit, speed_floor, threshold, history_initial, on_ring, stop_at_collision, status,
+                     event_time,
                      event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
                      final_headway)
 
@@ -663,7 +670,8 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
 
 @njit(**JIT)
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                    history_initial, on_ring, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead, summary):
+                    history_initial, on_ring, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead,
+                    summary):
     """One run; record H, v, a of every follower and the leader's speed and position (x_lead(0) = 0)
     every `every` steps, t = 0 first, through the same `_run_one` as the batch, which stops at the first collision
     when `stop_at_collision` is set (as the batch does) and at a divergence always. Followers' positions follow
