@@ -62,15 +62,21 @@ def ring_flow(models: list, length: float, D: float) -> tuple[np.ndarray, np.nda
 
     laws_of = {m: laws.LAWS[m.law] for m in models}
 
+    counts = {m: models.count(m) for m in laws_of}
+
     def total(v):
-        return sum(float(laws_of[m].equilibrium_headway(m, v)) for m in models)
+        return sum(c * float(laws_of[m].equilibrium_headway(m, v)) for m, c in counts.items())
 
     standstill = total(0.0)
     if not standstill < gaps:
         raise ConfigError(f"road.length = {length!r} is too short: the vehicles' headways at standstill alone fill "
                           f"{standstill + n * D:.6g} m")
-    top = min(top_speed(m) for m in models)
-    below = lambda v: np.isfinite(total(v)) and total(v) < gaps  # noqa: E731
+    top = min(top_speed(m) for m in set(models))
+    if uniform:  # one law call per step of the bisection
+        law, m, per_vehicle = laws_of[models[0]], models[0], length / n - D
+        below = lambda v: np.isfinite(h := float(law.equilibrium_headway(m, v))) and h < per_vehicle  # noqa: E731
+    else:
+        below = lambda v: np.isfinite(total(v)) and total(v) < gaps  # noqa: E731
     if below(top):
         if not uniform:
             raise ConfigError(f"road.length = {length!r} is too long: a mixed ring has no uniform flow below its "
@@ -107,3 +113,57 @@ def ring_positions(x1: np.ndarray, H: np.ndarray, D: float, length: float) -> np
     x_{n-1} - D - H_n (Eq. 4.14), everything modulo the circumference."""
     x = x1[:, None] - np.concatenate([np.zeros((H.shape[0], 1)), np.cumsum(H[:, 1:] + D, axis=1)], axis=1)
     return np.mod(x, length)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# What a traffic scientist reads off a ring run (all from the recorded rows; t in s, x wrapped in [0, L)).
+
+
+def spread(values: np.ndarray) -> np.ndarray:
+    """Per row, the largest minus the smallest value over the vehicles (headway or speed spread)."""
+    return values.max(axis=1) - values.min(axis=1)
+
+
+def slowdowns(t: np.ndarray, x: np.ndarray, v: np.ndarray, length: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per vehicle, where and when it enters a jam: the moments its speed falls through the level halfway between
+    the slowest and the fastest speed of the rows, interpolated between rows, and its (unwrapped) position then."""
+    level = 0.5 * (v.min() + v.max())
+    out = []
+    for n in range(v.shape[1]):
+        vn, xn = v[:, n], np.unwrap(x[:, n], period=length)
+        i = np.flatnonzero((vn[:-1] >= level) & (vn[1:] < level))
+        w = (vn[i] - level) / (vn[i] - vn[i + 1])
+        out.append((t[i] + w * (t[i + 1] - t[i]), xn[i] + w * (xn[i + 1] - xn[i])))
+    return out
+
+
+def wave_speed(t: np.ndarray, x: np.ndarray, v: np.ndarray, length: float) -> float:
+    """The jams' speed [m/s] in the ground frame (negative: backwards, against the traffic), NaN without a jam:
+    the median, over every slowdown of a vehicle, of the jam's displacement by the time the vehicle behind enters
+    the same jam (its next slowdown), divided by that time. Vehicles are numbered front to back, vehicle 1 behind
+    vehicle N, so every pair of neighbours on the ring counts, however many jams travel at once."""
+    events = slowdowns(t, x, v, length)
+    speeds = []
+    for n in range(len(events)):
+        (t_front, x_front), (t_back, x_back) = events[n], events[(n + 1) % len(events)]
+        for ta, xa in zip(t_front, x_front):
+            later = np.flatnonzero(t_back > ta)
+            if later.size:
+                j = later[0]
+                dx = (x_back[j] - xa + length / 2) % length - length / 2  # the shorter way round
+                speeds.append(dx / (t_back[j] - ta))
+    return float(np.median(speeds)) if speeds else float("nan")
+
+
+def period(t: np.ndarray, v: np.ndarray) -> float:
+    """The stop-and-go period [s] one vehicle sees: the mean time between its slowdowns (falls through the level
+    halfway between its slowest and fastest speed), NaN with fewer than two."""
+    level = 0.5 * (v.min() + v.max())
+    down = np.flatnonzero((v[:-1] >= level) & (v[1:] < level)) + 1
+    return float((t[down[-1]] - t[down[0]]) / (down.size - 1)) if down.size >= 2 else float("nan")
+
+
+def stops(v: np.ndarray, stop_speed: float) -> int:
+    """How many times, over all vehicles, a speed falls from at or above `stop_speed` to below it."""
+    slow = v < stop_speed
+    return int((~slow[:-1] & slow[1:]).sum())
