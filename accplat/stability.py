@@ -412,3 +412,254 @@ def cascade_peak_gain(alpha, k, h, tau, td, xi, counts, n_omega: int = 4000) -> 
         log_gain += counts[t] * np.log(g)
     j = np.argmax(log_gain, axis=1)
     return np.exp(log_gain[np.arange(C), j]), w[j]
+
+
+# --- The ring: linear stability of its uniform flow (docs/ring-analysis.md) -----------------------------------------
+#
+# On a ring vehicle 1 follows vehicle N, so the chain closes on itself and a perturbation cannot leave: the uniform
+# flow is stable iff every eigenvalue of the ring's linearisation, but the one that the conservation of the total
+# headway pins at 0 (at 1 for the Euler map), decays. Vehicles are 0-based below (vehicle 1 of the paper is 0).
+
+# A growth rate above -RING_TOL [1/s] counts as marginal, and `ring_stable` calls it not stable.
+RING_TOL = 1e-9
+
+
+def _ring_coefficients(models, v) -> list[tuple]:
+    """Per vehicle: (f_H, f_v, f_vf, f_a, theta, tau, td, xi) as floats, from its law's `linearise` at speed v."""
+    from .laws import LAWS, feedforward_delay
+
+    out = []
+    for m in models:
+        f_H, f_v, f_vf, f_a = (float(x) for x in LAWS[m.law].linearise(m, v))
+        out.append((f_H, f_v, f_vf, f_a, float(feedforward_delay(m)), float(m.tau), float(m.td), float(m.xi)))
+    return out
+
+
+def _headway_complement(n_states: int, n_veh: int) -> np.ndarray:
+    """An orthonormal basis (n_states, n_states - 1) of the states with sum_n dH_n = 0 (H the first n_veh rows):
+    the subspace that conservation of the total headway leaves invariant, without the conserved direction."""
+    ell = np.zeros((n_states, 1))
+    ell[:n_veh, 0] = 1.0
+    q, _ = np.linalg.qr(ell, mode="complete")
+    return q[:, 1:]
+
+
+def _check_algebraic_loop(coef, where: str) -> None:
+    """ValueError where every vehicle's acceleration is algebraic (tau = 0) and the feed-forward loop around the
+    ring, prod_n f_a,n / (1 + xi_n), has modulus >= 1: a = (A) / (1 + xi) then has no solution, or only one of a
+    neutral system whose continuous-time limit is ill-posed."""
+    if all(c[5] == 0.0 for c in coef):
+        loop = float(np.prod([c[3] / (1.0 + c[7]) for c in coef]))
+        if abs(loop) >= 1.0:
+            raise ValueError(f"{where}: the feed-forward loop around the ring has gain prod f_a/(1 + xi) = {loop:.6g}, "
+                             "|gain| >= 1 with no lag (tau = 0): the continuous-time ring is ill-posed; give a dt")
+
+
+def ring_matrix(models, v) -> np.ndarray:
+    """The continuous-time Jacobian of the ring at its uniform flow of speed v (t_d = theta = 0 everywhere):
+    states H_0..H_{N-1}, v_0..v_{N-1}, then a_n of each vehicle with tau_n > 0 in vehicle order. With tau_n = 0
+    vehicle n's acceleration is algebraic, (1 + xi_n) a_n = f_H dH_n + f_v dv_n + f_vf dv_{n-1} + f_a a_{n-1}, a
+    cyclic linear system around the ring, solved here; with tau_n > 0,
+    tau_n da_n/dt = f_H dH_n + f_v dv_n + f_vf dv_{n-1} + f_a a_{n-1} - (1 + xi_n) a_n."""
+    coef = _ring_coefficients(models, v)
+    bad = [n + 1 for n, c in enumerate(coef) if c[4] != 0.0 or c[6] != 0.0]
+    if bad:
+        raise ValueError(f"ring_growth: vehicle {bad[0]} has a delay (t_d or theta > 0); the continuous-time ring "
+                         "needs t_d = theta = 0 everywhere: give a dt for the Euler map")
+    _check_algebraic_loop(coef, "ring_growth")
+    n_veh = len(coef)
+    lagged = [n for n, c in enumerate(coef) if c[5] > 0.0]
+    a_index = {n: 2 * n_veh + j for j, n in enumerate(lagged)}
+    dim = 2 * n_veh + len(lagged)
+    K = np.zeros((n_veh, n_veh))  # K a = R x: every vehicle's acceleration from the states
+    R = np.zeros((n_veh, dim))
+    base = np.zeros((n_veh, dim))  # f_H dH_n + f_v dv_n + f_vf dv_{n-1}
+    for n, (f_H, f_v, f_vf, f_a, _, tau, _, xi) in enumerate(coef):
+        pred = (n - 1) % n_veh
+        base[n, n] += f_H
+        base[n, n_veh + n] += f_v
+        base[n, n_veh + pred] += f_vf
+        if tau > 0.0:
+            K[n, n] = 1.0
+            R[n, a_index[n]] = 1.0
+        else:
+            K[n, n] += 1.0 + xi
+            K[n, pred] -= f_a
+            R[n] = base[n]
+    acc = np.linalg.solve(K, R)
+    J = np.zeros((dim, dim))
+    for n, (f_H, f_v, f_vf, f_a, _, tau, _, xi) in enumerate(coef):
+        pred = (n - 1) % n_veh
+        J[n, n_veh + pred] += 1.0
+        J[n, n_veh + n] -= 1.0
+        J[n_veh + n] = acc[n]
+        if tau > 0.0:
+            row = base[n] + f_a * acc[pred]
+            row[a_index[n]] -= 1.0 + xi
+            J[a_index[n]] = row / tau
+    return J
+
+
+def _ring_index(n_veh, coef, nd, ff):
+    """The state layout of the Euler map: H, v, the lag states, each delay line (vehicle n's commands of the nd_n
+    previous steps) and each acceleration history (vehicle m's applied accelerations of the previous steps, as
+    many as its follower reads). Returns (dim, a_index, cmd_index, act_index), the last two per vehicle a list of
+    state rows, entry k - 1 holding the value of k steps ago."""
+    pos = 2 * n_veh
+    a_index = {}
+    for n, c in enumerate(coef):
+        if c[5] > 0.0:
+            a_index[n], pos = pos, pos + 1
+    cmd_index = []
+    for n in range(n_veh):
+        cmd_index.append(list(range(pos, pos + nd[n])))
+        pos += nd[n]
+    act_index = []
+    for m in range(n_veh):
+        follower = (m + 1) % n_veh
+        depth = 0
+        if coef[follower][3] != 0.0:
+            depth = ff[follower] if ff[follower] >= 1 else (1 if follower == 0 else 0)
+        act_index.append(list(range(pos, pos + depth)))
+        pos += depth
+    return pos, a_index, cmd_index, act_index
+
+
+def ring_euler_map(models, v, dt: float) -> np.ndarray:
+    """The exact linear map of one step of the kernel's explicit Euler (accplat.kernel._run_one, on_ring, clips
+    inactive) about the ring's uniform flow of speed v, as a matrix on the state layout of `_ring_index`.
+
+    Per step, from the state at t, front to back: vehicle n's command A_n = f_H H_n + f_v v_n + f_vf v_{n-1}
+    + f_a a_front, where a_front is what vehicle n - 1 applied during the step that began ff_n = round(theta/dt)
+    steps ago (ff_n >= 1), during this step (ff_n = 0, n >= 1) or, for vehicle 0 at ff_0 = 0, during the previous
+    step; then the actuator: tau = t_d = 0: a = A / (1 + xi); tau = 0 < t_d: a is the command a_d of nd = round(t_d/dt)
+    steps ago and a_d = A - xi a is pushed; tau > 0: a is the state, a_d = A - xi a is pushed and
+    a <- a + (a_d(t - nd dt) - a) dt / tau. Then H_n += (v_{n-1} - v_n) dt and v_n += a_n dt."""
+    coef = _ring_coefficients(models, v)
+    n_veh = len(coef)
+    nd = [int(round(c[6] / dt)) for c in coef]
+    ff = [int(round(c[4] / dt)) for c in coef]
+    dim, a_index, cmd_index, act_index = _ring_index(n_veh, coef, nd, ff)
+    eye = np.eye(dim)
+    H, vel = eye[:n_veh], eye[n_veh:2 * n_veh]
+    M = np.zeros((dim, dim))
+    acting = [None] * n_veh
+    for n, (f_H, f_v, f_vf, f_a, _, tau, _, xi) in enumerate(coef):
+        pred = (n - 1) % n_veh
+        A = f_H * H[n] + f_v * vel[n] + f_vf * vel[pred]
+        if f_a != 0.0:
+            if ff[n] >= 1:
+                a_front = eye[act_index[pred][ff[n] - 1]]
+            elif n == 0:  # vehicle N-1's command of this step comes after vehicle 0's
+                a_front = eye[act_index[pred][0]]
+            else:
+                a_front = acting[pred]
+            A = A + f_a * a_front
+        if tau == 0.0 and nd[n] == 0:
+            a_n = A / (1.0 + xi)
+        else:
+            a_n = eye[a_index[n]] if tau > 0.0 else eye[cmd_index[n][-1]]
+            command = A - xi * a_n
+            if tau > 0.0:
+                delayed = command if nd[n] == 0 else eye[cmd_index[n][-1]]
+                M[a_index[n]] = a_n + (delayed - a_n) * (dt / tau)
+            rows = cmd_index[n]
+            if rows:
+                M[rows[0]] = command
+                for k in range(1, len(rows)):
+                    M[rows[k]] = eye[rows[k - 1]]
+        acting[n] = a_n
+    for n in range(n_veh):
+        pred = (n - 1) % n_veh
+        M[n] = H[n] + (vel[pred] - vel[n]) * dt
+        M[n_veh + n] = vel[n] + acting[n] * dt
+        rows = act_index[n]
+        if rows:
+            M[rows[0]] = acting[n]
+            for k in range(1, len(rows)):
+                M[rows[k]] = eye[rows[k - 1]]
+    return M
+
+
+def ring_eigenvalues(models, v, dt: float | None = None) -> np.ndarray:
+    """The eigenvalues of the ring's linearisation at its uniform flow of speed v without the one that conservation
+    of the total headway fixes (0 in continuous time, 1 for the Euler map): those of the matrix restricted to the
+    invariant subspace sum_n dH_n = 0 (`ring_matrix`, dt None; `ring_euler_map`, dt given)."""
+    M = ring_matrix(models, v) if dt is None else ring_euler_map(models, v, dt)
+    Q = _headway_complement(M.shape[0], len(models))
+    return np.linalg.eigvals(Q.T @ M @ Q)
+
+
+def ring_growth(models, v, dt: float | None = None) -> float:
+    """The largest growth rate [1/s] of a perturbation of the ring's uniform flow at common speed v: `models` holds
+    each vehicle's Model, vehicle 1 first (laws may differ), each at its own equilibrium headway for v; the mode
+    of the conserved total headway is left out (docs/ring-analysis.md).
+
+    dt None: continuous time, max Re(lambda) of `ring_matrix`; every vehicle needs t_d = 0 and theta = 0
+    (ValueError, one line, otherwise); lag tau, feedback xi and cacc's kappa (the predecessor's acceleration at
+    the same time) are allowed. dt given: the kernel's explicit Euler step (`ring_euler_map`), max ln|mu| / dt over
+    its eigenvalues mu, which is what a tiny perturbation does in the kernel's time domain."""
+    lam = ring_eigenvalues(models, v, dt)
+    if dt is None:
+        return float(lam.real.max())
+    mod = float(np.abs(lam).max())
+    return float(np.log(mod) / dt) if mod > 0.0 else -np.inf
+
+
+def ring_stable(models, v, dt: float | None = None) -> bool:
+    """Whether the ring's uniform flow at speed v is linearly stable: `ring_growth` < -RING_TOL. A growth within
+    RING_TOL of 0 (or above) is marginal or unstable, and counts as not stable."""
+    return ring_growth(models, v, dt) < -RING_TOL
+
+
+def ring_mode_growth(model, v, N: int, per_mode: bool = False):
+    """`ring_growth` of a uniform ring of N vehicles of `model` (continuous time, t_d = theta = 0), mode by mode.
+
+    A perturbation w^n X of vehicle n with w^N = 1 has its predecessor's w^{-1} times it; with q = e^{-2 pi i j/N},
+    mode j = 0..N-1 obeys the small system (H, v[, a])
+        dH/dt = (q - 1) v,  dv/dt = a,
+        tau = 0:  a = (f_H H + (f_v + f_vf q) v) / (1 + xi - f_a q),
+        tau > 0:  tau da/dt = f_H H + (f_v + f_vf q) v + (f_a q - 1 - xi) a.
+    Modes j = 1..N-1 are the travelling waves; j = 0 is every vehicle alike, whose H (the conserved total headway)
+    is left out: what remains of it is the common speed relaxing at fixed headways, always decaying for these laws.
+    Returns the largest Re(lambda) over the modes, or with per_mode the array of each mode's largest (N,)."""
+    (f_H, f_v, f_vf, f_a, theta, tau, td, xi), = _ring_coefficients([model], v)
+    if theta != 0.0 or td != 0.0:
+        raise ValueError("ring_mode_growth: continuous time needs t_d = theta = 0; use ring_growth with a dt")
+    _check_algebraic_loop([(f_H, f_v, f_vf, f_a, theta, tau, td, xi)] * N, "ring_mode_growth")
+    q = np.exp(-2j * np.pi * np.arange(N) / N)
+    q[0] = 1.0
+    if tau > 0.0:
+        B = np.zeros((N, 3, 3), dtype=complex)
+        B[:, 0, 1] = q - 1
+        B[:, 1, 2] = 1.0
+        B[:, 2, 0] = f_H / tau
+        B[:, 2, 1] = (f_v + f_vf * q) / tau
+        B[:, 2, 2] = (f_a * q - 1 - xi) / tau
+    else:
+        den = 1 + xi - f_a * q
+        B = np.zeros((N, 2, 2), dtype=complex)
+        B[:, 0, 1] = q - 1
+        B[:, 1, 0] = f_H / den
+        B[:, 1, 1] = (f_v + f_vf * q) / den
+    growth = np.empty(N)
+    growth[1:] = np.linalg.eigvals(B[1:]).real.max(axis=1)
+    growth[0] = np.linalg.eigvals(B[0, 1:, 1:]).real.max()  # j = 0 without its (conserved) H
+    return growth if per_mode else float(growth.max())
+
+
+def bando_critical_sensitivity(model, v, N: int) -> float:
+    """Bando et al. (Phys. Rev. E 51, 1035 (1995)): the OVM's uniform flow of N vehicles (continuous time, no
+    actuator) is linearly unstable iff V'(H_e) > a_ov / (1 + cos(2 pi / N)), i.e. iff a_ov is below
+    a_c = V'(H_e) (1 + cos(2 pi / N)), returned here (V' from the law's linearisation at speed v)."""
+    from .laws import LAWS
+
+    if model.law != "ovm":
+        raise ValueError(f"bando_critical_sensitivity: law {model.law!r}; Bando's criterion is the ovm's")
+    f_H = float(LAWS["ovm"].linearise(model, v)[0])
+    return f_H / float(model.a_ov) * (1.0 + np.cos(2 * np.pi / N))
+
+
+def bando_unstable(model, v, N: int) -> bool:
+    """Bando's criterion: V'(H_e) > a_ov / (1 + cos(2 pi / N)) (`bando_critical_sensitivity`)."""
+    return float(model.a_ov) < bando_critical_sensitivity(model, v, N)
