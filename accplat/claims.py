@@ -325,6 +325,110 @@ def _ext05(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 
 CLAIMS.update(ext04_kappa=_ext04_kappa, ext04_theta=_ext04_theta, ext05=_ext05)
 
+RING_NEAR_LINE = 0.03  # 1/s: ext06 compares signs only this far from a ring's critical a_ov, where the decaying
+# modes no longer hide the slowest one within the run (docs/ring-analysis.md)
+
+
+def _ext06(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext06: each ring's critical a_ov is Bando's; the measured growth has the linear sign away from it."""
+    import dataclasses
+
+    from .road import ring_flow
+
+    spacing = e.road.length / e.model.vehicles
+    closed, agree, sides, parts = [], [], [], []
+    for n, s in t.groupby("vehicles"):
+        model = dataclasses.replace(e.model, vehicles=int(n))
+        _, v = ring_flow([model] * int(n), spacing * int(n), model.D)
+        bando = float(stability.bando_critical_sensitivity(model, float(v[0]), int(n)))
+        found = float(s["ring_critical"].iloc[0])
+        closed.append(abs(found - bando) <= 1e-6 * bando)
+        far = s[(np.abs(s["a_ov"] - bando) >= RING_NEAR_LINE) & (s["outcome"] != "collision")]
+        same = np.sign(far["measured_growth"]) == np.sign(bando - far["a_ov"])
+        agree.append(bool(same.all()))
+        sides.append(bool((far["a_ov"] < bando).any() and (far["a_ov"] > bando).any()))
+        parts.append(f"N = {n}: critical a_ov {found:.4f} (Bando {bando:.4f}), measured sign right in "
+                     f"{int(same.sum())} of {len(far)} cells, {int((s['outcome'] == 'collision').sum())} collide")
+    return dict(claim="(beyond the paper) on the ring the uniform flow turns unstable at Bando's a_ov = V'(H_e) "
+                      "(1 + cos 2 pi/N), and a 0.5 m disturbance grows below it and dies out above it",
+                holds=all(closed) and all(agree) and all(sides),
+                evidence="; ".join(parts) + f" (signs compared {RING_NEAR_LINE} 1/s or more from the line)")
+
+
+def _ext07_ovm(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext07a: the calibrated OVM at Sugiyama's density is linearly unstable and its wave ends in a collision."""
+    return dict(claim="(beyond the paper) with Helbing and Tilch's V and a_ov = 0.85/s, Sugiyama's circuit flows at "
+                      "only a few km/h, its uniform flow is unstable, and the wave grows into a collision",
+                holds=bool(meta["linear_growth"] > 0 and meta["collided"]),
+                evidence=f"uniform flow {meta['flow_speed'] * 3.6:.1f} km/h at {meta['flow_headway']:.2f} m; linear "
+                         f"growth rate {meta['linear_growth']:+.4f} 1/s; collision at t = "
+                         f"{meta['collision_time'] or float('nan'):.1f} s (vehicle {meta['collision_vehicle']}); "
+                         f"smallest headway {meta['min_headway']:.3g} m")
+
+
+SUGIYAMA_WAVE_KMH = 20.0  # the backward speed Sugiyama et al. (2008) report for their jam
+
+
+def _ext07_idm(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext07b: the IDM drivers form a collision-free jam travelling backwards, slower than Sugiyama's."""
+    c = meta["wave_speed_kmh"]
+    return dict(claim="(beyond the paper) IDM drivers with the published highway parameters form a stop-and-go "
+                      "jam on Sugiyama's circuit without a collision; it travels backwards, but slower than the "
+                      f"about {SUGIYAMA_WAVE_KMH:g} km/h Sugiyama et al. report",
+                holds=bool(meta["jam"] and not meta["collided"] and c is not None and -SUGIYAMA_WAVE_KMH < c < 0),
+                evidence=f"uniform flow {meta['flow_speed'] * 3.6:.1f} km/h, linear growth rate "
+                         f"{meta['linear_growth']:+.4f} 1/s; over the last {e.sweep.window:g} s: wave speed "
+                         f"{c if c is not None else float('nan'):+.1f} km/h, a vehicle's period "
+                         f"{meta['period_s'] or float('nan'):.0f} s, {meta['stops']} stops, speeds "
+                         f"{meta['min_speed_window']:.2f} to {meta['max_speed_window']:.2f} m/s, smallest headway "
+                         f"{meta['min_headway']:.2f} m")
+
+
+def _ring_classes(t: pd.DataFrame) -> dict:
+    """Counts of a ring map's outcomes against the ring's linear verdict."""
+    stable = t["linear_growth"] < 0
+    out = {o: t["outcome"] == o for o in ("decays", "stop_and_go", "collision")}
+    return dict(stable=int(stable.sum()), unstable=int((~stable).sum()),
+                stable_decays=int((stable & out["decays"]).sum()), unstable_decays=int((~stable & out["decays"]).sum()),
+                stable_collides=int((stable & out["collision"]).sum()),
+                unstable_collides=int((~stable & out["collision"]).sum()),
+                unstable_cycles=int((~stable & out["stop_and_go"]).sum()), collisions=int(out["collision"].sum()))
+
+
+def _ext08(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext08: one ACC vehicle holding a long headway dissipates the wave where the mixed ring is linearly stable."""
+    c = _ring_classes(t)
+    decays = t["outcome"] == "decays"
+    return dict(claim="(beyond the paper) one ACC vehicle (h = 8 s) among 21 IDM drivers dissipates their wave "
+                      "wherever the mixed ring's uniform flow is linearly stable (at least 90 % of those cells), "
+                      "never where it is not, and nothing collides",
+                holds=c["unstable_decays"] == 0 and c["collisions"] == 0 and c["stable"] > 0
+                and c["stable_decays"] >= 0.9 * c["stable"],
+                evidence=f"linearly stable cells {c['stable']}, of them dying out {c['stable_decays']}; linearly "
+                         f"unstable {c['unstable']}, of them dying out {c['unstable_decays']}; collisions "
+                         f"{c['collisions']}; the humans' final speed spread: at most "
+                         f"{t['speed_spread_end'][decays].max():.2g} m/s where the wave dies out, up to "
+                         f"{t['speed_spread_end'][~decays].max():.2f} m/s elsewhere; smallest headway "
+                         f"{t['min_headway'].min():.2f} m")
+
+
+def _ext09(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext09: on an ACC ring the limits turn most of the linearly unstable region into collisions."""
+    c = _ring_classes(t)
+    return dict(claim="(beyond the paper) on a ring of 20 Davis vehicles with a_max = 1 m/s^2 every linearly stable "
+                      "cell recovers without a collision, while most (at least 80 %) of the linearly unstable ones "
+                      "collide: the limits hold a collision-free stop-and-go cycle only in a thin band at the line",
+                holds=c["stable_decays"] == c["stable"] and c["stable_collides"] == 0 and c["unstable"] > 0
+                and c["unstable_collides"] >= 0.8 * c["unstable"],
+                evidence=f"linearly stable cells {c['stable']}, recovering {c['stable_decays']}; linearly unstable "
+                         f"{c['unstable']}: {c['unstable_collides']} collide, {c['unstable_cycles']} hold a "
+                         f"stop-and-go cycle, {c['unstable_decays']} recover within the run; the ring's line "
+                         "against the open chain's: "
+                         f"{int((t['chain_string_stable'] != (t['linear_growth'] < 0)).sum())} cells differ")
+
+
+CLAIMS.update(ext06=_ext06, ext07_ovm=_ext07_ovm, ext07_idm=_ext07_idm, ext08=_ext08, ext09=_ext09)
+
 
 # Claims that compare with another experiment: name -> the experiments whose stored (table, meta) they read.
 REFERENCES = {"fig08": ("fig07",)}

@@ -145,13 +145,15 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
                                                                     exp.numerics, every=every, D=exp.model.D)
         overridden = {"vehicles": "; ".join(o.text() for o in variant.vehicles)} if variant.vehicles else {}
         in_use = config.used_params(model.law, [dict(o.values).get("law", model.law) for o in variant.vehicles])
-        params = {**{k: v for k, v in dataclasses.asdict(model).items() if k in in_use}, **overridden,
-                  "leader": exp.leader.profile, "v0": exp.leader.v0,
+        ring = exp.road.length if exp.road.kind == "ring" else 0.0  # a ring has no leader; vehicle 1 follows N
+        road = ({"ring length [m]": ring, "vehicles on the ring": model.vehicles} if ring else
+                {"leader": exp.leader.profile, "v0": exp.leader.v0})
+        params = {**{k: v for k, v in dataclasses.asdict(model).items() if k in in_use}, **overridden, **road,
                   "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
                   "recorded every": f"{every * exp.numerics.dt:g} s",
                   "collision threshold": exp.numerics.collision_threshold}
         out.append(Run(label, traj, params, recording.kernel_collision(traj),
-                       a_max=model.a_max, D=exp.model.D, saturation=spec.saturation))
+                       a_max=model.a_max, D=exp.model.D, saturation=spec.saturation, ring_length=ring))
     return out, spec.points
 
 

@@ -7,12 +7,20 @@ unescaped, see `entity_label`; the original labels are kept in the properties):
     runs/<label>/acceleration     a   (T, N)
     runs/<label>/headway          H   (T, N)
     runs/<label>/position         x   (T, N)
-    runs/<label>/leader_velocity  v_lead (T,) one series, "leader"
+    runs/<label>/leader_velocity  v_lead (T,) one series, "leader" (open road only: a ring has no leader)
     runs/<label>/headway_zero     the line H = 0 (Eq. 3.1's collision level) across the run
     runs/<label>/road/vehicles    Boxes2D: vehicle n spans [x_n - D, x_n] relative to the leader's front,
                                   coloured by acceleration (diverging, saturating at +-a_max), labelled n
     runs/<label>/road/leader      the leader's box (amber), fixed at [-D, 0]
     runs/<label>/road/collision   a marker at the first collision (from its time on), when there is one
+    runs/<label>/ring/...         in place of road/ for a run on a ring (Run.ring_length > 0), see `ring_xy`:
+        ring/circuit              LineStrips2D: the circuit, a circle of circumference L (radius L / 2 pi)
+        ring/start                LineStrips2D: a tick just outside the road where x = 0 (angle 0), "x = 0"
+        ring/vehicles             LineStrips2D: vehicle n as a thick arc (a box bent to the circle, the line's
+                                  width its width) over [x_n - D, x_n] at angle 2 pi x / L, coloured by speed
+                                  (viridis from 0 to the run's top speed), labelled n
+        ring/key, ring/key_text   Boxes2D, Points2D: the speed scale and its words, inside the circle
+        ring/collision            Points2D: a marker at the colliding vehicle's front from the collision on
     runs/<label>/events           TextLog: the first collision; the moments |a| reaches a_max (if asked)
     runs/<label>/saturation       those moments as points on the acceleration plot
     runs/<label>/about            TextDocument: the run's parameters and its first collision
@@ -20,12 +28,14 @@ unescaped, see `entity_label`; the original labels are kept in the properties):
                                   and a key of its verdict classes
 
 on one timeline "time" (a duration, seconds of simulated time). Every time series goes in with one
-`send_columns` call, never a per-step loop.
+`send_columns` call, never a per-step loop. On a ring (vehicle 1 follows vehicle N, nobody is scripted)
+`position` is each vehicle's place around the ring in [0, L) and there is no leader: no leader box, no
+leader_velocity series (vehicle 1's speed is the velocity series "vehicle 1").
 
 The resolved config (canonical JSON) and its hash are stored as the recording property "accplat"
 (entity /__properties/accplat); `read_properties` gets them back. A default blueprint (one tab per run: road
-view, parameters, events, and velocity/acceleration/headway plots over the whole run; the map beside them)
-travels in the same file.
+view, or ring view for a ring run, parameters, events, and velocity/acceleration/headway plots over the whole
+run; the map beside them) travels in the same file.
 
 The file is written to a temp file in the target directory, checked to read back, then renamed into place
 (`store.atomic_write_bytes`), so no partial .rrd ever sits under the final name.
@@ -63,6 +73,14 @@ LEADER_RGB = (255, 176, 0)
 # Diverging acceleration scale (ColorBrewer RdBu end and middle colours): -a_max red, 0 near-white, +a_max blue.
 BRAKE_RGB, ZERO_RGB, ACCEL_RGB = (178, 24, 43), (247, 247, 247), (33, 102, 172)
 CLASS_RGB = (SAFE_RGB, COLLISION_RGB, (70, 140, 230), LEADER_RGB, (60, 170, 90))  # map classes, in order
+# Sequential speed scale of the ring view: matplotlib's viridis at 0, 1/8, ..., 1 (perceptually uniform, readable in
+# gray and by the colour-blind), interpolated linearly: 0 m/s dark purple, the run's top speed yellow.
+VIRIDIS_RGB = ((68, 1, 84), (71, 45, 123), (59, 82, 139), (44, 114, 142), (33, 145, 140), (40, 174, 128),
+               (94, 201, 98), (173, 220, 48), (253, 231, 37))
+RING_RGB = (110, 110, 110)  # the circuit
+TEXT_RGB = (220, 220, 220)  # the ring view's own words (x = 0, the speed key)
+ARC_POINTS = 5  # points per vehicle's arc in the ring view
+CIRCLE_POINTS = 361  # points of the circuit's polyline (one per degree, closed)
 SATURATED = 1 - 1e-9  # |a| >= a_max * SATURATED counts as at the limit (the clip leaves a = +-a_max exactly)
 
 
@@ -82,7 +100,9 @@ class Run:
     ended (`collision`, None if it did not collide): the recording does not guess either from the samples.
 
     a_max sets the colour scale of the road view (saturating at +-a_max) and the saturation events; D is the
-    length of a vehicle's box. `saturation` logs the moments a vehicle's |a| reaches a_max (Figs. 3, 9)."""
+    length of a vehicle's box. `saturation` logs the moments a vehicle's |a| reaches a_max (Figs. 3, 9).
+    ring_length > 0: the run is on a ring of that circumference [m] (traj from a ring platoon: x wrapped into
+    [0, L), no leader); it is drawn as a ring view, coloured by speed, instead of the road view."""
 
     label: str  # e.g. "alpha=2.00,k=0.830 (safe)"; used (sanitised) in entity paths and as the tab name
     traj: dict  # as returned by accplat.simulate.run_trajectory
@@ -91,6 +111,7 @@ class Run:
     a_max: float
     D: float
     saturation: bool = False
+    ring_length: float = 0.0  # the ring's circumference [m]; 0: the open road behind a leader
 
 
 def kernel_collision(traj: dict) -> Collision | None:
@@ -160,6 +181,8 @@ def _checked_runs(runs: list[Run]) -> list[tuple[Run, str, np.ndarray, int]]:
                                  f"{(t.size,)}")
         if not (run.a_max > 0 and run.D >= 0):
             raise ValueError(f"run {run.label!r}: a_max = {run.a_max}, D = {run.D}: need a_max > 0, D >= 0")
+        if not (np.isfinite(run.ring_length) and run.ring_length >= 0):
+            raise ValueError(f"run {run.label!r}: ring_length = {run.ring_length}: need a finite length >= 0")
         c = run.collision
         if c is not None and not (1 <= c.vehicle <= n and t[0] <= c.time <= t[-1]):
             raise ValueError(f"run {run.label!r}: collision {c} outside vehicles 1..{n} or times "
@@ -202,6 +225,59 @@ def road_geometry(traj: dict, D: float) -> dict:
     return dict(x_range=(x_lo - pad, x_hi + pad), y_range=(-2.0 * w, 4.0 * w), w=w, x_lo=x_lo, x_hi=x_hi)
 
 
+def speed_colors(v: np.ndarray, v_top: float) -> np.ndarray:
+    """RGB (uint8, shape v.shape + (3,)) on the ring view's sequential scale: viridis (VIRIDIS_RGB) from 0 m/s
+    (dark purple) to v_top (yellow), linear in between, clipped to [0, v_top]."""
+    u = np.clip(np.asarray(v, dtype=np.float64) / (v_top if v_top > 0 else 1.0), 0.0, 1.0)
+    anchors = np.array(VIRIDIS_RGB, dtype=np.float64)
+    pos = u * (len(anchors) - 1)
+    i = np.minimum(pos.astype(np.int64), len(anchors) - 2)
+    f = (pos - i)[..., None]
+    return np.rint(anchors[i] * (1 - f) + anchors[i + 1] * f).astype(np.uint8)
+
+
+def top_speed(traj: dict) -> float:
+    """The top of a ring run's speed scale: its largest speed (1 m/s where every vehicle stands still)."""
+    v_top = float(np.max(traj["v"])) if np.size(traj["v"]) else 0.0
+    return v_top if v_top > 0 else 1.0
+
+
+def ring_radius(length: float) -> float:
+    """The radius of a ring of circumference `length`: L / 2 pi."""
+    return length / (2 * np.pi)
+
+
+def ring_xy(s: np.ndarray, length: float) -> np.ndarray:
+    """The point (shape s.shape + (2,)) at arc position s [m] on the circle of circumference `length` centred
+    at the origin: angle theta = 2 pi s / L from the +x axis, (R cos theta, -R sin theta). Rerun's 2D view draws
+    +y downwards, so theta, and the traffic, turn anticlockwise on screen."""
+    theta = 2 * np.pi * np.asarray(s, dtype=np.float64) / length
+    r = ring_radius(length)
+    return np.stack([r * np.cos(theta), -r * np.sin(theta)], axis=-1)
+
+
+def ring_width(length: float) -> float:
+    """The ring view's road (and vehicle box) width: scaled with the ring, L / 100, within 1.5 ... 8 m."""
+    return float(np.clip(length / 100, 1.5, 8.0))
+
+
+def ring_extent(length: float) -> float:
+    """Half the side of the square the ring view frames, centred on the ring: its radius and two road widths."""
+    return ring_radius(length) + 2 * ring_width(length)
+
+
+def ring_arcs(traj: dict, length: float, D: float) -> tuple[np.ndarray, float]:
+    """The vehicles' boxes in the ring view: (T, N, ARC_POINTS, 2) points along the circle, vehicle n's arc from
+    its rear to its front, and the line radius r that draws them. The box spans [x_n - l, x_n] (l =
+    `_box_length(D)`, the road view's box); Rerun caps a line strip with half-discs of its radius, so the arc's
+    ends lie r inside the box's. The arc's middle point, ARC_POINTS // 2, is the box's centre, at angle
+    2 pi (x_n - l / 2) / L."""
+    box = _box_length(D)
+    r = min(ring_width(length), box) / 2
+    s = np.asarray(traj["x"], dtype=np.float64)[..., None] - box + r + np.linspace(0.0, box - 2 * r, ARC_POINTS)
+    return ring_xy(s, length), r
+
+
 def saturation_events(traj: dict, a_max: float) -> list[tuple[float, int, float]]:
     """(time, vehicle (1-based), a) each time a vehicle's |a| reaches a_max from below (Eq. 2.3's clip
     taking over), on the recorded samples, in time order."""
@@ -227,10 +303,19 @@ def collision_text(c: Collision | None) -> str:
 
 
 def about_markdown(run: Run, n: int) -> str:
-    """The run's text panel: its parameters, its first collision, and how to read the road view."""
+    """The run's text panel: its parameters, its first collision, and how to read the road (or ring) view."""
     rows = "\n".join(f"| {k} | {_fmt(v)} |" for k, v in run.params.items())
-    return (f"### {run.label}\n\n| parameter | value |\n|---|---|\n{rows}\n\n**{collision_text(run.collision)}**\n\n"
-            f"Road view: {n} followers behind the leader (amber, front at 0), positions relative to the "
+    head = f"### {run.label}\n\n| parameter | value |\n|---|---|\n{rows}\n\n**{collision_text(run.collision)}**\n\n"
+    if run.ring_length > 0:
+        L = run.ring_length
+        return (head + f"Ring view: {n} vehicles on a ring of circumference L = {L:g} m (radius {ring_radius(L):.3g} "
+                f"m); vehicle 1 follows vehicle {n}, nobody leads. They drive anticlockwise; the tick on the right is "
+                f"x = 0, a vehicle at x is at angle 2πx/L. Each box is one vehicle, D = {run.D:g} m long, labelled "
+                f"by its number and coloured by its speed: viridis, dark purple 0 m/s to yellow "
+                f"{top_speed(run.traj):.3g} m/s (the run's top speed; key inside the ring). Magenta: the first "
+                f"collision. Plots show the whole run; the gray line in the headway plot is H = 0 (vehicle 1's "
+                f"headway is to vehicle {n}).")
+    return (head + f"Road view: {n} followers behind the leader (amber, front at 0), positions relative to the "
             f"leader's front; each box is one vehicle, D = {run.D:g} m long, labelled by its number and coloured "
             f"by its acceleration: red −a_max, white 0, blue +a_max (a_max = {run.a_max:g} m/s², the scale "
             f"saturates there). Magenta: the first collision. Plots show the whole run; the gray line in the "
@@ -264,13 +349,15 @@ def _bounds(xy: np.ndarray):
 
 
 def _run_tab(run: Run, part: str):
-    """A run's tab: road view beside its parameters and events, then velocity, acceleration and headway
-    plots, each over the whole run (the default would show ~60 s around the cursor)."""
+    """A run's tab: road view beside its parameters and events, then velocity, acceleration and headway plots,
+    each over the whole run (the default would show ~60 s around the cursor). A ring run: the ring view (framed
+    on the circle) over its parameters and events on the left, the three plots stacked on the right."""
     import rerun.blueprint as rrb
 
     base = f"/runs/{part}"
+    ring = run.ring_length > 0
     whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
-    extra = {"velocity": [f"{base}/leader_velocity"], "acceleration": [f"{base}/saturation"],
+    extra = {"velocity": [] if ring else [f"{base}/leader_velocity"], "acceleration": [f"{base}/saturation"],
              "headway": [f"{base}/headway_zero"]}
     titles = {q: title for q, _, title in QUANTITIES}
     t = np.asarray(run.traj["t"], dtype=np.float64)
@@ -279,11 +366,22 @@ def _run_tab(run: Run, part: str):
                                                  end=rrb.TimeRangeBoundary.absolute(seconds=float(t[-1]))))
     plots = [rrb.TimeSeriesView(origin=base, contents=[f"{base}/{q}"] + extra[q], name=titles[q], time_ranges=whole,
                                 axis_x=axis) for q in PLOTTED]
-    g = road_geometry(run.traj, run.D)
-    road = rrb.Spatial2DView(origin=f"{base}/road", name="road: position relative to the leader [m]",
-                             visual_bounds=rrb.VisualBounds2D(x_range=list(g["x_range"]), y_range=list(g["y_range"])))
-    side = rrb.Vertical(rrb.TextDocumentView(origin=f"{base}/about", name="parameters"),
-                        rrb.TextLogView(origin=f"{base}/events", name="events"), row_shares=[3, 2])
+    if ring:
+        edge = ring_extent(run.ring_length)
+        road = rrb.Spatial2DView(origin=f"{base}/ring", name=f"ring: circumference {run.ring_length:g} m, "
+                                 "driving anticlockwise, colour = speed",
+                                 visual_bounds=rrb.VisualBounds2D(x_range=[-edge, edge], y_range=[-edge, edge]))
+    else:
+        g = road_geometry(run.traj, run.D)
+        road = rrb.Spatial2DView(origin=f"{base}/road", name="road: position relative to the leader [m]",
+                                 visual_bounds=rrb.VisualBounds2D(x_range=list(g["x_range"]),
+                                                                  y_range=list(g["y_range"])))
+    about = rrb.TextDocumentView(origin=f"{base}/about", name="parameters")
+    events = rrb.TextLogView(origin=f"{base}/events", name="events")
+    if ring:  # the ring is round: it gets a tall column of its own, the plots stacked beside it
+        return rrb.Horizontal(rrb.Vertical(road, rrb.Horizontal(about, events), row_shares=[3, 1]),
+                              rrb.Vertical(*plots), column_shares=[2, 3], name=run.label)
+    side = rrb.Vertical(about, events, row_shares=[3, 2])
     return rrb.Vertical(rrb.Horizontal(road, side, column_shares=[3, 1]), *plots, row_shares=[3, 2, 2, 2],
                         name=run.label)
 
@@ -363,6 +461,50 @@ def _send_road(rec, base: str, run: Run, t: np.ndarray, n: int) -> None:
                              show_labels=[True], draw_order=[30.0]))
 
 
+def _send_ring(rec, base: str, run: Run, t: np.ndarray, n: int) -> None:
+    """The ring view of one run: the circuit, the x = 0 tick, the vehicles' boxes (arcs moving around the ring,
+    coloured by speed) in one send_columns call, the speed key, and the collision marker from the collision on."""
+    import rerun as rr
+
+    L, w = run.ring_length, ring_width(run.ring_length)
+    R = ring_radius(L)
+    circle = ring_xy(np.linspace(0.0, L, CIRCLE_POINTS), L)
+    rec.log(f"{base}/ring/circuit", rr.LineStrips2D([circle], colors=[RING_RGB], radii=[0.3 * w], draw_order=5.0),
+            static=True, strict=True)
+    rec.log(f"{base}/ring/start", rr.LineStrips2D([[[R + 0.7 * w, 0.0], [R + 1.5 * w, 0.0]]], colors=[TEXT_RGB],
+                                                  radii=[0.15 * w], labels=["x = 0"], show_labels=True,
+                                                  draw_order=6.0), static=True, strict=True)
+    arcs, r = ring_arcs(run.traj, L, run.D)
+    entity = f"{base}/ring/vehicles"
+    rec.log(entity, rr.LineStrips2D.from_fields(radii=[r] * n, labels=[str(i) for i in range(1, n + 1)],
+                                                show_labels=True, draw_order=20.0), static=True, strict=True)
+    v_top = top_speed(run.traj)
+    rec.send_columns(entity, indexes=[_time_column(t)], strict=True, columns=rr.LineStrips2D.columns(
+        strips=arcs.reshape(-1, ARC_POINTS, 2).astype(np.float32),
+        colors=speed_colors(run.traj["v"], v_top).reshape(-1, 3)).partition([n] * t.size))
+    # speed key across the middle of the ring: 0 ... v_top in nine steps
+    steps = np.linspace(0.0, v_top, 9)
+    kw = 1.2 * R / steps.size
+    kr = 0.3 * min(kw, w)
+    kx = -0.6 * R + (np.arange(steps.size) + 0.5) * kw
+    rec.log(f"{base}/ring/key", rr.Boxes2D(centers=np.column_stack([kx, np.zeros(steps.size)]),
+                                           half_sizes=[[kw / 2 - kr, w / 2 - kr]] * steps.size, radii=[kr] * steps.size,
+                                           colors=speed_colors(steps, v_top)), static=True, strict=True)
+    # the key's words in a light gray of their own (a label takes its instance's colour: dark purple is unreadable)
+    rec.log(f"{base}/ring/key_text", rr.Points2D([[kx[0], -1.5 * w], [kx[-1], -1.5 * w], [0.0, 1.5 * w]],
+                                                 colors=[TEXT_RGB], radii=[rr.Radius.ui_points(0.5)], labels=[
+                                                     "0 m/s", f"{v_top:.3g} m/s", "speed"], show_labels=True),
+            static=True, strict=True)
+    c = run.collision
+    if c is not None:
+        i = min(int(np.searchsorted(t, c.time - 1e-9)), t.size - 1)  # the first sample at or after it
+        rec.send_columns(f"{base}/ring/collision", indexes=[_time_column([c.time])], strict=True,
+                         columns=rr.Points2D.columns(
+                             positions=[ring_xy(run.traj["x"][i, c.vehicle - 1], L)], colors=[MARKER_RGB],
+                             radii=[rr.Radius.ui_points(9.0)], labels=[f"collision: vehicle {c.vehicle}"],
+                             show_labels=[True], draw_order=[30.0]))
+
+
 def _send_events(rec, base: str, run: Run, t: np.ndarray) -> None:
     """The text log (collision, saturation moments) and the saturation points on the acceleration plot."""
     import rerun as rr
@@ -436,10 +578,14 @@ def _write(tmp: Path, checked, *, name: str, config_json: str, config_hash: str,
                 names = [f"vehicle {i}" for i in range(1, n + 1)]
                 for quantity, key, _ in QUANTITIES:
                     _send_series(rec, f"{base}/{quantity}", t, run.traj[key], names)
-                _send_series(rec, f"{base}/leader_velocity", t, run.traj["v_lead"], ["leader"])
+                if run.ring_length == 0:  # a ring has no leader: vehicle 1's speed is in velocity already
+                    _send_series(rec, f"{base}/leader_velocity", t, run.traj["v_lead"], ["leader"])
                 _send_series(rec, f"{base}/headway_zero", t[[0, -1]], np.zeros(2), [], rr.SeriesLines(
                     names=["H = 0"], colors=[(160, 160, 160)], widths=[1.0]))
-                _send_road(rec, base, run, t, n)
+                if run.ring_length > 0:
+                    _send_ring(rec, base, run, t, n)
+                else:
+                    _send_road(rec, base, run, t, n)
                 _send_events(rec, base, run, t)
                 rec.log(f"{base}/about", rr.TextDocument(about_markdown(run, n), media_type=rr.MediaType.MARKDOWN),
                         static=True, strict=True)
@@ -469,7 +615,9 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
     config_json = json.dumps(config, sort_keys=True, default=_json_default)
     # The file's uncompressed size: per run and sample, 4 quantities x n vehicles + the leader as float64, and
     # per entity a time (8 bytes) and a row id (16 bytes); the map's points with their hover labels; headroom.
-    nbytes = sum(t.size * ((4 * n + 1) * 8 + 5 * 24) for _, _, t, n in checked) + len(config_json) + (1 << 16)
+    # A ring run's boxes are arcs: ARC_POINTS float32 points per vehicle and sample.
+    nbytes = sum(t.size * ((4 * n + 1) * 8 + 5 * 24 + (n * ARC_POINTS * 8 if run.ring_length > 0 else 0))
+                 for run, _, t, n in checked) + len(config_json) + (1 << 16)
     if map_points is not None:
         nbytes += 128 * np.size(map_points["x"])
 

@@ -7,6 +7,8 @@ loaded, set the time cursor, then take screenshots until two in a row are identi
 start-up notifications fade for a few seconds). It is stopped by its PID, never by name.
 
 `unavailable()` says why no viewer can run here (or None); callers skip or degrade on it.
+
+`ring_view_screenshot()` re-makes docs/images/ring-view.png, the ring view of a stop-and-go wave (RING_WAVE).
 """
 
 from __future__ import annotations
@@ -218,4 +220,39 @@ def screenshot(rrd: Path, out: Path, time_s: float | None = None) -> Capture:
     with Viewer() as viewer:
         cap = viewer.capture(rrd, time_s, views=False)
     atomic_write_bytes(Path(out), lambda tmp: tmp.write_bytes(cap.png))
+    return cap
+
+
+# The ring view's example (docs/images/ring-view.png): the optimal-velocity model on a ring of 230 m holding 22
+# vehicles (D = 5 m), sensitivity a_ov = 0.85 /s, string unstable at this density: vehicle 1 set back by 0.5 m grows
+# into a stop-and-go wave (two slow and two fast groups by t = 300 s). A ring has no [leader].
+RING_WAVE = {"kind": "single", "road": {"kind": "ring", "length": 230.0},
+             "model": {"law": "ovm", "model": "simple", "vehicles": 22, "D": 5.0, "a_ov": 0.85},
+             "numerics": {"duration": 300.0, "dt": 0.01}, "perturbation": {"vehicle": 1, "dx": -0.5}}
+RING_VIEW_PNG = Path("docs/images/ring-view.png")
+RING_VIEW_TIME = 290.0  # late in the run: the wave has grown
+
+
+def ring_view_screenshot(out: Path = RING_VIEW_PNG, time_s: float = RING_VIEW_TIME, rrd: Path | None = None,
+                         raw: dict | None = None) -> Capture:
+    """Record the ring run `raw` (default RING_WAVE) as `accplat run` would (experiments.recorded_runs, then
+    recording.write_recording; the .rrd goes to `rrd`, default a temp folder that is removed), render it in a
+    fresh headless viewer at `time_s` and write the PNG of the whole viewer to `out` (default
+    docs/images/ring-view.png, relative to the working directory), atomically. Re-run from the repository root:
+    `.venv/bin/python -c "from accplat import viewer; viewer.ring_view_screenshot()"`."""
+    import tempfile
+
+    from . import config, experiments, recording
+
+    exp = config.resolve(raw or RING_WAVE, "ring-wave")
+    runs, points = experiments.recorded_runs(exp, None)
+    h = experiments.key(exp)
+    with tempfile.TemporaryDirectory(prefix="accplat-ring-") as tmp:
+        path = Path(rrd) if rrd is not None else Path(tmp) / f"{h}.rrd"
+        recording.write_recording(path, runs, name=exp.name, config=exp.to_dict(), config_hash=h, map_points=points)
+        with Viewer() as viewer:
+            cap = viewer.capture(path, time_s)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out, lambda tmp_png: tmp_png.write_bytes(cap.png))
     return cap

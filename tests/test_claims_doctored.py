@@ -405,3 +405,78 @@ def test_ext05_a_collision_fails(stored):
     t, meta = stored("ext05")
     t.loc[0, "collided"] = True
     assert_fails("ext05", t, meta)
+
+
+# --- ext06-ext09: the ring road ------------------------------------------------------------------------------------
+
+def test_ext06_holds(stored):
+    assert_holds("ext06", *stored("ext06"))
+
+
+def test_ext06_a_critical_value_off_bandos_fails(stored):
+    t, meta = stored("ext06")
+    t.loc[t["vehicles"] == 30, "ring_critical"] *= 1.001
+    assert_fails("ext06", t, meta)
+
+
+def test_ext06_a_disturbance_growing_above_the_line_fails(stored):
+    t, meta = stored("ext06")
+    far = (t["vehicles"] == 22) & (t["a_ov"] > t["ring_critical"] + 0.05)
+    t.loc[t.index[far][0], "measured_growth"] = 1e-4
+    assert_fails("ext06", t, meta)
+
+
+def test_ext07_ovm_holds(stored):
+    assert_holds("ext07_ovm", *stored("ext07_ovm"))
+
+
+def test_ext07_ovm_without_the_collision_fails(stored):
+    t, meta = stored("ext07_ovm")
+    assert_fails("ext07_ovm", t, {**meta, "collided": False})
+
+
+def test_ext07_idm_holds(stored):
+    assert_holds("ext07_idm", *stored("ext07_idm"))
+
+
+def test_ext07_idm_a_wave_at_sugiyamas_speed_fails(stored):
+    t, meta = stored("ext07_idm")
+    assert_fails("ext07_idm", t, {**meta, "wave_speed_kmh": -20.5})
+
+
+def test_ext07_idm_a_forward_wave_fails(stored):
+    t, meta = stored("ext07_idm")
+    assert_fails("ext07_idm", t, {**meta, "wave_speed_kmh": 3.0})
+
+
+def test_ext08_holds(stored):
+    assert_holds("ext08", *stored("ext08"))
+
+
+def test_ext08_a_wave_dying_in_an_unstable_cell_fails(stored):
+    t, meta = stored("ext08")
+    t.loc[t.index[t["linear_growth"] > 0][0], "outcome"] = "decays"
+    assert_fails("ext08", t, meta)
+
+
+def test_ext08_a_collision_fails(stored):
+    t, meta = stored("ext08")
+    t.loc[t.index[t["outcome"] == "stop_and_go"][0], "outcome"] = "collision"
+    assert_fails("ext08", t, meta)
+
+
+def test_ext09_holds(stored):
+    assert_holds("ext09", *stored("ext09"))
+
+
+def test_ext09_a_stable_cell_colliding_fails(stored):
+    t, meta = stored("ext09")
+    t.loc[t.index[t["linear_growth"] < 0][0], "outcome"] = "collision"
+    assert_fails("ext09", t, meta)
+
+
+def test_ext09_the_limits_holding_most_waves_fails(stored):
+    t, meta = stored("ext09")
+    unstable = t.index[(t["linear_growth"] > 0) & (t["outcome"] == "collision")]
+    t.loc[unstable[: len(unstable) // 2], "outcome"] = "stop_and_go"
+    assert_fails("ext09", t, meta)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from accplat import experiments, recording, viewer
+from accplat import config, experiments, recording, viewer
 from accplat.cli import app
 
 REASON = viewer.unavailable()
@@ -25,6 +25,12 @@ def _viewer_available():
 
 BOUNDARY = ["sweep.column_start=1.0", "sweep.column_stop=2.0", "sweep.column_num=2"]  # fig02, two columns
 COLLIDING = ["perturbation.dv=5.0"]  # fig09 with v_1 = 25 m/s, above its critical 24.58 m/s
+# A ring (no leader) where vehicle 1, set back 5 m, ends up running into vehicle 10 at t = 42.83 s; and the docs'
+# stop-and-go wave (viewer.RING_WAVE: ovm, 22 vehicles on 230 m), which does not collide.
+RING_COLLIDES = {"kind": "single", "road": {"kind": "ring", "length": 230.0},
+                 "model": {"law": "davis", "alpha": 0.5, "k": 0.2, "vehicles": 10, "a_max": 1.0, "D": 5.0},
+                 "numerics": {"duration": 60.0}, "perturbation": {"vehicle": 1, "dx": -5.0}}
+RINGS = ["ring_collides", "ring_wave"]
 
 
 def pixels(png: bytes) -> np.ndarray:
@@ -47,13 +53,16 @@ def magenta(img: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def shots(tmp_path_factory):
-    """One viewer; three recordings: a boundary sweep, a colliding and a non-colliding perturbation."""
+    """One viewer; five recordings: a boundary sweep, a colliding and a non-colliding perturbation, and two rings
+    (one colliding, one not)."""
     results = tmp_path_factory.mktemp("results")
-    cases = {"boundary": ("fig02", BOUNDARY), "perturbation": ("fig09", COLLIDING), "recovers": ("fig09", [])}
+    cases = {"boundary": ("fig02", BOUNDARY), "perturbation": ("fig09", COLLIDING), "recovers": ("fig09", []),
+             "ring_collides": RING_COLLIDES, "ring_wave": viewer.RING_WAVE}
     out = {}
     with viewer.Viewer() as v:
-        for case, (name, overrides) in cases.items():
-            res = experiments.run(experiments.load_experiment(name, overrides), results)
+        for case, spec in cases.items():
+            exp = config.resolve(spec, case) if isinstance(spec, dict) else experiments.load_experiment(*spec)
+            res = experiments.run(exp, results)
             props = recording.read_properties(res.recording)
             out[case] = (res.recording, props, v.capture(res.recording, viewer.default_time(res.recording)))
     return out
@@ -125,3 +134,56 @@ def test_view_screenshot_bad_input_is_one_line(shots, tmp_path, monkeypatch, arg
     r = CliRunner().invoke(app, ["view", str(rrd), *args])
     assert r.exit_code == 2 and message in r.output and "Traceback" not in r.output
     assert list(tmp_path.iterdir()) == []
+
+
+def ring_view(cap, props):
+    """The first tab's ring view and its three plots, as pixel arrays; no road view on a ring."""
+    base = "/" + props["runs"][0]["entity"]
+    assert not any(origin == f"{base}/road" for origin, *_ in cap.views)
+    [ring] = [pixels(png) for origin, kind, _, png in cap.views if origin == f"{base}/ring" and kind == "2D"]
+    plots = [pixels(png) for origin, kind, _, png in cap.views if kind == "TimeSeries" and origin == base]
+    return ring, plots
+
+
+@pytest.mark.parametrize("case", RINGS)
+def test_ring_view_shows_the_circuit_and_vehicles_coloured_by_speed_at_their_places(shots, case):
+    rrd, props, cap = shots[case]
+    first = props["runs"][0]
+    ring, plots = ring_view(cap, props)
+    assert len(plots) == 3 and all(coloured(img).sum() > 2000 for img in plots)
+    length = props["config"]["road"]["length"]
+    n, D = props["config"]["model"]["vehicles"], props["config"]["model"]["D"]
+    h, w, _ = ring.shape
+    # the view frames [-extent, extent] on both axes, centred, keeping the aspect ratio; +y is down on screen
+    scale = min(h, w) / 2 / recording.ring_extent(length)
+    R = recording.ring_radius(length) * scale  # in pixels
+    yy, xx = np.mgrid[:h, :w]
+    dist = np.hypot(xx - w / 2, yy - h / 2)
+    gray = (np.abs(ring - np.array(recording.RING_RGB)).max(axis=2) < 12)  # the circuit's colour
+    assert gray.sum() > 2 * np.pi * R  # a drawn circle, not a few pixels ...
+    assert np.median(dist[gray]) == pytest.approx(R, rel=0.03)  # ... of radius L / 2 pi
+    data = coloured(ring) & ~magenta(ring) & (dist > 0.75 * R)  # vehicles (the speed key is in the middle)
+    assert data.sum() > 9 * n and np.mean(np.abs(dist[data] - R) < 0.12 * R) > 0.9  # on the circle
+    # each vehicle's colour, where its box is, is its speed on the scale (labels cover part of a box)
+    t, x = recording.read_series(rrd, first["entity"] + "/position")
+    _, v = recording.read_series(rrd, first["entity"] + "/velocity")
+    i = int(np.searchsorted(t, cap.time + 1e-6)) - 1  # the row the viewer shows at the cursor
+    expected = recording.speed_colors(v[i], v.max()).astype(np.int16)
+    matched = 0
+    for k in range(n):
+        for offset in np.linspace(0.2, 0.8, 7) * D:
+            px, py = np.rint(np.array([w / 2, h / 2]) + recording.ring_xy(x[i, k] - offset, length) * scale).astype(int)
+            if np.abs(ring[py, px] - expected[k]).max() <= 3:
+                matched += 1
+                break
+    collides = first["collision"] is not None
+    assert collides == (case == "ring_collides")
+    assert matched >= (n - 2 if collides else n)  # colliding boxes overlap: one covers part of another
+    if collides:
+        c = first["collision"]
+        j = int(np.searchsorted(t, c["time"] - 1e-9))
+        mx, my = np.array([w / 2, h / 2]) + recording.ring_xy(x[j, c["vehicle"] - 1], length) * scale
+        near = magenta(ring) & (np.hypot(xx - mx, yy - my) < 15)
+        assert near.sum() > 50  # the marker, at the colliding vehicle's front
+    else:
+        assert magenta(ring).sum() == 0
