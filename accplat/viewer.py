@@ -8,7 +8,7 @@ start-up notifications fade for a few seconds). It is stopped by its PID, never 
 
 `unavailable()` says why no viewer can run here (or None); callers skip or degrade on it.
 
-`ring_view_screenshot()` re-makes docs/images/ring-view.png, the ring view of a stop-and-go wave (RING_WAVE).
+`ring_view_screenshot()` re-makes docs/ring-view.png, the ring view of a stop-and-go wave (RING_WAVE).
 """
 
 from __future__ import annotations
@@ -223,14 +223,14 @@ def screenshot(rrd: Path, out: Path, time_s: float | None = None) -> Capture:
     return cap
 
 
-# The ring view's example (docs/images/ring-view.png): the optimal-velocity model on a ring of 230 m holding 22
-# vehicles (D = 5 m), sensitivity a_ov = 0.85 /s, string unstable at this density: vehicle 1 set back by 0.5 m grows
-# into a stop-and-go wave (two slow and two fast groups by t = 300 s). A ring has no [leader].
+# The ring view's example (docs/ring-view.png): ext07b's IDM drivers on Sugiyama's circuit (22 vehicles of D = 5 m
+# on 230 m), whose uniform flow is unstable: vehicle 1 set back by 0.5 m grows into a collision-free stop-and-go
+# wave by the end of the run. A ring has no [leader].
 RING_WAVE = {"kind": "single", "road": {"kind": "ring", "length": 230.0},
-             "model": {"law": "ovm", "model": "simple", "vehicles": 22, "D": 5.0, "a_ov": 0.85},
-             "numerics": {"duration": 300.0, "dt": 0.01}, "perturbation": {"vehicle": 1, "dx": -0.5}}
-RING_VIEW_PNG = Path("docs/images/ring-view.png")
-RING_VIEW_TIME = 290.0  # late in the run: the wave has grown
+             "model": {"law": "idm", "model": "simple", "vehicles": 22, "D": 5.0, "a_max": 3.0, "b_max": 9.0},
+             "numerics": {"duration": 900.0, "dt": 0.01}, "perturbation": {"vehicle": 1, "dx": -0.5}}
+RING_VIEW_PNG = Path("docs/ring-view.png")
+RING_VIEW_TIME = 880.0  # late in the run: the jam has formed
 
 
 def ring_view_screenshot(out: Path = RING_VIEW_PNG, time_s: float = RING_VIEW_TIME, rrd: Path | None = None,
@@ -238,7 +238,7 @@ def ring_view_screenshot(out: Path = RING_VIEW_PNG, time_s: float = RING_VIEW_TI
     """Record the ring run `raw` (default RING_WAVE) as `accplat run` would (experiments.recorded_runs, then
     recording.write_recording; the .rrd goes to `rrd`, default a temp folder that is removed), render it in a
     fresh headless viewer at `time_s` and write the PNG of the whole viewer to `out` (default
-    docs/images/ring-view.png, relative to the working directory), atomically. Re-run from the repository root:
+    docs/ring-view.png, relative to the working directory), atomically. Re-run from the repository root:
     `.venv/bin/python -c "from accplat import viewer; viewer.ring_view_screenshot()"`."""
     import tempfile
 
