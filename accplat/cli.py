@@ -543,8 +543,15 @@ def simulate(
         period: Annotated[float, typer.Option(help=_doc(Leader, "period"))] = Leader.period,
         trace: Annotated[str, typer.Option(help=_doc(Leader, "trace"))] = Leader.trace,
         perturb_vehicle: Annotated[int, typer.Option(help=_doc(Perturbation, "vehicle"))] = Perturbation.vehicle,
-        perturb_dx: Annotated[float, typer.Option(help=_doc(Perturbation, "dx"))] = Perturbation.dx,
-        perturb_dv: Annotated[float, typer.Option(help=_doc(Perturbation, "dv"))] = Perturbation.dv,
+        perturb_dx: Annotated[float, typer.Option("--perturb-dx", "--dx", help=_doc(Perturbation, "dx") +
+                                                  " On a ring: -5 sets vehicle 1 back by 5 m.")] = Perturbation.dx,
+        perturb_dv: Annotated[float, typer.Option("--perturb-dv", "--dv", help=_doc(Perturbation, "dv"))] =
+        Perturbation.dv,
+        ring: Annotated[Optional[float], typer.Option(
+            "--ring", metavar="LENGTH", help="Run on a ring of this circumference [m] instead of the open road: "
+                                             "--vehicles N vehicles, vehicle 1 following vehicle N, none scripted "
+                                             "(no leader options), starting in the uniform flow plus --dx/--dv.")]
+        = None,
         update_order: Annotated[str, typer.Option(help=_doc(Numerics, "update_order"))] = Numerics.update_order,
         speed_floor: Annotated[bool, typer.Option(help=_doc(Numerics, "speed_floor"))] = Numerics.speed_floor,
         collision_threshold: Annotated[float, typer.Option(help=_doc(Numerics, "collision_threshold"))] =
@@ -583,6 +590,14 @@ def simulate(
                numerics=dict(dt=dt, duration=duration, update_order=update_order, speed_floor=speed_floor,
                              collision_threshold=collision_threshold, delay_history=delay_history),
                perturbation=dict(vehicle=perturb_vehicle, dx=perturb_dx, dv=perturb_dv))
+    if ring is not None:
+        given = [f"--{name.replace('_', '-')}" for name, value, default in (
+            ("leader", leader, LeaderName.square_wave), ("v0", v0, Leader.v0), ("period", period, Leader.period),
+            ("trace", trace, Leader.trace)) if value != default]
+        if given:
+            fail(f"{given[0]}: a ring has no leader (--ring); drop the leader's options")
+        raw.pop("leader")
+        raw["road"] = dict(kind="ring", length=ring)
     raw = config.apply_overrides(raw, set_ or [])
     if model is None and "model" not in raw["model"]:  # general as soon as any vehicle has a lag, delay or feedback
         tables = [raw["model"], *(v for v in raw.get("vehicles", []) if isinstance(v, dict))]
@@ -598,12 +613,14 @@ def simulate(
     experiments.check_work(exp, yes)
     single = KINDS["single"]
     stop = not after_collision
-    if rrd is None:
+    on_ring = exp.road.kind == "ring"
+    if rrd is None and not on_ring:
         table, info = single.run(exp, stop_at_collision=stop)
-    else:  # one run gives both the summary and the recorded time series
+    else:  # one run gives both the summary and the recorded time series (a ring's readings need the rows)
         traj = single.trajectory(exp, every=rrd_every, stop_at_collision=stop)
         table, info = single.summary(exp, traj)
-        experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every, known={"run": traj})
+        if rrd is not None:
+            experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every, known={"run": traj})
     stopped = bool(info["collided"]) and stop
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
                collision_vehicle=info["collision_vehicle"], stopped_at_collision=stopped,
@@ -611,6 +628,8 @@ def simulate(
                **{name: table[col].tolist() for name, col in (
                    ("min_headway_per_vehicle", "min_headway"), ("peak_abs_acceleration", "peak_abs_a"),
                    ("min_speed", "min_speed"), ("max_speed", "max_speed"))})
+    if on_ring:
+        out.update(road="ring", ring_length=exp.road.length, **_ring_readings(exp, traj))
     if rrd is not None:
         out["recording"] = str(rrd)
     if as_json:
@@ -625,6 +644,11 @@ def simulate(
     else:
         verdict = "no collision"
     typer.echo(f"{verdict}; minimum headway {out['min_headway']:.4g} m")
+    if on_ring:
+        wave = out["wave_speed_kmh"]
+        typer.echo(f"ring of {exp.road.length:g} m: headway spread at the end {out['headway_spread_end']:.4g} m; "
+                   + (f"a jam travelling at {wave:+.1f} km/h, {out['stops']} stops in the last "
+                      f"{out['window_s']:g} s" if out["jam"] and wave is not None else "no jam"))
     if stopped:
         typer.echo("stopped at the collision: the numbers below cover the run up to it (--after-collision: run on)")
     elif info["collided"]:
@@ -634,6 +658,22 @@ def simulate(
     for r in table.itertuples():
         typer.echo(f"{r.vehicle:7d} {r.min_headway:11.4g} {r.min_headway_time:9.2f} {r.peak_abs_a:8.4f} "
                    f"{r.min_speed:8.3f} {r.max_speed:8.3f}")
+
+
+def _ring_readings(exp, traj: dict) -> dict:
+    """What a ring run's rows show (accplat.kinds.ring.readings, over the last min(200 s, the run) of them)."""
+    import dataclasses
+
+    from .kinds import ring
+
+    window = min(ring.Sweep.window, float(traj["t"][-1]))
+    if window <= 0:
+        spread = float(traj["H"][-1].max() - traj["H"][-1].min())
+        return dict(headway_spread_end=spread, jam=False, wave_speed_kmh=None, stops=0, window_s=0.0)
+    got = ring.readings(dataclasses.replace(exp, sweep=ring.Sweep(window=window)), traj)
+    return dict(headway_spread_end=got["headway_spread_end"], speed_spread_end=got["speed_spread_end"],
+                jam=got["jam"], wave_speed_kmh=got["wave_speed_kmh"], period_s=got["period_s"], stops=got["stops"],
+                window_s=window)
 
 
 @app.command()

@@ -74,9 +74,9 @@ def ring_flow(models: list, length: float, D: float) -> tuple[np.ndarray, np.nda
     top = min(top_speed(m) for m in set(models))
     if uniform:  # one law call per step of the bisection
         law, m, per_vehicle = laws_of[models[0]], models[0], length / n - D
-        below = lambda v: np.isfinite(h := float(law.equilibrium_headway(m, v))) and h < per_vehicle  # noqa: E731
+        below = lambda v: np.isfinite(h := float(law.equilibrium_headway(m, v))) and h <= per_vehicle  # noqa: E731
     else:
-        below = lambda v: np.isfinite(total(v)) and total(v) < gaps  # noqa: E731
+        below = lambda v: np.isfinite(total(v)) and total(v) <= gaps  # noqa: E731
     if below(top):
         if not uniform:
             raise ConfigError(f"road.length = {length!r} is too long: a mixed ring has no uniform flow below its "

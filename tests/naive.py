@@ -34,7 +34,8 @@ def clip(x, lo, hi):
 
 
 def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, v_lead0, a_lead, dt,
-             semi_implicit=False, speed_floor=True, D=5.0, b_max=None, law=None, ff_steps=0, history_initial=False):
+             semi_implicit=False, speed_floor=True, D=5.0, b_max=None, law=None, ff_steps=0, history_initial=False,
+             ring_length=None):
     """Returns lists per step (t = 0 first) of H, v, a for every follower.
 
     alpha, k, h, a_max, b_max, tau, td_steps and xi are each one number for the whole platoon or a list with one
@@ -43,8 +44,14 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
     A(H, v, v_front, a_front) (above), or a list of them per follower; a_front is what the vehicle ahead applied
     during the step `ff_steps` before (the leader's a_lead; 0 before t = 0). history_initial: the delay line
     before t = 0 holds the clipped command of the initial state (A - xi a(0), with a_front the predecessor's a(0),
-    0 for the leader's) instead of zeros."""
+    0 for the leader's) instead of zeros.
+
+    ring_length: a ring of that circumference instead of the open road (explicit order only): follower 1 follows
+    follower N, whose front is at x_N + ring_length; the leader's arguments are then unused. Follower 1 reads what
+    follower N applied during the step ff_steps before, or during the previous step when ff_steps = 0 (follower N's
+    command of the step comes after follower 1's)."""
     n = len(x0)
+    assert ring_length is None or not semi_implicit
 
     def per_vehicle(p):
         """One value per follower."""
@@ -59,8 +66,14 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
     x, v, a = list(x0), list(v0), list(a0)
     xl, vl = x_lead0, v_lead0
     applied = []  # per step, the accelerations [leader, follower 1, ...] applied during it
+    def fronts():
+        """Each follower's vehicle ahead: its position (front bumper, for the headway) and speed."""
+        if ring_length is None:
+            return [xl] + x[:-1], [vl] + v[:-1]
+        return [x[-1] + ring_length] + x[:-1], [v[-1]] + v[:-1]
+
     if history_initial:
-        front_x, front_v, front_a = [xl] + x[:-1], [vl] + v[:-1], [0.0] + a[:-1]
+        (front_x, front_v), front_a = fronts(), [0.0] + a[:-1]
         first = [clip(law[i](front_x[i] - x[i] - D, v[i], front_v[i], front_a[i]) - xi[i] * a[i], -b_max[i],
                       a_max[i]) for i in range(n)]
         history = [[first[i]] * td_steps[i] for i in range(n)]
@@ -68,15 +81,18 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
         history = [[0.0] * td_steps[i] for i in range(n)]  # vehicle i's a_d at t - t_d ... t - dt, zeros before t = 0
     out_H, out_v, out_a = [], [], []
     for step in range(len(a_lead) + 1):
-        front_x = [xl] + x[:-1]
-        front_v = [vl] + v[:-1]
+        front_x, front_v = fronts()
         H = [front_x[i] - x[i] - D for i in range(n)]
         a_new = list(a)
         now = [a_lead[step] if step < len(a_lead) else 0.0]  # what each vehicle applies during this step
         A = []
         for i in range(n):
             lag_ff = ff_steps[i]
-            a_front = now[i] if lag_ff == 0 else (applied[step - lag_ff][i] if step >= lag_ff else 0.0)
+            if ring_length is not None and i == 0:  # follower N's applied acceleration, a step or ff steps old
+                back = max(lag_ff, 1)
+                a_front = applied[step - back][n] if step >= back else 0.0
+            else:
+                a_front = now[i] if lag_ff == 0 else (applied[step - lag_ff][i] if step >= lag_ff else 0.0)
             A.append(law[i](H[i], v[i], front_v[i], a_front))
             now.append(a[i] if (tau[i] != 0 or td_steps[i] != 0) else
                        clip(A[i] / (1 + xi[i]), -b_max[i], a_max[i]))
