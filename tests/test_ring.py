@@ -164,8 +164,9 @@ def test_the_kernels_ring_agrees_with_the_plain_loop(seed):
 
 
 def test_the_uniform_flow_fills_the_ring():
-    """A uniform ring: every headway exactly L/N - D, at the speed the law holds there (davis: H/h, exactly; idm:
-    its equilibrium), to the last bit of the bisection; a mixed ring: one speed, each vehicle at its own law's equilibrium headway, filling the ring."""
+    """A uniform ring: every headway exactly L/N - D, at the speed the law holds there (davis: H/h; idm: its
+    equilibrium), to the last bit of the bisection; a mixed ring: one speed, each vehicle at its own law's
+    equilibrium headway, filling the ring."""
     davis = dataclasses.replace(config.Model(), h=1.5)
     H, v = road.ring_flow([davis] * 20, 420.0, 5.0)
     assert np.all(H == 16.0) and np.all(np.abs(v - 16.0 / 1.5) <= 2 * np.spacing(16.0 / 1.5))
