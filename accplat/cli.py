@@ -328,7 +328,7 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
     """Run and plot every experiment of one folder (cache hits where nothing changed), then write the manifest.
 
     The folder is $ACCPLAT_EXPERIMENTS, else ./experiments where it exists (in a clone: the paper's figures and
-    ext01-ext05), else the experiments shipped with accplat.
+    ext01-ext09), else the experiments shipped with accplat.
     """
     import time
 
