@@ -9,6 +9,9 @@
   the same batch on all cores. Timed through the public `accplat.simulate.run_batch` (the lanes kernel for
   the batch, the scalar one for one platoon), so the (small) cost of its argument packing is included; the
   batch also through the scalar kernel (`kernel._run_batch`, one platoon per thread) for comparison;
+* the same batch on a ring road (`ring_batch`: the 10 vehicles at the open road's equilibrium on a ring of 210 m,
+  vehicle 1 following vehicle 10, no leader) through the lanes on one core, timed exactly as the open road's
+  batch on one core and interleaved with it round by round, and the ratio ring / open road;
 * the baselines of `accplat.baselines` (simple model): NumPy for one platoon and for the batch, the pure-Python
   loop for one platoon, on fewer steps where that would take long (scaled to vehicle-steps per second; the
   notes say how many steps), and SUMO's ACC car-following model where `libsumo` is importable (a speed
@@ -59,15 +62,25 @@ LAW_MODELS = {
     "ovm": dict(model="simple", law="ovm", a_ov=2.0),
 }
 LAW_V0 = {"ovm": 10.0}
+# The ring row: the same 10 vehicles on a ring (vehicle 1 follows vehicle 10, no leader) at the open road's
+# equilibrium, H = h v = 16 m at v = 16 m/s with D = 5 m, so the circumference is 10 (16 + 5) = 210 m; each
+# platoon of its batch has vehicle 1 moved back by dx in RING_DX (the ring is not trivially steady), and the
+# parameters of MODELS are stable on it (no run collides or diverges).
+RING_D = 5.0
+RING_LENGTH = VEHICLES * (MODELS["simple"]["h"] * V0 + RING_D)
+RING_DX = (-1.0, -0.5)
 
 # How much each measurement simulates. Kernel rows always use the full 300 s for one platoon; the batch and the
 # baselines use fewer steps where noted (throughput does not depend on the run length once it is past the
-# per-call overhead). `min_time`: short calls are repeated inside one timing until it lasts this long.
+# per-call overhead). `min_time`: short calls are repeated inside one timing until it lasts this long;
+# `lanes_min_time` the same for the batch through the lanes on one core (open road and ring), the per-core targets.
 SIZES = {
     "full": dict(batch=1000, batch_steps=FULL_STEPS, numpy_one_steps=FULL_STEPS, numpy_batch_steps=3000,
-                 python_steps=3000, sumo_steps=FULL_STEPS, check_steps=2000, check_batch=8, min_time=0.2),
+                 python_steps=3000, sumo_steps=FULL_STEPS, check_steps=2000, check_batch=8, min_time=0.2,
+                 lanes_min_time=0.5),
     "quick": dict(batch=1000, batch_steps=3000, numpy_one_steps=2000, numpy_batch_steps=300,
-                  python_steps=500, sumo_steps=3000, check_steps=1000, check_batch=4, min_time=0.05),
+                  python_steps=500, sumo_steps=3000, check_steps=1000, check_batch=4, min_time=0.05,
+                  lanes_min_time=0.5),
 }
 SUBPROCESS_TIMEOUT_S = 3600.0
 SUMO_LABEL = "speed reference only: a different control law"
@@ -99,6 +112,23 @@ def experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
     return config.resolve(raw, "bench")
 
 
+def ring_experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
+    """The ring benchmark: the 10 vehicles of `experiment(model)` on a ring of RING_LENGTH (no leader), `steps` steps
+    of 0.01 s (`model`: a key of MODELS)."""
+    raw = dict(kind="single", road=dict(kind="ring", length=RING_LENGTH),
+               model=dict(MODELS[model], vehicles=VEHICLES, D=RING_D),
+               numerics=dict(dt=DT, duration=steps * DT), perturbation=dict(vehicle=1, dx=RING_DX[0]))
+    return config.resolve(raw, "bench-ring")
+
+
+def ring_batch(model: str, count: int, steps: int) -> tuple[list[simulate.Platoon], np.ndarray, config.Numerics]:
+    """The ring case of `model`: `count` ring platoons (vehicle 1's offset dx spread over RING_DX), the ring's
+    (all-zero) leader array of `steps` steps, and its numerics: what run_batch takes."""
+    exp = ring_experiment(model, steps)
+    _, a_ring = simulate.leader(exp)
+    return batch_platoons(exp, count, RING_DX), a_ring, exp.numerics
+
+
 def _laws(sizes: dict, repeats: int) -> dict:
     """Per law: the batch through the lanes on one core [vehicle-steps/s], the laws interleaved round by round
     (each round times every law once after a warm-up), so a slow spell of the machine hits all of them."""
@@ -109,12 +139,11 @@ def _laws(sizes: dict, repeats: int) -> dict:
         exp = experiment(law)
         runs[law] = (batch_platoons(exp, sizes["batch"]), exp.numerics)
         simulate.run_batch(runs[law][0][: kernel.LANES], a_batch[:10], exp.numerics)  # compile or load
-    times = {law: [] for law in LAW_MODELS}
+    fns = {law: (lambda plats=plats, num=num: simulate.run_batch(plats, a_batch, num))
+           for law, (plats, num) in runs.items()}
     with _threads(1):
-        for _ in range(max(3, repeats)):
-            for law, (plats, num) in runs.items():
-                times[law].append(_median_seconds(lambda: simulate.run_batch(plats, a_batch, num), 1))
-    return {law: sizes["batch"] * VEHICLES * a_batch.size / statistics.median(t) for law, t in times.items()}
+        timed = _timed_each(fns, max(3, repeats))
+    return {law: sizes["batch"] * VEHICLES * a_batch.size / secs for law, (secs, _) in timed.items()}
 
 
 def square_wave(steps: int = FULL_STEPS) -> tuple[float, np.ndarray]:
@@ -122,9 +151,9 @@ def square_wave(steps: int = FULL_STEPS) -> tuple[float, np.ndarray]:
     return leaders.square_wave(V0, A_MAX, PERIOD, DT, steps)
 
 
-def batch_platoons(exp: config.Experiment, count: int) -> list[simulate.Platoon]:
-    """`count` platoons differing only in vehicle 1's initial offset dx in [0, 1] m."""
-    return [simulate.platoon(exp, perturbation=Perturbation(dx=float(dx))) for dx in np.linspace(0.0, 1.0, count)]
+def batch_platoons(exp: config.Experiment, count: int, dx: tuple[float, float] = (0.0, 1.0)) -> list[simulate.Platoon]:
+    """`count` platoons differing only in vehicle 1's initial offset dx, spread evenly over [dx[0], dx[1]] m."""
+    return [simulate.platoon(exp, perturbation=Perturbation(dx=float(x))) for x in np.linspace(*dx, count)]
 
 
 def stack(platoons: list[simulate.Platoon]) -> tuple:
@@ -188,24 +217,38 @@ def check_baselines(steps: int = 1000, n_batch: int = 4, rtol: float = 1e-9, ato
 NOISY_SPREAD = 0.10
 
 
+def _timed_each(fns: dict, repeats: int, min_time: float = 0.0, warmup: bool = False) -> dict:
+    """Per key of `fns`: (median wall seconds of one call of its fn over `repeats` timings, their spread
+    (max - min) / median). The fns are interleaved: each of the `repeats` rounds times every fn once, in order, so
+    a slow spell of the machine hits all of them. Short calls are looped within a timing until it lasts
+    `min_time`, after one untimed warm-up call of each fn (made before the first round; `warmup`: that call
+    without the looping)."""
+    inner = dict.fromkeys(fns, 1)
+    if warmup or min_time > 0.0:
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            first = time.perf_counter() - t0
+            if min_time > 0.0:
+                inner[key] = max(1, math.ceil(min_time / max(first, 1e-9)))
+    times = {key: [] for key in fns}
+    for _ in range(max(1, repeats)):
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(inner[key]):
+                fn()
+            times[key].append((time.perf_counter() - t0) / inner[key])
+    out = {}
+    for key, t in times.items():
+        median = statistics.median(t)
+        out[key] = (median, (max(t) - min(t)) / median)
+    return out
+
+
 def _timed(fn, repeats: int, min_time: float = 0.0, warmup: bool = False) -> tuple[float, float]:
     """(median wall seconds of one call of fn over `repeats` timings, their spread (max - min) / median); short
-    calls are looped within a timing until it lasts `min_time`, after one untimed warm-up call."""
-    inner = 1
-    if warmup or min_time > 0.0:
-        t0 = time.perf_counter()
-        fn()
-        first = time.perf_counter() - t0
-        if min_time > 0.0:
-            inner = max(1, math.ceil(min_time / max(first, 1e-9)))
-    times = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        times.append((time.perf_counter() - t0) / inner)
-    median = statistics.median(times)
-    return median, (max(times) - min(times)) / median
+    calls are looped within a timing until it lasts `min_time`, after one untimed warm-up call (`_timed_each`)."""
+    return _timed_each({None: fn}, repeats, min_time, warmup)[None]
 
 
 def _median_seconds(fn, repeats: int, min_time: float = 0.0, warmup: bool = False) -> float:
@@ -309,8 +352,9 @@ def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: con
                       floor, float(num.collision_threshold), hist, False, False, *outputs)
 
 
-def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
-    """Kernel throughput: one platoon, and the batch through the lanes and the scalar path, on 1 and all cores."""
+def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> tuple[dict, dict]:
+    """Kernel throughput: one platoon, and the batch through the lanes and the scalar path, on 1 and all cores;
+    and the ring's batch through the lanes on 1 core, timed with the open road's, interleaved (the second dict)."""
     import numba
 
     exp = experiment(model)
@@ -319,15 +363,21 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
     one = [simulate.platoon(exp)]
     batch = batch_platoons(exp, sizes["batch"])
     a_batch = a_full[: sizes["batch_steps"]]
+    ring, a_ring, ring_num = ring_batch(model, sizes["batch"], sizes["batch_steps"])
     all_threads = int(numba.config.NUMBA_NUM_THREADS)
     out = {}
     with _threads(1):
         secs = _median_seconds(lambda: simulate.run_batch(one, a_full, num), repeats, sizes["min_time"])
         out["one_platoon"] = VEHICLES * FULL_STEPS / secs
-        # the case the per-core targets read: warmed up, each timing at least 0.5 s, its spread kept
-        secs, out["batch_one_core_spread"] = _timed(lambda: simulate.run_batch(batch, a_batch, num),
-                                                    max(repeats, 3), min_time=0.5)
+        # the case the per-core targets read: warmed up, each timing at least 0.5 s, its spread kept; the ring's
+        # batch of the same size and steps timed the same way, round by round with it
+        lanes = _timed_each(dict(open=lambda: simulate.run_batch(batch, a_batch, num),
+                                 ring=lambda: simulate.run_batch(ring, a_ring, ring_num)),
+                            max(repeats, 3), min_time=sizes["lanes_min_time"], warmup=True)
+        secs, out["batch_one_core_spread"] = lanes["open"]
         out["batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
+        ring_secs, ring_spread = lanes["ring"]
+        on_ring = dict(batch_one_core=len(ring) * VEHICLES * a_ring.size / ring_secs, batch_one_core_spread=ring_spread)
         secs = _median_seconds(lambda: _scalar_batch(batch, a_batch, num), repeats, warmup=True)
         out["scalar_batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
     with _threads(all_threads), _cpu_probe() as load:
@@ -340,7 +390,7 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
         notes.append(f"kernel {model}, batch on {all_threads} threads: this process got only {load['ours']:.2f} "
                      f"CPUs on average{others}; its all-cores number and the speed-up are understated "
                      "(rerun on an idle machine)")
-    return out
+    return out, on_ring
 
 
 def _baselines(sizes: dict, repeats: int, notes: list) -> dict:
@@ -552,7 +602,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
 
     quick: shorter batches and baselines, and no `accplat reproduce` (its fields are null).
     sizes: overrides of SIZES entries (batch, batch_steps, numpy_*_steps, python_steps, sumo_steps,
-    check_steps, check_batch, min_time), e.g. a small batch for the test suite.
+    check_steps, check_batch, min_time, lanes_min_time), e.g. a small batch for the test suite.
     """
     import numba
 
@@ -582,8 +632,15 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
                  f"(vehicle 1 offset dx in [0, 1] m) over {size['batch_steps']} steps; one core = "
                  f"numba.set_num_threads(1), all cores = {numba.config.NUMBA_NUM_THREADS} threads; timed through "
                  "simulate.run_batch (argument packing included)")
+    notes.append(f"ring: the same batch size, vehicles and steps on a ring of {RING_LENGTH:g} m (no leader; vehicle "
+                 f"1 follows vehicle {VEHICLES}; uniform flow at 16 m/s, H = 16 m, D = {RING_D:g} m; vehicle 1 moved "
+                 f"back by dx in [{-RING_DX[1]:g}, {-RING_DX[0]:g}] m) through the lanes on one core, timed exactly as "
+                 "the open road's batch (lanes, 1 core) and interleaved with it round by round; ring_vs_open_* = ring "
+                 "/ open road")
     with _cpu_probe() as load:
-        kernel_rows = {model: _kernel(model, size, repeats, notes) for model in MODELS}
+        measured = {model: _kernel(model, size, repeats, notes) for model in MODELS}
+        kernel_rows = {model: row for model, (row, _) in measured.items()}
+        kernel_rows["ring"] = {model: ring for model, (_, ring) in measured.items()}
         law_rows = _laws(size, repeats)
         base = _baselines(size, repeats, notes)
     if load["others"] is not None and load["others"] > 0.25:
@@ -607,6 +664,8 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
         parallel_speedup_general=_ratio(kernel_rows["general"]["batch_all_cores"],
                                         kernel_rows["general"]["batch_one_core"]),
         general_vs_simple_one_platoon=_ratio(kernel_rows["general"]["one_platoon"], ks["one_platoon"]),
+        **{f"ring_vs_open_{model}": _ratio(kernel_rows["ring"][model]["batch_one_core"],
+                                           kernel_rows[model]["batch_one_core"]) for model in MODELS},
     )
     notes.append("ratios use the simple model; kernel_batch_vs_numpy_batch compares one core with NumPy's one "
                  "core, kernel_batch_all_cores_vs_numpy_batch uses every core for the kernel")
@@ -629,6 +688,11 @@ def _num(x, unit: str = "") -> str:
     if x is None:
         return "n/a"
     return f"{x:.3g}{unit}"
+
+
+def _pct(x) -> str:
+    """A fraction as a percentage for the table; "n/a" where it is missing."""
+    return "n/a" if x is None else f"{x:.0%}"
 
 
 def targets(result: dict) -> list[tuple[str, str, bool | str | None]]:
@@ -689,6 +753,15 @@ def format_table(result: dict) -> str:
         lines.append(f"  {label:{w}} {_num(k['simple'].get(key)):>12} {_num(k['general'].get(key)):>12}")
     lines.append(f"  {'parallel speed-up':{w}} {_num(r['parallel_speedup_simple'], 'x'):>12} "
                  f"{_num(r['parallel_speedup_general'], 'x'):>12}")
+    ring = k.get("ring") or {}
+    if ring:
+        rates = [_num((ring.get(model) or {}).get("batch_one_core")) for model in MODELS]
+        spreads = [f"{_pct((ring.get(model) or {}).get('batch_one_core_spread'))} / "
+                   f"{_pct(k[model].get('batch_one_core_spread'))}" for model in MODELS]
+        lines.append(f"  {'kernel, ring batch (lanes), 1 core':{w}} {rates[0]:>12} {rates[1]:>12}")
+        lines.append(f"  {'spread of the repeats, ring / open road':{w}} {spreads[0]:>12} {spreads[1]:>12}")
+        lines.append(f"  {'ring / open road, batch (lanes), 1 core':{w}} "
+                     f"{_num(r.get('ring_vs_open_simple'), 'x'):>12} {_num(r.get('ring_vs_open_general'), 'x'):>12}")
     laws = result.get("laws") or {}
     if laws:
         lines += ["", f"control laws, batch (lanes), 1 core {'':{w - 36}} {'steps/s':>12} {'rate/davis':>12}"]

@@ -168,6 +168,35 @@ def test_a_tables_key_covers_the_code_its_numbers_depend_on(tmp_path, monkeypatc
         before, family = store.code_version(kind), store.code_version("boundary_family")
 
 
+def test_every_module_a_numeric_module_imports_is_hashed():
+    """The key follows the code: whatever accplat module a core module or a kind imports (`from . import x`,
+    `from .x import`, `from .. import x`, `from ..x import`) is itself among the hashed modules (NUMERIC_MODULES),
+    except what holds no numbers: the registries, errors, and executors (where a batch runs, locally or on a
+    cluster; the same numbers either way, tests/test_executors.py). A module the numbers depend on but the key does
+    not cover would leave a stale table looking current (as road.py once did)."""
+    import re
+
+    hashed = set(store.NUMERIC_MODULES)
+    missing = []
+    for name in sorted(hashed):
+        text = (store.PACKAGE_DIR / name).read_text(encoding="utf-8")
+        here = Path(name).parent
+        for dots, mod, names in re.findall(r"^\s*from (\.+)(\w*) import ([\w, ]+)", text, re.M):
+            base = here
+            for _ in range(len(dots) - 1):
+                base = base.parent
+            targets = [mod] if mod else [n.strip() for n in names.split(",")]
+            for t in targets:
+                for candidate in (base / f"{t}.py", base / t / "__init__.py"):
+                    if (store.PACKAGE_DIR / candidate).is_file():
+                        rel = candidate.as_posix()
+                        if rel not in hashed and rel not in ("errors.py", "executors.py", "kinds/__init__.py",
+                                                               "laws/__init__.py"):
+                            missing.append(f"{name} imports {rel}")
+                        break
+    assert not missing, missing
+
+
 # --- property-based: random configs and options -------------------------------------------------------
 
 KEYS = {"model": ["model", "alpha", "k", "h", "a_max", "v_max", "tau", "td", "xi", "vehicles", "D", "bogus"],
