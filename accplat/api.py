@@ -266,7 +266,7 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
              period: float = Leader.period, trace: str = "",
              perturb_vehicle: int = 1, perturb_dx: float = 0.0, perturb_dv: float = 0.0,
              per_vehicle: list[dict] | None = None, every: int = 10, yes: bool = False,
-             after_collision: bool = False, **model_and_numerics: Any) -> Trajectory:
+             after_collision: bool = False, ring: float | None = None, **model_and_numerics: Any) -> Trajectory:
     """One platoon, as `accplat simulate` runs it: the same `single` config, validation and work limit.
 
     `law`, `vehicles` (followers), `duration` [s], `leader` (square-wave, brake-to-stop, steady, csv with
@@ -279,7 +279,10 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
     [[vehicles]] list of a mixed platoon, e.g. [{"index": 3, "tau": 0.5}]. `every`: record every n-th step
     (the summaries cover every step). `yes`: allow a run above the work limit. As `accplat simulate`, the run
     stops at the first collision (its last row is the collision step; the summaries cover the run up to it);
-    `after_collision=True` runs on, vehicles passing through each other.
+    `after_collision=True` runs on, vehicles passing through each other. `ring`: a ring road of that
+    circumference [m] instead of the open road (`accplat simulate --ring`): `vehicles` on the circuit, vehicle 1
+    following vehicle N, no leader (its arguments must keep their defaults); the table's positions are then
+    around the ring, in [0, ring), and it has no leader's rows.
     """
     import numpy as np
     import pandas as pd
@@ -291,6 +294,14 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
         raise ConfigError(f"every = {every!r}: allowed an integer >= 1")
     raw = _simulate_raw(law, vehicles, duration, leader, model, v0, period, trace, perturb_vehicle, perturb_dx,
                         perturb_dv, per_vehicle, model_and_numerics)
+    if ring is not None:
+        defaults = dict(leader="square-wave", v0=Leader.v0, period=Leader.period, trace="")
+        given = [k for k, value in dict(leader=leader, v0=v0, period=period, trace=trace).items()
+                 if value != defaults[k]]
+        if given:
+            raise ConfigError(f"{given[0]}: a ring has no leader (ring = {ring!r}); leave the leader's arguments out")
+        raw.pop("leader")
+        raw["road"] = dict(kind="ring", length=ring)
     raw = config.apply_overrides(raw, [])  # a deep copy, as the CLI's raw goes through it
     if model is None and "model" not in raw["model"]:  # the CLI's rule: general with any lag, delay or feedback
         tables = [raw["model"], *(v for v in raw.get("vehicles", []) if isinstance(v, dict))]
@@ -307,14 +318,19 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
     _, a_lead = sim.leader(exp)
     steps = np.rint(t / exp.numerics.dt).astype(np.int64)  # the last row of a stopped run: the collision step
     lead_a = np.where(steps < a_lead.size, a_lead[np.minimum(steps, a_lead.size - 1)], 0.0)
-    series = pd.DataFrame({
-        "time": np.repeat(t, n + 1),
-        "vehicle": np.tile(np.arange(n + 1), rows),
-        "position": np.column_stack([traj["x_lead"], x]).ravel(),
-        "speed": np.column_stack([traj["v_lead"], v]).ravel(),
-        "acceleration": np.column_stack([lead_a, a]).ravel(),
-        "headway": np.column_stack([np.full(rows, np.nan), H]).ravel(),
-    })
+    if exp.road.kind == "ring":  # no leader: vehicles 1..N only
+        series = pd.DataFrame({"time": np.repeat(t, n), "vehicle": np.tile(np.arange(1, n + 1), rows),
+                               "position": x.ravel(), "speed": v.ravel(), "acceleration": a.ravel(),
+                               "headway": H.ravel()})
+    else:
+        series = pd.DataFrame({
+            "time": np.repeat(t, n + 1),
+            "vehicle": np.tile(np.arange(n + 1), rows),
+            "position": np.column_stack([traj["x_lead"], x]).ravel(),
+            "speed": np.column_stack([traj["v_lead"], v]).ravel(),
+            "acceleration": np.column_stack([lead_a, a]).ravel(),
+            "headway": np.column_stack([np.full(rows, np.nan), H]).ravel(),
+        })
     return Trajectory(series, per_vehicle_table, info["collided"], info["diverged"], info["collision_time"],
                       info["collision_vehicle"], float(per_vehicle_table["min_headway"].min()), exp.to_dict(),
                       experiments.key(exp), bool(info["collided"] and not after_collision))

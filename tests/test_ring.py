@@ -253,3 +253,17 @@ def test_the_open_roads_stored_config_has_no_road_and_a_rings_has_no_leader():
     assert config.from_dict(ring.to_dict()).road == ring.road
     open_road = config.resolve(dict(kind="single"), "open")
     assert "road" not in open_road.to_dict() and config.from_dict(open_road.to_dict()).road.kind == "open"
+
+
+def test_the_api_runs_a_ring():
+    """accplat.api.simulate(ring=L): the ring's tidy table (vehicles 1..N, positions round the ring, no leader's
+    rows), and a leader's argument refused in one line."""
+    from accplat import api
+
+    tr = api.simulate(vehicles=20, ring=420.0, perturb_dx=-5.0, duration=30.0, alpha=2.0, k=1.0)
+    t = tr.table
+    assert sorted(t["vehicle"].unique()) == list(range(1, 21))
+    assert ((t["position"] >= 0) & (t["position"] < 420.0)).all() and t["headway"].notna().all()
+    assert tr.config["road"] == dict(kind="ring", length=420.0) and not tr.collided
+    with pytest.raises(config.ConfigError, match="a ring has no leader"):
+        api.simulate(ring=420.0, v0=10.0)
