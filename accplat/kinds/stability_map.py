@@ -36,6 +36,9 @@ class Sweep:
                              doc="extra panel values computed for an outline drawn on every panel")
     boundary_in_stable: bool = flag(False, doc="boundary: smallest y with a collision among string-stable cells only")
     boundary_resolution: float = number(0.01, gt=0.0, le=100.0)
+    method: str = choice("grid", choices=("grid", "adaptive"),
+                         doc="grid: run every cell; adaptive: a coarse grid, refined where classes disagree")
+    coarse_num: int = integer(11, ge=2, le=2000, doc="adaptive: points per axis of the coarse grid")
 
 
 def check(exp: Experiment) -> None:
@@ -97,9 +100,12 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     # A cell stops at its first collision. With a threshold <= 0, a cell that never reaches it runs to the
     # end, so its minimum headway also gives the verdict for any threshold between it and 0 (the figure's
     # H <= 0 contour); for a collided cell `min_headway` is the minimum up to the collision.
-    cells = run_models(exp, {name: v.ravel() for name, v in base.items()}, a_lead,
-                       exp.numerics.collision_threshold <= 0)
-    done = [P.size]
+    stop = exp.numerics.collision_threshold <= 0
+    if sw.method == "grid":
+        cells = run_models(exp, {name: v.ravel() for name, v in base.items()}, a_lead, stop)
+        done = [P.size]
+    else:
+        cells, done = _adaptive(exp, base, lin, a_lead, stop, progress, total), [P.size]
     progress(done[0], total)
     collided = unsafe(cells).reshape(P.shape)
     candidates = lin["string_stable"] if sw.boundary_in_stable else np.ones(P.shape, dtype=bool)
@@ -143,4 +149,49 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     })
     info = dict(kernel_runs=int(P.size + bisect_runs), cells=int(P.size), bisection_steps=n_bisect,
                 resolution=float(sw.boundary_resolution))
+    if sw.method == "adaptive":  # which cells the kernel ran; the others took their block's class
+        table["run"] = cells["run"]
+        ran = int(cells["run"].sum())
+        info.update(method="adaptive", kernel_runs=int(ran + bisect_runs), cells_run=ran,
+                    cells_inferred=int(P.size - ran), coarse_step=[int(c) for c in cells["coarse"]],
+                    refinement_batches=int(cells["batches"]))
     return table, info
+
+
+# The linear classes the figures draw: a block of the adaptive map that any of them cuts is refined.
+REFINE_ON = ("string_stable", "internally_stable", "resonant_peak")
+
+
+def _adaptive(exp: Experiment, base: dict, lin: dict, a_lead, stop: bool, progress: Progress, total: int) -> dict:
+    """The collision verdict of every cell of every panel by search.refine: a coarse grid of about coarse_num
+    points per axis, refined where the verdicts of a block's cells disagree or a linear class changes inside it;
+    the cells in between take their block's verdict. Returns run_models' arrays over every cell (a cell not run:
+    not collided, not diverged, min_headway NaN), `run` (which cells ran), `coarse` (the block size per axis)
+    and `batches`."""
+    sw: Sweep = exp.sweep
+    shape = base[sw.x].shape  # (panels, x, y)
+    known = sum((np.asarray(lin[name], dtype=bool).astype(np.int64) << k) for k, name in enumerate(REFINE_ON))
+    coarse = (search.coarse_step(shape[1], sw.coarse_num), search.coarse_step(shape[2], sw.coarse_num))
+    n = int(np.prod(shape))
+    out = dict(collided=np.zeros(n, dtype=bool), diverged=np.zeros(n, dtype=bool),
+               min_headway=np.full((n, exp.model.vehicles), np.nan), run=np.zeros(n, dtype=bool), batches=0)
+    done = [0]
+    for p in range(shape[0]):
+        offset = p * shape[1] * shape[2]
+
+        def classify(flat, offset=offset):
+            """One batch of this panel's cells (flat indices within the panel): collided or diverged."""
+            cells = flat + offset
+            res = run_models(exp, {name: v.ravel()[cells] for name, v in base.items()}, a_lead, stop)
+            for key in ("collided", "diverged", "min_headway"):
+                out[key][cells] = res[key]
+            out["run"][cells] = True
+            done[0] += cells.size
+            progress(done[0], total)
+            return unsafe(res).astype(np.int64)
+
+        cls, _, batches = search.refine(shape[1:], classify, known[p], coarse)
+        out["collided"][offset:offset + cls.size] |= cls.ravel().astype(bool) & ~out["run"][offset:offset + cls.size]
+        out["batches"] += batches
+    out["coarse"] = coarse
+    return out
