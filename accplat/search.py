@@ -97,20 +97,23 @@ def coarse_step(n: int, coarse_num: int) -> int:
     return max(1, (n - 1) // max(1, coarse_num - 1))
 
 
-def refine(shape: tuple[int, int], classify: Classify, known: np.ndarray, coarse: tuple[int, int]
+def refine(shape: tuple[int, ...], classify: Classify, known: np.ndarray, coarse: tuple[int, int]
            ) -> tuple[np.ndarray, np.ndarray, int]:
-    """The class of every cell of a (nx, ny) grid, running only part of it: the cells of a coarse grid (every
-    coarse[0]-th x and coarse[1]-th y index, and the last), then, block by block, the cells of every block whose
-    run cells (its corners, and any cell of its edges a neighbour ran) disagree in class or whose cells disagree
-    in their `known` class (an int per cell computed
+    """The class of every cell of a (nx, ny) grid, or of (panels, nx, ny) grids refined together, running only
+    part of it: the cells of a coarse grid (every coarse[0]-th x and coarse[1]-th y index, and the last), then,
+    block by block, the cells of every block whose run cells (its corners, and any cell of its edges a
+    neighbour ran) disagree in class or whose cells disagree in their `known` class (an int per cell computed
     without the kernel, e.g. the linear analysis: a block it cuts is refined whatever the corners say). A block
     that agrees takes its corners' class for all its cells. Blocks are halved (in index, the larger side first)
-    until they are one step wide; each level's new cells go to `classify` as one batch.
+    until they are one step wide; each level's new cells, of every panel, go to `classify` (flat indices into
+    the whole shape) as one batch.
 
     Returns (class per cell, whether the cell was run, number of batches). What it can miss: a feature smaller
     than a coarse block that touches none of its corners and no change of `known` (an island of collisions
     inside a block whose corners and linear classes all agree)."""
-    nx, ny = shape
+    flat_shape = tuple(shape)
+    shape = (1, *flat_shape) if len(flat_shape) == 2 else flat_shape
+    panels, nx, ny = shape
     cls = np.full(shape, -1, dtype=np.int64)
     ran = np.zeros(shape, dtype=bool)
     known = np.asarray(known).reshape(shape)
@@ -119,22 +122,23 @@ def refine(shape: tuple[int, int], classify: Classify, known: np.ndarray, coarse
     batches = 0
 
     def run(points):
-        """Classify the cells (i, j) not run yet, in one batch."""
+        """Classify the cells (p, i, j) not run yet, in one batch."""
         nonlocal batches
-        points = np.unique(np.asarray(points, dtype=np.int64).reshape(-1, 2), axis=0)
-        points = points[~ran[points[:, 0], points[:, 1]]]
+        points = np.unique(np.asarray(points, dtype=np.int64).reshape(-1, 3), axis=0)
+        points = points[~ran[points[:, 0], points[:, 1], points[:, 2]]]
         if points.size:
-            flat = np.ravel_multi_index((points[:, 0], points[:, 1]), shape)
-            cls[points[:, 0], points[:, 1]] = np.asarray(classify(flat), dtype=np.int64)
-            ran[points[:, 0], points[:, 1]] = True
+            where = (points[:, 0], points[:, 1], points[:, 2])
+            cls[where] = np.asarray(classify(np.ravel_multi_index(where, shape)), dtype=np.int64)
+            ran[where] = True
             batches += 1
 
-    run(np.array(np.meshgrid(xs, ys, indexing="ij")).reshape(2, -1).T)
-    blocks = [(int(a), int(b), int(c), int(d)) for a, b in zip(xs[:-1], xs[1:]) for c, d in zip(ys[:-1], ys[1:])]
+    run(np.array(np.meshgrid(np.arange(panels), xs, ys, indexing="ij")).reshape(3, -1).T)
+    blocks = [(p, int(a), int(b), int(c), int(d)) for p in range(panels) for a, b in zip(xs[:-1], xs[1:])
+              for c, d in zip(ys[:-1], ys[1:])]
     while blocks:
         split = []
-        for i0, i1, j0, j1 in blocks:
-            box = (slice(i0, i1 + 1), slice(j0, j1 + 1))
+        for p, i0, i1, j0, j1 in blocks:
+            box = (p, slice(i0, i1 + 1), slice(j0, j1 + 1))
             seen, inner = cls[box][ran[box]], known[box]  # the corners, and any cell a neighbour's refinement ran
             if (seen == seen[0]).all() and (inner == inner.flat[0]).all():
                 cls[box] = np.where(ran[box], cls[box], seen[0])
@@ -143,10 +147,10 @@ def refine(shape: tuple[int, int], classify: Classify, known: np.ndarray, coarse
                 continue  # every cell of a one-step block is a corner: all run
             if i1 - i0 >= j1 - j0:
                 m = (i0 + i1) // 2
-                split += [(i0, m, j0, j1), (m, i1, j0, j1)]
+                split += [(p, i0, m, j0, j1), (p, m, i1, j0, j1)]
             else:
                 m = (j0 + j1) // 2
-                split += [(i0, i1, j0, m), (i0, i1, m, j1)]
-        run([(i, j) for a, b, c, d in split for i, j in ((a, c), (a, d), (b, c), (b, d))])
+                split += [(p, i0, i1, j0, m), (p, i0, i1, m, j1)]
+        run([(p, i, j) for p, a, b, c, d in split for i, j in ((a, c), (a, d), (b, c), (b, d))])
         blocks = split
-    return cls, ran, batches
+    return cls.reshape(flat_shape), ran.reshape(flat_shape), batches

@@ -176,22 +176,18 @@ def _adaptive(exp: Experiment, base: dict, lin: dict, a_lead, stop: bool, progre
     out = dict(collided=np.zeros(n, dtype=bool), diverged=np.zeros(n, dtype=bool),
                min_headway=np.full((n, exp.model.vehicles), np.nan), run=np.zeros(n, dtype=bool), batches=0)
     done = [0]
-    for p in range(shape[0]):
-        offset = p * shape[1] * shape[2]
 
-        def classify(flat, offset=offset):
-            """One batch of this panel's cells (flat indices within the panel): collided or diverged."""
-            cells = flat + offset
-            res = run_models(exp, {name: v.ravel()[cells] for name, v in base.items()}, a_lead, stop)
-            for key in ("collided", "diverged", "min_headway"):
-                out[key][cells] = res[key]
-            out["run"][cells] = True
-            done[0] += cells.size
-            progress(done[0], total)
-            return unsafe(res).astype(np.int64)
+    def classify(cells):
+        """One batch of cells of any panel (flat indices): collided or diverged."""
+        res = run_models(exp, {name: v.ravel()[cells] for name, v in base.items()}, a_lead, stop)
+        for key in ("collided", "diverged", "min_headway"):
+            out[key][cells] = res[key]
+        out["run"][cells] = True
+        done[0] += cells.size
+        progress(done[0], total)
+        return unsafe(res).astype(np.int64)
 
-        cls, _, batches = search.refine(shape[1:], classify, known[p], coarse)
-        out["collided"][offset:offset + cls.size] |= cls.ravel().astype(bool) & ~out["run"][offset:offset + cls.size]
-        out["batches"] += batches
+    cls, _, out["batches"] = search.refine(shape, classify, known, coarse)  # every panel's levels in one batch
+    out["collided"] |= cls.ravel().astype(bool) & ~out["run"]
     out["coarse"] = coarse
     return out
