@@ -12,23 +12,15 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import params, stability
-from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number
-from .common import Progress, axis, no_progress, run_models, snap, stack, unsafe
+from .. import stability
+from ..config import ConfigError, Experiment, box_corners, flag
+from .common import AlphaKGrid, Progress, axis, no_progress, run_models, snap, stack, unsafe
 
 
 @dataclass(frozen=True)
-class Sweep:
+class Sweep(AlphaKGrid):
     """An x-y grid of cells, each run once per variant."""
 
-    x: str = choice("alpha", choices=params.SWEEPABLE)
-    x_start: float = number(0.1, ge=-100.0, le=1000.0)
-    x_stop: float = number(3.0, ge=-100.0, le=1000.0)
-    x_num: int = integer(30, ge=2, le=2000)
-    y: str = choice("k", choices=params.SWEEPABLE)
-    y_start: float = number(0.0, ge=-100.0, le=1000.0)
-    y_stop: float = number(2.0, ge=-100.0, le=1000.0)
-    y_num: int = integer(41, ge=2, le=2000)
     uniform: bool = flag(True, doc="also map the uniform platoon (the experiment without its [[vehicles]] overrides)")
 
 

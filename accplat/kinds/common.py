@@ -3,13 +3,30 @@
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from ..config import Experiment, legal_value
+from .. import params
+from ..config import Experiment, choice, integer, legal_value, number
 
 Progress = Callable[[int, int], None]  # (runs done, runs planned)
+
+
+@dataclass(frozen=True)
+class AlphaKGrid:
+    """The [sweep] keys of an x-y grid of cells, by default the paper's (alpha, k) plane of Fig. 2: the kinds that
+    map it (collision_map, ring_map) extend it with their own keys."""
+
+    x: str = choice("alpha", choices=params.SWEEPABLE)
+    x_start: float = number(0.1, ge=-100.0, le=1000.0)
+    x_stop: float = number(3.0, ge=-100.0, le=1000.0)
+    x_num: int = integer(30, ge=2, le=2000)
+    y: str = choice("k", choices=params.SWEEPABLE)
+    y_start: float = number(0.0, ge=-100.0, le=1000.0)
+    y_stop: float = number(2.0, ge=-100.0, le=1000.0)
+    y_num: int = integer(41, ge=2, le=2000)
 
 
 def no_progress(done: int, total: int) -> None:

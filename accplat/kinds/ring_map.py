@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import params, road
-from ..config import (ConfigError, Experiment, box_corners, choice, integer, number, numbers, ring_state,
+from .. import road
+from ..config import (ConfigError, Experiment, box_corners, integer, number, numbers, ring_state,
                       vehicle_models)
-from .common import Progress, axis, no_progress, snap, stack, unsafe
+from .common import AlphaKGrid, Progress, axis, no_progress, snap, stack, unsafe
 from .ring import linear_growth
 
 ROADS = ("ring",)
@@ -31,16 +31,9 @@ OUTCOMES = ("decays", "stop_and_go", "collision")  # the classes, in the order t
 
 
 @dataclass(frozen=True)
-class Sweep:
+class Sweep(AlphaKGrid):
     """A grid over x (and y, when y_num > 1), each cell a ring run; optionally for several ring sizes."""
 
-    x: str = choice("alpha", choices=params.SWEEPABLE)
-    x_start: float = number(0.1, ge=-100.0, le=1000.0)
-    x_stop: float = number(3.0, ge=-100.0, le=1000.0)
-    x_num: int = integer(30, ge=2, le=2000)
-    y: str = choice("k", choices=params.SWEEPABLE)
-    y_start: float = number(0.0, ge=-100.0, le=1000.0)
-    y_stop: float = number(2.0, ge=-100.0, le=1000.0)
     y_num: int = integer(1, ge=1, le=2000, doc="1: a one-parameter sweep over x (y keeps the model's value)")
     vehicles: tuple = numbers((), ge=2.0, le=100000.0,
                               doc="ring sizes N, each at the experiment's spacing; empty: model.vehicles only")
