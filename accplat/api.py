@@ -192,8 +192,10 @@ class Trajectory:
     `per_vehicle`: the run's per-vehicle summary (the table `accplat simulate` prints: min_headway,
     min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway; followers only), taken at
     every step whatever `every` was. `collided`, `collision_time`, `collision_vehicle` and `diverged`: the
-    first collision (H <= numerics.collision_threshold), or None. The run goes on after a collision, as
-    `accplat simulate` does, so rows after `collision_time` are past the crash.
+    first collision (H <= numerics.collision_threshold), or None. As `accplat simulate`, the run stops at its
+    first collision (`stopped_at_collision`) unless it was asked to run on (`after_collision=True`). On a ring,
+    `ring` holds what `accplat simulate --ring --json` adds (headway and speed spread at the end, jam, wave speed,
+    period, jams, stops, window_s); None on the open road.
     """
 
     table: Any  # pandas.DataFrame
@@ -206,6 +208,7 @@ class Trajectory:
     config: dict = field(repr=False)  # the resolved `single` experiment (Experiment.to_dict())
     hash: str = ""  # its cache key, as an experiment file of the same config would have
     stopped_at_collision: bool = False  # the run stopped at its first collision (the default)
+    ring: dict | None = None  # a ring run's readings (accplat.kinds.ring.simulate_readings), else None
 
     def summary(self) -> dict:
         """What `accplat simulate --json` prints, as a dict."""
@@ -215,7 +218,8 @@ class Trajectory:
                     min_headway_per_vehicle=pv["min_headway"].tolist(),
                     peak_abs_acceleration=pv["peak_abs_a"].tolist(),
                     min_speed=pv["min_speed"].tolist(), max_speed=pv["max_speed"].tolist(),
-                    stopped_at_collision=self.stopped_at_collision)
+                    stopped_at_collision=self.stopped_at_collision,
+                    **(dict(road="ring", ring_length=self.config["road"]["length"], **self.ring) if self.ring else {}))
 
     def __repr__(self) -> str:
         """One line: the outcome and the size, not the series."""
@@ -294,10 +298,9 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
         raise ConfigError(f"every = {every!r}: allowed an integer >= 1")
     raw = _simulate_raw(law, vehicles, duration, leader, model, v0, period, trace, perturb_vehicle, perturb_dx,
                         perturb_dv, per_vehicle, model_and_numerics)
-    if ring is not None:
-        defaults = dict(leader="square-wave", v0=Leader.v0, period=Leader.period, trace="")
-        given = [k for k, value in dict(leader=leader, v0=v0, period=period, trace=trace).items()
-                 if value != defaults[k]]
+    if ring is not None:  # the leader's arguments, or leader__key, must be left at their defaults
+        defaults = dict(profile="square-wave", v0=Leader.v0, period=Leader.period, trace="")
+        given = [k for k, value in raw["leader"].items() if defaults.get(k, object()) != value]
         if given:
             raise ConfigError(f"{given[0]}: a ring has no leader (ring = {ring!r}); leave the leader's arguments out")
         raw.pop("leader")
@@ -331,9 +334,14 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
             "acceleration": np.column_stack([lead_a, a]).ravel(),
             "headway": np.column_stack([np.full(rows, np.nan), H]).ravel(),
         })
+    readings = None
+    if exp.road.kind == "ring":
+        from .kinds import ring as ring_kind
+
+        readings = ring_kind.simulate_readings(exp, traj)
     return Trajectory(series, per_vehicle_table, info["collided"], info["diverged"], info["collision_time"],
                       info["collision_vehicle"], float(per_vehicle_table["min_headway"].min()), exp.to_dict(),
-                      experiments.key(exp), bool(info["collided"] and not after_collision))
+                      experiments.key(exp), bool(info["collided"] and not after_collision), readings)
 
 
 # ---------------------------------------------------------------------------------------------- stability

@@ -629,7 +629,9 @@ def simulate(
                    ("min_headway_per_vehicle", "min_headway"), ("peak_abs_acceleration", "peak_abs_a"),
                    ("min_speed", "min_speed"), ("max_speed", "max_speed"))})
     if on_ring:
-        out.update(road="ring", ring_length=exp.road.length, **_ring_readings(exp, traj))
+        from .kinds import ring
+
+        out.update(road="ring", ring_length=exp.road.length, **ring.simulate_readings(exp, traj))
     if rrd is not None:
         out["recording"] = str(rrd)
     if as_json:
@@ -658,22 +660,6 @@ def simulate(
     for r in table.itertuples():
         typer.echo(f"{r.vehicle:7d} {r.min_headway:11.4g} {r.min_headway_time:9.2f} {r.peak_abs_a:8.4f} "
                    f"{r.min_speed:8.3f} {r.max_speed:8.3f}")
-
-
-def _ring_readings(exp, traj: dict) -> dict:
-    """What a ring run's rows show (accplat.kinds.ring.readings, over the last min(200 s, the run) of them)."""
-    import dataclasses
-
-    from .kinds import ring
-
-    window = min(ring.Sweep.window, float(traj["t"][-1]))
-    if window <= 0:
-        spread = float(traj["H"][-1].max() - traj["H"][-1].min())
-        return dict(headway_spread_end=spread, jam=False, wave_speed_kmh=None, stops=0, window_s=0.0)
-    got = ring.readings(dataclasses.replace(exp, sweep=ring.Sweep(window=window)), traj)
-    return dict(headway_spread_end=got["headway_spread_end"], speed_spread_end=got["speed_spread_end"],
-                jam=got["jam"], wave_speed_kmh=got["wave_speed_kmh"], period_s=got["period_s"], stops=got["stops"],
-                window_s=window)
 
 
 @app.command()

@@ -339,8 +339,9 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     check_law_keys("model", model.law, raw.get("model", {}))
     check_model(model, num)
     road = sections["road"]
+    check_road(kind, kinds.KINDS, road)
     if road.kind == "ring":
-        check_ring(raw, kinds.KINDS[kind], num)
+        check_ring(raw, num)
     elif "v_max" in params.LAW_PARAMS[model.law] and leader.v0 > model.v_max:
         raise ConfigError(f"leader.v0 = {leader.v0!r} is out of range: allowed <= model.v_max = {model.v_max!r}")
     if num.duration < num.dt:
@@ -379,19 +380,24 @@ def from_dict(d: dict) -> Experiment:
                       **sections)
 
 
-def check_ring(raw: dict, kind, num: Numerics) -> None:
-    """What a ring refuses: a scripted leader, the semi-implicit order (vehicle 1 would need vehicle N's new speed
-    before vehicle N has one), and a kind that runs on the open road only (its ROADS)."""
+def check_road(kind: str, registry: dict, road: Road) -> None:
+    """A kind runs on the roads its module lists in ROADS (default: the open road only)."""
+    roads = getattr(registry[kind], "ROADS", ("open",))
+    if road.kind not in roads:
+        others = ", ".join(n for n, m in registry.items() if road.kind in getattr(m, "ROADS", ("open",)))
+        raise ConfigError(f"road.kind = {road.kind!r}: kind {kind!r} runs on the {' or '.join(roads)} road only; "
+                          f"the kinds for road.kind = {road.kind!r} are {others}")
+
+
+def check_ring(raw: dict, num: Numerics) -> None:
+    """What a ring refuses: a scripted leader, and the semi-implicit order (vehicle 1 would need vehicle N's new
+    speed before vehicle N has one)."""
     if "leader" in raw:
         raise ConfigError("leader: a ring has no scripted leader (road.kind = 'ring'; vehicle 1 follows vehicle N); "
                           "remove the [leader] section")
     if num.update_order != "explicit":
         raise ConfigError(f"numerics.update_order = {num.update_order!r}: a ring runs the explicit order only "
                           "(allowed: 'explicit')")
-    roads = getattr(kind, "ROADS", ("open",))
-    if "ring" not in roads:
-        raise ConfigError(f"road.kind = 'ring': kind {kind.__name__.rsplit('.', 1)[-1]!r} runs on the open road "
-                          "only; the ring kinds are ring and ring_map")
 
 
 def ring_state(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None):

@@ -68,6 +68,9 @@ def ring_flow(models: list, length: float, D: float) -> tuple[np.ndarray, np.nda
         return sum(c * float(laws_of[m].equilibrium_headway(m, v)) for m, c in counts.items())
 
     standstill = total(0.0)
+    if not np.isfinite(standstill):
+        raise ConfigError(f"road.length = {length!r}: no uniform flow from standstill up: a vehicle's law has no "
+                          "equilibrium headway at speed 0 (e.g. ovm with V1 > V2, which never stops)")
     if not standstill < gaps:
         raise ConfigError(f"road.length = {length!r} is too short: the vehicles' headways at standstill alone fill "
                           f"{standstill + n * D:.6g} m")

@@ -212,7 +212,7 @@ def test_the_wave_speed_period_and_stops_of_a_made_up_wave():
     (dict(perturbation=dict(vehicle=3, dv=-20.0)), "perturbation.dv = -20.0 is out of range"),
     (dict(leader=dict(profile="steady")), "leader: a ring has no scripted leader"),
     (dict(numerics=dict(update_order="semi_implicit")), "a ring runs the explicit order only"),
-    (dict(kind="collision_boundary"), "runs on the open road only"),
+    (dict(kind="collision_boundary"), "runs on the open road only; the kinds for road.kind = 'ring' are"),
     (dict(kind="ring_map", sweep=dict(x="alpha"), perturbation=dict(vehicle=1, dx=0.0)),
      "a ring map needs a disturbance"),
 ])
@@ -225,6 +225,14 @@ def test_a_ring_that_cannot_be_is_refused_in_one_line(raw, message):
     with pytest.raises(config.ConfigError) as err:
         config.resolve(base, "bad-ring")
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("kind", ["ring", "ring_map"])
+def test_a_ring_kind_is_refused_on_the_open_road(kind):
+    """A ring kind without [road] kind = "ring" is refused in one line rather than run behind a leader."""
+    with pytest.raises(config.ConfigError) as err:
+        config.resolve(dict(kind=kind, perturbation=dict(dx=-1.0)), "open-ring")
+    assert "kind " + repr(kind) + " runs on the ring road only" in str(err.value) and "\n" not in str(err.value)
 
 
 def test_a_mixed_ring_too_long_for_its_slowest_vehicle_is_refused():
@@ -265,5 +273,10 @@ def test_the_api_runs_a_ring():
     assert sorted(t["vehicle"].unique()) == list(range(1, 21))
     assert ((t["position"] >= 0) & (t["position"] < 420.0)).all() and t["headway"].notna().all()
     assert tr.config["road"] == dict(kind="ring", length=420.0) and not tr.collided
-    with pytest.raises(config.ConfigError, match="a ring has no leader"):
-        api.simulate(ring=420.0, v0=10.0)
+    summary = tr.summary()
+    assert summary["road"] == "ring" and summary["ring_length"] == 420.0 and "wave_speed_kmh" in summary
+    assert summary["headway_spread_end"] == float(tr.per_vehicle["final_headway"].max()
+                                                  - tr.per_vehicle["final_headway"].min())
+    for leader in (dict(v0=10.0), dict(leader__v0=3.0)):  # an argument, or its section__key, is refused
+        with pytest.raises(config.ConfigError, match="a ring has no leader"):
+            api.simulate(ring=420.0, **leader)

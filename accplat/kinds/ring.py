@@ -2,8 +2,9 @@
 
 N vehicles on a ring of circumference L start in the uniform flow with the experiment's perturbation
 (accplat.road) and run to the end or to their first collision. The table is the time series every `every`-th step
-(t, vehicle, x around the ring, v, H, a); the info holds whether a jam formed, its backward speed (tracked, and from
-the period a vehicle sees), the stop-and-go period, the number of stops and the spreads, all over the analysis
+(t, vehicle, x around the ring, v, H, a); the info holds whether a jam formed, its speed (negative: backwards),
+the stop-and-go period vehicle 1 sees and the number of jams that makes, the number of stops and the spreads, all
+over the analysis
 window (the last `window` seconds), and the uniform flow's linear growth rate (accplat.stability.ring_growth).
 """
 
@@ -84,6 +85,23 @@ def readings(exp: Experiment, tr: dict) -> dict:
         if T == T and c == c:  # vehicle 1 meets one of the k jams a period: k (v_mean - c) T = L
             out["jams"] = exp.road.length / ((float(vw[:, 0].mean()) - c) * T)
     return out
+
+
+SIMULATE_READINGS = ("headway_spread_end", "speed_spread_end", "jam", "wave_speed_kmh", "period_s", "jams", "stops")
+
+
+def simulate_readings(exp: Experiment, tr: dict) -> dict:
+    """What `accplat simulate --ring` and `api.simulate(ring=...)` report of a ring run (`tr`, a trajectory of
+    any kind's experiment on a ring): `readings` over the last min(Sweep.window, the run) seconds (`window_s`)."""
+    import dataclasses
+
+    window = min(Sweep.window, float(tr["t"][-1]))
+    if window <= 0:  # stopped in its first step: nothing to read over time
+        return dict(headway_spread_end=float(road.spread(tr["H"][-1:])[0]),
+                    speed_spread_end=float(road.spread(tr["v"][-1:])[0]), jam=False, wave_speed_kmh=None,
+                    period_s=None, jams=None, stops=0, window_s=0.0)
+    got = readings(dataclasses.replace(exp, sweep=Sweep(window=window)), tr)
+    return {**{key: got[key] for key in SIMULATE_READINGS}, "window_s": window}
 
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
