@@ -20,7 +20,8 @@ LINEAR_COLUMNS = ("string_stable", "internally_stable", "low_frequency_stable", 
 @dataclass(frozen=True)
 class Sweep:
     """A 2-D map (x columns, y rows) per panel: string stability from G (every cell) and collisions from the
-    kernel (every cell; with method "adaptive", the cells a refined coarse grid needs), plus per column the smallest y with a collision, bisected to `boundary_resolution`."""
+    kernel (every cell; with method "adaptive", the cells a refined coarse grid needs), plus per column the
+    smallest y with a collision, bisected to `boundary_resolution`."""
 
     x: str = choice("tau", choices=params.SWEEPABLE)
     x_start: float = number(0.0, ge=-100.0, le=1000.0)
