@@ -407,7 +407,7 @@ def ring_state(exp: Experiment, model: Model | None = None, perturbation: Pertur
 
     model = model or exp.model
     pert = perturbation or exp.perturbation
-    models = vehicle_models(model, exp.vehicles) if exp.vehicles else [model] * model.vehicles
+    models = vehicle_models(model, exp.vehicles)
     H, v = road.ring_flow(models, exp.road.length, model.D)
     return road.perturb_ring(H, v, pert.vehicle, pert.dx, pert.dv)
 

@@ -4,8 +4,8 @@ The law (accplat.laws: the commanded acceleration A from the headway, the speeds
 acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, delay t_d and lag tau, Eqs. 2.1,
 5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array, or a ring, where
 vehicle 1 follows vehicle N) are separate: a law is a small inlined function, chosen per vehicle by its id. One
-fused time loop (`_run_one`) serves both actuators: the
-simple model (Eqs. 2.1-2.3) is the general model (Eqs. 5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
+fused time loop (`_run_one`) serves both actuators: the simple model (Eqs. 2.1-2.3) is the general model (Eqs.
+5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
 / `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles),
 `_run_trajectory` (full, decimated time series of one run), and `_run_lanes`, the lanes path below, which repeats
 `_run_one`'s operations with chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rerun.chunk import RrdReader
+from rrd import chunks, static_column, temporal_column
 
 from accplat import config, simulate, store
 from accplat.recording import (QUANTITIES, Run, acceleration_colors, entity_label, kernel_collision,
@@ -52,16 +53,8 @@ def recording(tmp_path_factory, two_runs):
     return path, runs, cfg, h
 
 
-def chunks(path, entity, **flt):
-    return [c for c in RrdReader(path).store().stream().filter(content=entity, **flt) if c.entity_path == entity]
 
 
-def static_column(path, entity, component):
-    for c in chunks(path, entity, is_static=True):
-        batch = c.to_record_batch()
-        if component in batch.schema.names:
-            return batch.column(component).to_pylist()[0]
-    raise KeyError(component)
 
 
 def test_series_read_back_equal_the_trajectory(recording):
@@ -215,16 +208,6 @@ def test_importing_accplat_does_not_import_rerun():
     assert time.perf_counter() - t0 < 30
 
 
-def temporal_column(path, entity, component):
-    """(times [s], per-row values) of a temporal component, all chunks, sorted by time."""
-    rows = []
-    for c in chunks(path, entity, is_static=False):
-        batch = c.to_record_batch()
-        if component in batch.schema.names:
-            times = batch.column("time").to_numpy(zero_copy_only=False).astype("timedelta64[ns]").astype(np.int64)
-            rows += list(zip(times / 1e9, batch.column(component).to_pylist()))
-    rows.sort(key=lambda r: r[0])
-    return [r[0] for r in rows], [r[1] for r in rows]
 
 
 def test_road_view_boxes_move_with_the_platoon_coloured_by_acceleration(recording):

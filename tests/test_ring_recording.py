@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from rrd import chunks, static_column, temporal_column
 
 from accplat import config, experiments, simulate
 from accplat.recording import (ARC_POINTS, CIRCLE_POINTS, VIRIDIS_RGB, entity_label, read_properties,
@@ -41,28 +42,10 @@ def rings(tmp_path_factory):
     return path, {r.label: r for r in runs}
 
 
-def chunks(path, entity, **flt):
-    return [c for c in RrdReader(path).store().stream().filter(content=entity, **flt) if c.entity_path == entity]
 
 
-def static_column(path, entity, component):
-    for c in chunks(path, entity, is_static=True):
-        batch = c.to_record_batch()
-        if component in batch.schema.names:
-            return batch.column(component).to_pylist()[0]
-    raise KeyError(component)
 
 
-def temporal(path, entity, component):
-    """(times [s], per-row values) of a temporal component, sorted by time."""
-    rows = []
-    for c in chunks(path, entity, is_static=False):
-        batch = c.to_record_batch()
-        if component in batch.schema.names:
-            t = batch.column("time").to_numpy(zero_copy_only=False).astype("timedelta64[ns]").astype(np.int64) / 1e9
-            rows += list(zip(t, batch.column(component).to_pylist()))
-    rows.sort(key=lambda r: r[0])
-    return np.array([r[0] for r in rows]), [r[1] for r in rows]
 
 
 def packed(rgb):
@@ -125,7 +108,7 @@ def test_vehicle_boxes_sit_on_the_circle_at_their_angle(rings, label):
     temporal_chunks = chunks(path, entity, is_static=False)
     assert len(temporal_chunks) == 1 and temporal_chunks[0].num_rows == run.traj["t"].size  # one send_columns call
     assert temporal_chunks[0].timeline_names == ["time"]
-    times, strips = temporal(path, entity, "LineStrips2D:strips")
+    times, strips = temporal_column(path, entity, "LineStrips2D:strips")
     np.testing.assert_allclose(times, run.traj["t"], atol=1e-9)
     arcs = np.array(strips, dtype=np.float64)
     T = run.traj["t"].size
@@ -151,7 +134,7 @@ def test_vehicle_boxes_sit_on_the_circle_at_their_angle(rings, label):
 def test_vehicle_colours_follow_speed(rings, label):
     path, runs = rings
     run = runs[label]
-    _, colors = temporal(path, "/" + run_entity(label, "ring/vehicles"), "LineStrips2D:colors")
+    _, colors = temporal_column(path, "/" + run_entity(label, "ring/vehicles"), "LineStrips2D:colors")
     colors = np.array(colors, dtype=np.int64)
     v = run.traj["v"]
     assert np.array_equal(colors, packed(speed_colors(v, v.max())))
@@ -186,12 +169,12 @@ def test_collision_marker_exactly_when_the_ring_collides(rings):
     path, runs = rings
     c = runs[COLLIDES].collision
     run = runs[COLLIDES]
-    times, pos = temporal(path, "/" + run_entity(COLLIDES, "ring/collision"), "Points2D:positions")
+    times, pos = temporal_column(path, "/" + run_entity(COLLIDES, "ring/collision"), "Points2D:positions")
     assert list(times) == [pytest.approx(c.time)] and len(pos[0]) == 1
     i = int(np.searchsorted(run.traj["t"], c.time - 1e-9))
     np.testing.assert_allclose(pos[0][0], ring_xy(run.traj["x"][i, c.vehicle - 1], L), atol=1e-3)  # its front
     assert np.hypot(*pos[0][0]) == pytest.approx(L / (2 * np.pi), rel=1e-6)
-    times, text = temporal(path, "/" + run_entity(COLLIDES, "events"), "TextLog:text")
+    times, text = temporal_column(path, "/" + run_entity(COLLIDES, "events"), "TextLog:text")
     assert any(t == pytest.approx(c.time) and "vehicle 1" in s[0] for t, s in zip(times, text))
     assert chunks(path, "/" + run_entity(SAFE, "ring/collision")) == []
     assert chunks(path, "/" + run_entity(SAFE, "events")) == []

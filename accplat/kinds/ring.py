@@ -118,7 +118,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     T, N = tr["v"].shape
     table = pd.DataFrame({"t": np.repeat(tr["t"], N), "vehicle": np.tile(np.arange(1, N + 1), T),
                           "x": tr["x"].ravel(), "v": tr["v"].ravel(), "H": tr["H"].ravel(), "a": tr["a"].ravel()})
-    models = vehicle_models(m, exp.vehicles) if exp.vehicles else [m] * m.vehicles
+    models = vehicle_models(m, exp.vehicles)
     H0, v0 = ring_state(exp, perturbation=type(exp.perturbation)())  # the uniform flow, unperturbed
     info = dict(kernel_runs=1, collided=bool(tr["collided"]),
                 collision_time=None if np.isnan(tr["collision_time"]) else float(tr["collision_time"]),

@@ -104,7 +104,7 @@ def _cells(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
 
 def _growth(ring: Experiment, model) -> float:
     """The linear growth rate of `model`'s ring (its overrides applied) in its uniform flow."""
-    models = vehicle_models(model, ring.vehicles) if ring.vehicles else [model] * model.vehicles
+    models = vehicle_models(model, ring.vehicles)
     _, v = ring_state(ring, model, dataclasses.replace(ring.perturbation, dx=0.0, dv=0.0))
     return linear_growth(ring, models, float(v[0]))
 
