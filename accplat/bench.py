@@ -8,7 +8,7 @@
   behind the square-wave leader of Fig. 1: one platoon on one core, a batch of 1000 platoons on one core,
   the same batch on all cores. Timed through the public `accplat.simulate.run_batch` (the lanes kernel for
   the batch, the scalar one for one platoon), so the (small) cost of its argument packing is included; the
-  batch also through the scalar kernel (`kernel._run_batch`, one platoon per thread) for comparison;
+  batch also through the scalar kernel (`kernel._run_batch`, one platoon per thread at a time) for comparison;
 * the same batch on a ring road (`ring_batch`: the 10 vehicles at the open road's equilibrium on a ring of 210 m,
   vehicle 1 following vehicle 10, no leader) through the lanes on one core, timed exactly as the open road's
   batch on one core and interleaved with it round by round, and the ratio ring / open road;
@@ -88,12 +88,14 @@ SUMO_LABEL = "speed reference only: a different control law"
 TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, numpy_one_platoon=100.0,
                numpy_batch=5.0, help_s=1.0)
 
-# Imports the kernel and runs one tiny batch and one trajectory: what every first command pays.
+# Imports the kernel and runs a tiny batch through the lanes, two platoons through the scalar loop and one
+# trajectory: both compiled loops, what every first sweep pays.
 _JIT_PROBE = (
-    "from accplat import config, simulate\n"
+    "from accplat import config, kernel, simulate\n"
     "exp = config.resolve({'kind': 'single', 'numerics': {'duration': 1.0}}, 'bench')\n"
     "p = simulate.platoon(exp)\n"
     "_, a_lead = simulate.leader(exp)\n"
+    "simulate.run_batch([p] * kernel.LANES, a_lead, exp.numerics)\n"
     "simulate.run_batch([p, p], a_lead, exp.numerics)\n"
     "simulate.run_trajectory(p, a_lead, exp.numerics)\n"
 )
@@ -144,6 +146,84 @@ def _laws(sizes: dict, repeats: int) -> dict:
     with _threads(1):
         timed = _timed_each(fns, max(3, repeats))
     return {law: sizes["batch"] * VEHICLES * a_batch.size / secs for law, (secs, _) in timed.items()}
+
+
+def _plain_reference(command):
+    """A plain scalar loop for one uniform platoon of a law with the simple actuator, independent of
+    accplat.kernel: explicit Euler, the clip to [-b_max, a_max], the speed floor, every step's H, v and a recorded
+    and the summaries min H, peak |a|, min v, max v kept, the first collision noted. The law's own `command`
+    (accplat.laws, compiled) is called, so the comparison with the kernel's single-run path measures what is
+    around the law. numba-compiled on first use, for that law."""
+    from numba import njit
+
+    @njit(nogil=True, error_model="numpy")
+    def run(c, a_max, b_max, H, v, v_lead, a_lead, dt, out_H, out_v, out_a, stats):
+        n, steps = H.shape[0], a_lead.shape[0]
+        acc = np.zeros(n)
+        for i in range(n):
+            stats[0, i], stats[1, i], stats[2, i], stats[3, i] = H[i], 0.0, v[i], v[i]
+        collided = -1
+        for step in range(steps + 1):
+            v_front, a_front = v_lead, (a_lead[step] if step < steps else 0.0)
+            for i in range(n):
+                a = min(max(command(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], H[i], v[i], v_front, a_front),
+                            -b_max), a_max)
+                out_H[step, i], out_v[step, i], out_a[step, i] = H[i], v[i], a
+                acc[i] = a
+                v_front, a_front = v[i], a
+            if step == steps:
+                break
+            v_front = v_lead
+            v_lead = max(v_lead + a_lead[step] * dt, 0.0)
+            for i in range(n):
+                v_new = max(v[i] + acc[i] * dt, 0.0)
+                H[i] += (v_front - v[i]) * dt
+                v_front = v[i]
+                v[i] = v_new
+                stats[0, i] = min(stats[0, i], H[i])
+                stats[1, i] = max(stats[1, i], abs(acc[i]))
+                stats[2, i] = min(stats[2, i], v_new)
+                stats[3, i] = max(stats[3, i], v_new)
+                if H[i] <= 0.0 and collided < 0:
+                    collided = i
+        return collided
+
+    return run
+
+
+def _single_run(repeats: int, notes: list) -> dict:
+    """Per law (simple actuator, 10 vehicles, 300 s): the single-run path (`simulate.run_trajectory`, every step
+    recorded: what `accplat simulate` and every recording run) against `_plain_reference` doing the same work
+    (its allocation of the recorded arrays included), in vehicle-steps/s on one core, interleaved round by
+    round, each timing at least 0.5 s; and their ratio."""
+    from . import laws
+
+    _, a_full = square_wave(FULL_STEPS)
+    out = {}
+    for law in LAW_MODELS:
+        exp = experiment(law)
+        num, p = exp.numerics, simulate.platoon(exp)
+        m = config.with_b_max(exp.model)
+        c = np.array(laws.coefficient_row(m))
+        plain = _plain_reference(laws.LAWS[law].command)
+        rows = a_full.size + 1
+
+        def reference(plain=plain, c=c, m=m, p=p):
+            out_H, out_v, out_a = np.empty((rows, VEHICLES)), np.empty((rows, VEHICLES)), np.empty((rows, VEHICLES))
+            plain(c, float(m.a_max), float(m.b_max), p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full, float(num.dt),
+                  out_H, out_v, out_a, np.empty((4, VEHICLES)))
+
+        timed = _timed_each(dict(path=lambda p=p, num=num: simulate.run_trajectory(p, a_full, num), plain=reference),
+                            max(3, repeats), min_time=0.5)
+        work = VEHICLES * FULL_STEPS
+        out[law] = dict(path=work / timed["path"][0], plain=work / timed["plain"][0],
+                        path_spread=timed["path"][1], plain_spread=timed["plain"][1],
+                        ratio=timed["plain"][0] / timed["path"][0])
+    notes.append("single run: simulate.run_trajectory (every step recorded, positions computed) against a plain "
+                 "numba loop for one uniform platoon doing the same work (bench._plain_reference: the law's own "
+                 "command, clip, speed floor, H/v/a recorded, four summaries), one core, interleaved; ratio = "
+                 "plain seconds / path seconds (>= 1: the path is at least as fast)")
+    return out
 
 
 def square_wave(steps: int = FULL_STEPS) -> tuple[float, np.ndarray]:
@@ -340,7 +420,7 @@ def _env(**extra) -> dict:
 
 
 def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: config.Numerics) -> None:
-    """The batch through the scalar kernel (`kernel._run_batch`, one platoon per thread), packed as run_batch
+    """The batch through the scalar kernel (`kernel._run_batch`, one platoon per thread at a time), packed as run_batch
     packs it: the reference the lanes path is measured against."""
     R, N = len(platoons), platoons[0].H0.size
     rows = [p.rows() for p in platoons]  # the kernel takes one parameter row and delay per vehicle

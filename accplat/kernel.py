@@ -5,12 +5,14 @@ acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, de
 5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array, or a ring, where
 vehicle 1 follows vehicle N) are separate: a law is a small inlined function, chosen per vehicle by its id. One
 fused time loop (`_run_one`) serves both actuators: the simple model (Eqs. 2.1-2.3) is the general model (Eqs.
-5.1-5.2) with tau = t_d = xi = 0. Entry points: `_run_batch`
-/ `_run_runs` (summaries of many parameter sets, `prange` across independent runs, never across vehicles),
-`_run_trajectory` (full, decimated time series of one run), and `_run_lanes`, the lanes path below, which repeats
-`_run_one`'s operations with chunks of runs innermost and gives the same numbers bit for bit. Nothing here allocates
-inside a time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast
-and allocate. (Measured speeds are in docs/performance.md.)
+5.1-5.2) with tau = t_d = xi = 0. Two functions are compiled: `_run_one` (one platoon) and `_lanes_chunk` (the
+lanes path below, which repeats `_run_one`'s operations with chunks of runs innermost and gives the same numbers bit
+for bit). The entry points around them are plain Python: `_run_batch` / `_run_runs` (summaries of many parameter
+sets, runs spread over threads, never vehicles), `_run_trajectory` (full, decimated time series of one run) and
+`_run_lanes` (chunks spread over threads). Compiling each loop once, with no `parallel=True` wrapper that would
+compile it again, is what keeps numba's cold compile short (docs/performance.md). Nothing compiled allocates inside
+a time loop, touches a Python object, or does I/O: the public wrappers in `accplat.simulate` validate, cast and
+allocate. (Measured speeds are in docs/performance.md.)
 
 State of vehicle n (1-based in the paper, 0-based here) at step t:
     H[n]  headway H_n = x_{n-1} - x_n - D (Eq. 4.14).  We integrate H itself, dH_n/dt = v_{n-1} - v_n,
@@ -36,11 +38,12 @@ Shared options (same for the whole batch; modelling choices the paper leaves ope
 
 import hashlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from . import laws
 from .laws import N_COEF
@@ -62,8 +65,9 @@ _CACHE_ROOT = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).parent / "
 _previous_cache_dir = numba.config.CACHE_DIR
 numba.config.CACHE_DIR = str(Path(_CACHE_ROOT) / f"accplat-kernel-{_KEY}")
 
-# Collision / failure status codes of a run.
-STATUS_OK, STATUS_COLLIDED, STATUS_DIVERGED = 0, 1, 2
+# Collision / failure status codes of a run; STATUS_RERUN only between the lanes and `_run_lanes`: a run the
+# lanes hand to the scalar loop.
+STATUS_OK, STATUS_COLLIDED, STATUS_DIVERGED, STATUS_RERUN = 0, 1, 2, -1
 
 # One place for numba flags. No fastmath: it would let LLVM assume no NaN/inf, and the divergence
 # check below relies on them.
@@ -262,57 +266,61 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     return status, event_t, event_n
 
 
-@njit(**JIT)
 def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
               history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
-              min_headway_time,
-              peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+              min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Run r of a batch through `_run_one`; write its status, event and summaries into row r of the outputs."""
     n_veh = H0.shape[1]
-    H = H0[r].copy()
-    v = v0[r].copy()
-    a = a0[r].copy()
+    H, v, a = H0[r].copy(), v0[r].copy(), a0[r].copy()
     stats = np.empty((5, n_veh))
-    no_rows = np.empty((0, n_veh))
-    no_row = np.empty(0)
-    st, t, n = _run_one(params[r], delay_steps[r], H, v, a, v_lead0[r], a_lead, dt, semi_implicit, speed_floor,
-                        threshold, history_initial, on_ring, stop_at_collision, stats, 0, no_rows, no_rows, no_rows,
-                        no_row, no_row)
-    status[r], event_time[r], event_vehicle[r] = st, t, n
-    min_headway[r, :] = stats[0]
-    min_headway_time[r, :] = stats[1]
-    peak_abs_a[r, :] = stats[2]
-    min_speed[r, :] = stats[3]
-    max_speed[r, :] = stats[4]
-    final_speed[r, :] = v
-    final_headway[r, :] = H
+    no_rows, no_row = np.empty((0, n_veh)), np.empty(0)
+    status[r], event_time[r], event_vehicle[r] = _run_one(
+        params[r], delay_steps[r], H, v, a, v_lead0[r], a_lead, dt, semi_implicit, speed_floor, threshold,
+        history_initial, on_ring, stop_at_collision, stats, 0, no_rows, no_rows, no_rows, no_row, no_row)
+    min_headway[r], min_headway_time[r], peak_abs_a[r], min_speed[r], max_speed[r] = stats
+    final_speed[r], final_headway[r] = v, H
 
 
-@njit(parallel=True, **JIT)
-def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
-               threshold, history_initial, on_ring, stop_at_collision,
-               status, event_time, event_vehicle, min_headway, min_headway_time, peak_abs_a,
-               min_speed, max_speed, final_speed, final_headway):
-    """Run R independent platoons (prange across runs, never across vehicles): params (R, vehicles, columns),
-    delay_steps (R, vehicles); write per-run and per-vehicle summaries into the output arrays. event_time /
-    event_vehicle: first collision (or divergence) time and 0-based vehicle, -1 if none."""
-    for r in prange(H0.shape[0]):
-        _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                  history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
-                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
+def _in_threads(work, n: int) -> None:
+    """work(j) for j in range(n), on up to numba.get_num_threads() threads (NUMBA_NUM_THREADS, or
+    numba.set_num_threads). The compiled calls release the GIL (nogil), so threads of the process run them side by
+    side: numba's `parallel=True` would do the same for a loop over independent runs, at the cost of compiling
+    every entry point a second time, as a parallel kernel, and re-optimising everything it calls
+    (docs/performance.md)."""
+    threads = min(n, numba.get_num_threads())
+    if threads <= 1:
+        for j in range(n):
+            work(j)
+        return
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="accplat-kernel")
+    try:
+        for _ in pool.map(work, range(n)):  # in order, so that the first failure is raised
+            pass
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
-@njit(parallel=True, **JIT)
 def _run_runs(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
               history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
-              min_headway_time,
-              peak_abs_a, min_speed, max_speed, final_speed, final_headway):
-    """`_run_batch` for the runs `runs` (indices into the batch) only, one per thread."""
-    for j in prange(runs.shape[0]):
-        _run_into(runs[j], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
+              min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """`_run_batch` for the runs `runs` (indices into the batch) only, one per thread at a time."""
+    def one(j):
+        _run_into(int(runs[j]), params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor,
                   threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle,
-                  min_headway,
-                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
+                  min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
+    _in_threads(one, len(runs))
+
+
+def _run_batch(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+               history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
+               min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+    """Run R independent platoons through the scalar loop (threads across runs, never across vehicles): params
+    (R, vehicles, columns), delay_steps (R, vehicles); write per-run and per-vehicle summaries into the output
+    arrays. event_time / event_vehicle: first collision (or divergence) time and 0-based vehicle, -1 if none."""
+    _run_runs(np.arange(H0.shape[0]), params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
+              speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle,
+              min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
+
 
 # ----------------------------------------------------------------------------------------------------------
 # The lanes path: many runs advanced together, runs innermost.
@@ -597,13 +605,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 stop = False
                 diverged = not np.isfinite(s[F_H, ln] + s[F_V, ln] + s[F_A, ln])
                 if diverged:  # rare and final: _run_one gives this run's outputs (the lane's summaries took a
-                    stop = True  # non-finite step, which _run_one's never do)
+                    stop = True  # non-finite step, which _run_one's never do); `_run_lanes` runs it there
                     if ln < n_real:
-                        _run_into(runs[ln], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
-                                  speed_floor, threshold, history_initial, on_ring, stop_at_collision, status,
-                                  event_time,
-                                  event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
-                                  final_speed, final_headway)
+                        status[runs[ln]] = STATUS_RERUN
                 elif s[F_H, ln] <= lp[0, LP_THR, ln]:
                     lane_status[ln], lane_t[ln], lane_n[ln] = STATUS_COLLIDED, t, i
                     lp[0, LP_THR, ln] = -np.inf
@@ -628,18 +632,27 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                          min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway)
 
 
-@njit(parallel=True, **JIT)
 def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
                speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle,
                min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """`_run_batch` through the lanes path, the same outputs bit for bit: chunk c is the runs
-    order[chunk_lo[c]:chunk_hi[c]] (see `lane_chunks`), one chunk per thread (prange across chunks)."""
-    for c in prange(chunk_lo.shape[0]):
-        _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt,
-                     semi_implicit, speed_floor, threshold, history_initial, on_ring, stop_at_collision, status,
-                     event_time,
-                     event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
-                     final_headway)
+    order[chunk_lo[c]:chunk_hi[c]] (see `lane_chunks`), a few chunks per thread at a time (`_in_threads`); a run
+    the lanes hand back (it diverged) then goes through the scalar loop."""
+    outputs = (status, event_time, event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
+               final_speed, final_headway)
+    common = (params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
+              history_initial, on_ring, stop_at_collision)
+    # about four pieces per thread, so that a thread with short chunks (runs stopped early) takes more of them
+    bounds = np.linspace(0, chunk_lo.shape[0], min(chunk_lo.shape[0], 4 * numba.get_num_threads()) + 1).astype(int)
+
+    def piece(j):
+        for c in range(bounds[j], bounds[j + 1]):
+            _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], *common, *outputs)
+    _in_threads(piece, bounds.size - 1)
+    runs = np.concatenate([order[a:b] for a, b in zip(chunk_lo, chunk_hi)]) if chunk_lo.size else order[:0]
+    rerun = runs[status[runs] == STATUS_RERUN]
+    if rerun.size:
+        _run_runs(rerun, *common, *outputs)
 
 
 def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -668,7 +681,6 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
     return order, np.concatenate(lo), np.concatenate(hi)
 
 
-@njit(**JIT)
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
                     history_initial, on_ring, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead,
                     summary):

@@ -22,7 +22,7 @@ for model in (dict(model="simple"), dict(model="general", tau=0.3, td=0.3, xi=0.
     _, a = leaders.square_wave(16.0, 1.0, 20.0, 0.01, 100)
     plats = [simulate.platoon(exp, perturbation=Perturbation(dx=float(d))) for d in np.linspace(0, 1, 40)]
     simulate.run_batch(plats, a, exp.numerics)
-asm = "".join(kernel._run_lanes.inspect_asm().values())
+asm = "".join(kernel._lanes_chunk.inspect_asm().values())
 ops = r"v(?:mul|add|sub|max|min|fmadd\\w*)pd"
 print(json.dumps(dict(packed=len(re.findall(ops + r"\\s+[^\\n]*%[yz]mm", asm)),
                       scalar=len(re.findall(r"v(?:mul|add|sub)sd", asm)))))
