@@ -62,6 +62,9 @@ LAW_MODELS = {
     "ovm": dict(model="simple", law="ovm", a_ov=2.0),
 }
 LAW_V0 = {"ovm": 10.0}
+# The single-run rows take LAW_MODELS with these changes: the plain loop they are timed against has no delay line
+# for cacc's feed-forward (theta = 0: the predecessor's acceleration of the same step).
+SINGLE_RUN_OVERRIDES = {"cacc": dict(theta=0.0)}
 # The ring row: the same 10 vehicles on a ring (vehicle 1 follows vehicle 10, no leader) at the open road's
 # equilibrium, H = h v = 16 m at v = 16 m/s with D = 5 m, so the circumference is 10 (16 + 5) = 210 m; each
 # platoon of its batch has vehicle 1 moved back by dx in RING_DX (the ring is not trivially steady), and the
@@ -75,17 +78,18 @@ RING_DX = (-1.0, -0.5)
 # per-call overhead). `min_time`: short calls are repeated inside one timing until it lasts this long;
 # `lanes_min_time` the same for the batch through the lanes on one core (open road and ring), the per-core targets.
 SIZES = {
-    "full": dict(batch=1000, batch_steps=FULL_STEPS, numpy_one_steps=FULL_STEPS, numpy_batch_steps=3000,
+    "full": dict(batch=1000, batch_steps=FULL_STEPS, single_steps=FULL_STEPS, numpy_one_steps=FULL_STEPS, numpy_batch_steps=3000,
                  python_steps=3000, sumo_steps=FULL_STEPS, check_steps=2000, check_batch=8, min_time=0.2,
                  lanes_min_time=0.5),
-    "quick": dict(batch=1000, batch_steps=3000, numpy_one_steps=2000, numpy_batch_steps=300,
+    "quick": dict(batch=1000, batch_steps=3000, single_steps=FULL_STEPS, numpy_one_steps=2000, numpy_batch_steps=300,
                   python_steps=500, sumo_steps=3000, check_steps=1000, check_batch=4, min_time=0.05,
                   lanes_min_time=0.5),
 }
 SUBPROCESS_TIMEOUT_S = 3600.0
 SUMO_LABEL = "speed reference only: a different control law"
 
-TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, numpy_one_platoon=100.0,
+TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, single_run_vs_plain=1.0,
+               numpy_one_platoon=100.0,
                numpy_batch=5.0, help_s=1.0)
 
 # Imports the kernel and runs a tiny batch through the lanes, two platoons through the scalar loop and one
@@ -105,10 +109,10 @@ _JIT_PROBE = (
 # Inputs
 
 
-def experiment(model: str, steps: int = FULL_STEPS) -> config.Experiment:
+def experiment(model: str, steps: int = FULL_STEPS, **overrides) -> config.Experiment:
     """The benchmark experiment: 10 vehicles behind the square-wave leader, `steps` steps of 0.01 s (`model`: a key
-    of MODELS, or of LAW_MODELS)."""
-    raw = dict(kind="single", model=dict(MODELS.get(model) or LAW_MODELS[model], vehicles=VEHICLES),
+    of MODELS, or of LAW_MODELS; `overrides`: model parameters set on top)."""
+    raw = dict(kind="single", model=dict(MODELS.get(model) or LAW_MODELS[model], vehicles=VEHICLES, **overrides),
                leader=dict(profile="square-wave", v0=LAW_V0.get(model, V0), period=PERIOD),
                numerics=dict(dt=DT, duration=steps * DT))
     return config.resolve(raw, "bench")
@@ -191,17 +195,17 @@ def _plain_reference(command):
     return run
 
 
-def _single_run(repeats: int, notes: list) -> dict:
-    """Per law (simple actuator, 10 vehicles, 300 s): the single-run path (`simulate.run_trajectory`, every step
+def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
+    """Per law (simple actuator, 10 vehicles, 300 s; SINGLE_RUN_OVERRIDES): the single-run path (`simulate.run_trajectory`, every step
     recorded: what `accplat simulate` and every recording run) against `_plain_reference` doing the same work
     (its allocation of the recorded arrays included), in vehicle-steps/s on one core, interleaved round by
-    round, each timing at least 0.5 s; and their ratio."""
+    round, each timing at least sizes["lanes_min_time"] (0.5 s); and their ratio."""
     from . import laws
 
-    _, a_full = square_wave(FULL_STEPS)
+    _, a_full = square_wave(sizes.get("single_steps", FULL_STEPS))
     out = {}
     for law in LAW_MODELS:
-        exp = experiment(law)
+        exp = experiment(law, a_full.size, **SINGLE_RUN_OVERRIDES.get(law, {}))
         num, p = exp.numerics, simulate.platoon(exp)
         m = config.with_b_max(exp.model)
         c = np.array(laws.coefficient_row(m))
@@ -214,8 +218,8 @@ def _single_run(repeats: int, notes: list) -> dict:
                   out_H, out_v, out_a, np.empty((4, VEHICLES)))
 
         timed = _timed_each(dict(path=lambda p=p, num=num: simulate.run_trajectory(p, a_full, num), plain=reference),
-                            max(3, repeats), min_time=0.5)
-        work = VEHICLES * FULL_STEPS
+                            max(3, repeats), min_time=sizes["lanes_min_time"])
+        work = VEHICLES * a_full.size
         out[law] = dict(path=work / timed["path"][0], plain=work / timed["plain"][0],
                         path_spread=timed["path"][1], plain_spread=timed["plain"][1],
                         ratio=timed["plain"][0] / timed["path"][0])
@@ -461,7 +465,8 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> tuple[dict, d
         secs = _median_seconds(lambda: _scalar_batch(batch, a_batch, num), repeats, warmup=True)
         out["scalar_batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
     with _threads(all_threads), _cpu_probe() as load:
-        secs = _median_seconds(lambda: simulate.run_batch(batch, a_batch, num), repeats, warmup=True)
+        secs, out["batch_all_cores_spread"] = _timed(lambda: simulate.run_batch(batch, a_batch, num), max(repeats, 3),
+                                                     min_time=sizes["lanes_min_time"], warmup=True)
         out["batch_all_cores"] = len(batch) * VEHICLES * a_batch.size / secs
         secs = _median_seconds(lambda: _scalar_batch(batch, a_batch, num), repeats, warmup=True)
         out["scalar_batch_all_cores"] = len(batch) * VEHICLES * a_batch.size / secs
@@ -722,7 +727,10 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
         kernel_rows = {model: row for model, (row, _) in measured.items()}
         kernel_rows["ring"] = {model: ring for model, (_, ring) in measured.items()}
         law_rows = _laws(size, repeats)
+        with _threads(1):
+            single = _single_run(size, repeats, notes)
         base = _baselines(size, repeats, notes)
+    others_cpus = load["others"]
     if load["others"] is not None and load["others"] > 0.25:
         notes.append(f"other processes used {load['others']:.2f} CPUs on average while this process timed the "
                      "kernel and the baselines: the numbers may be low; rerun on an idle machine")
@@ -752,8 +760,11 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
     notes.append(f"bench wall time {time.perf_counter() - started:.1f} s")
     notes.append("laws: the same batch through the lanes on one core for each law (cacc: kappa = 0.5, theta = 0.1 s; "
                  "idm: Treiber et al.'s parameters; ovm: a_ov = 2/s behind a leader at 10 m/s), interleaved")
-    result = _finite(dict(kernel=kernel_rows, laws=law_rows, baselines=base, ratios=ratios, jit=jit, reproduce=rep,
-                          machine=_machine(load_at_start), notes=notes))
+    machine = _machine(load_at_start)
+    machine.update(load_average_at_end=list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+                   other_processes_cpus=others_cpus)
+    result = _finite(dict(kernel=kernel_rows, laws=law_rows, single_run=single, baselines=base, ratios=ratios,
+                          jit=jit, reproduce=rep, machine=machine, notes=notes))
     _write_atomic(Path("results") / "bench.json" if results_dir is None else Path(results_dir) / "bench.json",
                   result)
     return result
@@ -794,8 +805,18 @@ def targets(result: dict) -> list[tuple[str, str, bool | str | None]]:
                      _num(val) + ("" if spread is None else f" (spread {spread:.0%})"), met))
     for model in MODELS:
         s = r[f"parallel_speedup_{model}"]
+        met = check(s, TARGETS["parallel_2_cores"])
+        spreads = [k[model].get("batch_one_core_spread"), k[model].get("batch_all_cores_spread")]
+        if met is False and any(x is None or x > NOISY_SPREAD for x in spreads):
+            met = "noisy"
         rows.append((f"batch speed-up on 2 cores >= {TARGETS['parallel_2_cores']}x ({model})",
-                     _num(s, "x"), check(s, TARGETS["parallel_2_cores"])))
+                     _num(s, "x"), met))
+    for law, row in (result.get("single_run") or {}).items():
+        met = check(row["ratio"], TARGETS["single_run_vs_plain"])
+        if met is False and max(row["path_spread"], row["plain_spread"]) > NOISY_SPREAD:
+            met = "noisy"
+        rows.append((f"single run ({law}) >= {TARGETS['single_run_vs_plain']:.1f}x a plain loop",
+                     _num(row["ratio"], "x") + f" (spread {row['path_spread']:.0%} / {row['plain_spread']:.0%})", met))
     rows.append((f"kernel vs numpy, one platoon >= {TARGETS['numpy_one_platoon']:.0f}x",
                  _num(r["kernel_vs_numpy_one_platoon"], "x"),
                  check(r["kernel_vs_numpy_one_platoon"], TARGETS["numpy_one_platoon"])))
@@ -848,12 +869,22 @@ def format_table(result: dict) -> str:
         for law, rate in laws.items():
             lines.append(f"  {law:{w}} {_num(rate):>12} {_num(_ratio(rate, laws.get('davis')), 'x'):>12}")
         lines.append("")
+    single = result.get("single_run") or {}
+    if single:
+        lines += [f"single run (run_trajectory), 1 core {'':{w - 36}} {'path':>12} {'plain loop':>12} {'ratio':>8}"]
+        for law, row in single.items():
+            lines.append(f"  {law:{w}} {_num(row['path']):>12} {_num(row['plain']):>12} {_num(row['ratio'], 'x'):>8}")
+        lines.append("")
     for key, label in (("numpy_one_platoon", "numpy, one platoon"), ("numpy_batch", "numpy, batch"),
                        ("python_one_platoon", "pure Python, one platoon"),
                        ("sumo_one_platoon", "SUMO ACC, one platoon (*)")):
         lines.append(f"  {label:{w}} {_num(b[key]):>12}")
     lines.append(f"  (*) {SUMO_LABEL}" + ("" if b["sumo_one_platoon"] is not None else "; libsumo not available"))
+    m_load = [m.get("load_average_at_start"), m.get("load_average_at_end"), m.get("other_processes_cpus")]
     lines += ["",
+              f"machine load: load average {m_load[0]} at the start, {m_load[1]} at the end; other processes "
+              f"{_num(m_load[2])} CPUs on average while the kernel and baselines were timed",
+              "",
               "start-up and end to end",
               f"  {'numba cold compile':{w}} {_num(j['cold_compile_s'], ' s'):>12}",
               f"  {'accplat --help':{w}} {_num(j['help_s'], ' s'):>12}",

@@ -183,6 +183,7 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         else:
             v_front = v_lead
             a_front = a_lead[step] if step < n_steps else 0.0
+        record = every > 0 and step % every == 0  # this step's state goes into row `row` of the out_* arrays
         for i in range(n_veh):
             if mixed:  # vehicle i's own parameters and delay line slot
                 law, ff = int(p[i, PARAM_LAW]), int(p[i, PARAM_FF_STEPS])
@@ -215,15 +216,14 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                 a[i] = a_i + (ring[read, i] - a_i) * dt_tau  # Eq. 5.1, Euler: tau da/dt = a_d(t - t_d) - a
             acting[i] = a_i
             a_front = a_i
+            if record:  # the state at t, element by element (a slice copy per step costs more than the step)
+                out_H[row, i], out_v[row, i], out_a[row, i] = H[i], v_i, a_i
         if ff_max > 0 and step < n_steps:
             slot = step % n_acc
             acc_ring[slot, 0] = acting[n_veh - 1] if on_ring else a_lead[step]
             for i in range(1, n_veh):
                 acc_ring[slot, i] = acting[i - 1]
-        if every > 0 and step % every == 0:
-            out_H[row, :] = H
-            out_v[row, :] = v
-            out_a[row, :] = acting
+        if record:
             out_v_lead[row] = v[0] if on_ring else v_lead
             out_x_lead[row] = x_lead
             row += 1

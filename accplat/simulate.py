@@ -234,7 +234,9 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
     if p.ring_length > 0:  # x_lead is vehicle 1's position; positions wrap around the ring
         x = road.ring_positions(x_lead, H, D, p.ring_length)
     else:
-        x = x_lead[:, None] - np.cumsum(H + D, axis=1)  # Eq. 4.14: x_n = x_{n-1} - D - H_n
+        x = np.add(H, D)  # Eq. 4.14: x_n = x_{n-1} - D - H_n, in one array (x_lead - cumsum(H + D))
+        np.cumsum(x, axis=1, out=x)
+        np.subtract(x_lead[:, None], x, out=x)
     result = dict(t=t, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead, rows=int(n), stopped=bool(stopped))
     result.update({key: value[0] for key, value in _outputs(np.array([status]), np.array([event_time]),
                                                             np.array([event_vehicle])).items()})

@@ -96,17 +96,24 @@ def test_check_baselines_passes_and_detects_a_mismatch(monkeypatch):
 @pytest.mark.slow
 def test_run_bench_quick_writes_json(tmp_path):
     small = dict(batch=32, batch_steps=300, numpy_one_steps=300, numpy_batch_steps=100, python_steps=100,
-                 sumo_steps=100, check_steps=200, check_batch=2, min_time=0.0)
+                 sumo_steps=100, check_steps=200, check_batch=2, min_time=0.0, single_steps=300, lanes_min_time=0.05)
     result = bench.run_bench(quick=True, repeats=1, results_dir=tmp_path, sizes=small)
     on_disk = json.loads((tmp_path / "bench.json").read_text())
     assert on_disk == result
-    assert set(result) == {"kernel", "laws", "baselines", "ratios", "jit", "reproduce", "machine", "notes"}
+    assert set(result) == {"kernel", "laws", "single_run", "baselines", "ratios", "jit", "reproduce", "machine",
+                           "notes"}
+    assert set(result["single_run"]) == set(laws.NAMES)
+    for row in result["single_run"].values():  # the path and the plain loop, each timed, and their ratio
+        assert row["path"] > 0 and row["plain"] > 0 and row["ratio"] == pytest.approx(row["path"] / row["plain"])
+    assert {"load_average_at_start", "load_average_at_end", "other_processes_cpus"} <= set(result["machine"])
     assert set(result["laws"]) == set(laws.NAMES) and all(v > 0 for v in result["laws"].values())
     for model in ("simple", "general"):
         assert set(result["kernel"][model]) == {"one_platoon", "batch_one_core", "batch_one_core_spread",
-                                                "batch_all_cores", "scalar_batch_one_core", "scalar_batch_all_cores"}
-        assert all(v > 0 for k, v in result["kernel"][model].items() if k != "batch_one_core_spread")
+                                                "batch_all_cores", "batch_all_cores_spread", "scalar_batch_one_core",
+                                                "scalar_batch_all_cores"}
+        assert all(v > 0 for k, v in result["kernel"][model].items() if not k.endswith("_spread"))
         assert result["kernel"][model]["batch_one_core_spread"] >= 0
+        assert result["kernel"][model]["batch_all_cores_spread"] >= 0
     assert set(result["baselines"]) == {"numpy_one_platoon", "numpy_batch", "python_one_platoon", "sumo_one_platoon"}
     assert all(result["baselines"][key] > 0 for key in ("numpy_one_platoon", "numpy_batch", "python_one_platoon"))
     assert {"kernel_vs_numpy_one_platoon", "kernel_batch_vs_numpy_batch", "kernel_vs_python_one_platoon"} \
@@ -140,3 +147,46 @@ def test_a_missed_target_with_a_wide_spread_is_noisy_not_missed():
     assert simple(result(4e8, 0.05)) is False
     assert simple(result(4e8, 0.30)) == "noisy"
     assert "spread 30%" in bench.targets(result(4e8, 0.30))[0][1]
+
+
+def test_the_speed_up_and_the_single_run_verdicts_are_noisy_when_their_repeats_disagree():
+    """A missed two-core speed-up is [MISSED] only when both timings behind it agree within NOISY_SPREAD, and the
+    single-run ratio likewise; otherwise [noisy]."""
+    def result(speedup, spreads, ratio, single_spread):
+        row = dict(batch_one_core=6e8, batch_one_core_spread=spreads[0], batch_all_cores_spread=spreads[1])
+        return dict(kernel=dict(simple=row, general=row), jit=dict(help_s=0.5),
+                    single_run=dict(davis=dict(ratio=ratio, path_spread=single_spread, plain_spread=0.01)),
+                    ratios={"parallel_speedup_simple": speedup, "parallel_speedup_general": speedup,
+                            "kernel_vs_numpy_one_platoon": 1.0, "kernel_batch_vs_numpy_batch": 1.0,
+                            "kernel_batch_all_cores_vs_numpy_batch": 1.0})
+
+    def verdict(res, what):
+        return next(met for name, _, met in bench.targets(res) if name.startswith(what))
+
+    assert verdict(result(1.9, (0.5, 0.5), 1.0, 0.5), "batch speed-up") is True
+    assert verdict(result(1.5, (0.05, 0.05), 1.0, 0.0), "batch speed-up") is False
+    assert verdict(result(1.5, (0.05, 0.20), 1.0, 0.0), "batch speed-up") == "noisy"
+    assert verdict(result(1.9, (0.0, 0.0), 1.2, 0.5), "single run (davis)") is True
+    assert verdict(result(1.9, (0.0, 0.0), 0.5, 0.05), "single run (davis)") is False
+    assert verdict(result(1.9, (0.0, 0.0), 0.5, 0.30), "single run (davis)") == "noisy"
+
+
+@pytest.mark.parametrize("law", sorted(bench.LAW_MODELS))
+def test_the_plain_reference_gives_the_single_run_paths_numbers(law):
+    """The single-run benchmark's plain loop does the path's work: every recorded H, v and a of a uniform
+    platoon with the simple actuator is the kernel's, bit for bit (so the comparison is of like with like)."""
+    from accplat import config, laws
+
+    exp = bench.experiment(law, 2000, **bench.SINGLE_RUN_OVERRIDES.get(law, {}))
+    p, num = simulate.platoon(exp), exp.numerics
+    _, a_lead = bench.square_wave(2000)
+    want = simulate.run_trajectory(p, a_lead, num)
+    m = config.with_b_max(exp.model)
+    rows = a_lead.size + 1
+    out = [np.empty((rows, bench.VEHICLES)) for _ in range(3)]
+    bench._plain_reference(laws.LAWS[law].command)(np.array(laws.coefficient_row(m)), m.a_max, m.b_max, p.H0.copy(),
+                                                   p.v0.copy(), p.v_lead0, a_lead, num.dt, *out,
+                                                   np.empty((4, bench.VEHICLES)))
+    for got, key in zip(out, ("H", "v", "a")):
+        assert np.array_equal(got, want[key]), key
+    assert np.ptp(want["a"]) > 0.1  # the leader's square wave reaches the platoon

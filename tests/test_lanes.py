@@ -258,3 +258,51 @@ def test_trajectory_reports_what_the_batch_reports():
         tr = simulate.run_trajectory(p, a_lead, num, every=7)
         for key in ("status", "collided", "diverged", "collision_time", "collision_vehicle", *simulate.SWEEP_FIELDS):
             assert np.array_equal(tr[key], batch[key][r], equal_nan=True), key
+
+
+@pytest.mark.parametrize("kind", ["scalar", "lanes"])
+def test_one_thread_and_two_give_the_same_bits(kind):
+    """Runs and chunks are spread over threads (kernel._in_threads): one thread and two give every output bit for
+    bit, diverged lanes (handed back to the scalar loop) included."""
+    import numba
+
+    rng = np.random.default_rng(21)
+    batch = random_batch(rng, 150, general=True, huge_gain_share=0.15, bad_start_share=0.05)
+    a_lead = random_leader(rng, 1500)
+    previous = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = run(kind, batch, a_lead, stop=True)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = run(kind, batch, a_lead, stop=True)
+    finally:
+        numba.set_num_threads(previous)
+    assert_same(two, one)
+    assert (one["status"] == kernel.STATUS_DIVERGED).any()
+    assert not (one["status"] == kernel.STATUS_RERUN).any()
+
+
+def test_threads_run_side_by_side_and_pass_on_a_failure(monkeypatch):
+    """_in_threads runs its work on numba.get_num_threads() threads at once: the first two items meet at a
+    barrier, which only two threads running together can pass (it is broken, and the test fails, otherwise);
+    an exception in one item reaches the caller."""
+    import threading
+
+    monkeypatch.setattr(kernel.numba, "get_num_threads", lambda: 2)
+    barrier = threading.Barrier(2, timeout=60)
+    seen = set()
+
+    def work(j):
+        if j < 2:
+            barrier.wait()
+        seen.add(j)
+
+    kernel._in_threads(work, 6)
+    assert seen == set(range(6))
+
+    def failing(j):
+        if j == 3:
+            raise ValueError("item 3")
+
+    with pytest.raises(ValueError, match="item 3"):
+        kernel._in_threads(failing, 6)
