@@ -79,8 +79,8 @@ RING_DX = (-1.0, -0.5)
 # `lanes_min_time` the same for the batch through the lanes on one core (open road and ring), the per-core targets.
 SIZES = {
     "full": dict(batch=1000, batch_steps=FULL_STEPS, single_steps=FULL_STEPS, numpy_one_steps=FULL_STEPS,
-                 numpy_batch_steps=3000, python_steps=3000, sumo_steps=FULL_STEPS, check_steps=2000, check_batch=8, min_time=0.2,
-                 lanes_min_time=0.5),
+                 numpy_batch_steps=3000, python_steps=3000, sumo_steps=FULL_STEPS, check_steps=2000, check_batch=8,
+                 min_time=0.2, lanes_min_time=0.5),
     "quick": dict(batch=1000, batch_steps=3000, single_steps=FULL_STEPS, numpy_one_steps=2000, numpy_batch_steps=300,
                   python_steps=500, sumo_steps=3000, check_steps=1000, check_batch=4, min_time=0.05,
                   lanes_min_time=0.5),
@@ -197,9 +197,9 @@ def _plain_reference(command):
 
 def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
     """Per law (simple actuator, 10 vehicles, 300 s; SINGLE_RUN_OVERRIDES): the single-run path
-    (`simulate.run_trajectory`, every step recorded: what `accplat simulate` and every recording run) against `_plain_reference` doing the same work
-    (its allocation of the recorded arrays included), in vehicle-steps/s on one core, interleaved round by
-    round, each timing at least sizes["lanes_min_time"] (0.5 s); and their ratio."""
+    (`simulate.run_trajectory`, every step recorded: what `accplat simulate` and every recording run) against
+    `_plain_reference` doing the same work (its allocation of the recorded arrays included), in vehicle-steps/s on
+    one core, interleaved round by round, each timing at least sizes["lanes_min_time"] (0.5 s); and their ratio."""
     from . import laws
 
     _, a_full = square_wave(sizes.get("single_steps", FULL_STEPS))
