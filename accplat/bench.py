@@ -16,13 +16,17 @@
   loop for one platoon, on fewer steps where that would take long (scaled to vehicle-steps per second; the
   notes say how many steps), and SUMO's ACC car-following model where `libsumo` is importable (a speed
   reference only: a different control law);
+* the single-run path (`simulate.run_trajectory`) per law against a plain numba loop for one platoon
+  (`_plain_reference`), interleaved;
 * numba's cold compile time, the start-up of `accplat --help`, a warm `accplat simulate`, and (unless quick)
   a full `accplat reproduce` warm and cold with its peak memory, each in a subprocess.
 
 Before anything is timed, every implementation is checked against the kernel on a shorter run of both
 models (`check_baselines`): a mismatch beyond round-off raises, and nothing is timed.
 
-Medians of `repeats` repeats throughout. The result is written to <results_dir>/bench.json atomically.
+Medians of `repeats` repeats throughout (at least 3 for the interleaved cases); spreads (max - min) / median beside
+the per-core, two-core and single-run figures, and a target missed with a spread above NOISY_SPREAD reads
+"[noisy]", not "[MISSED]". The result is written to <results_dir>/bench.json atomically.
 """
 
 from __future__ import annotations
@@ -198,7 +202,8 @@ def _plain_reference(command):
 def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
     """Per law (simple actuator, 10 vehicles, 300 s; SINGLE_RUN_OVERRIDES): the single-run path
     (`simulate.run_trajectory`, every step recorded: what `accplat simulate` and every recording run) against
-    `_plain_reference` doing the same work (its allocation of the recorded arrays included), in vehicle-steps/s on
+    `_plain_reference` (compiled first; its allocation of the recorded arrays included; it does the path's loop
+    but not its positions, the leader's record or the time of the smallest headway), in vehicle-steps/s on
     one core, interleaved round by round, each timing at least sizes["lanes_min_time"] (0.5 s); and their ratio."""
     from . import laws
 
@@ -211,6 +216,8 @@ def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
         c = np.array(laws.coefficient_row(m))
         plain = _plain_reference(laws.LAWS[law].command)
         rows = a_full.size + 1
+        plain(c, float(m.a_max), float(m.b_max), p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full[:1],
+              float(num.dt), *(np.empty((2, VEHICLES)) for _ in range(3)), np.empty((4, VEHICLES)))  # compile it
 
         def reference(plain=plain, c=c, m=m, p=p):
             out_H, out_v, out_a = np.empty((rows, VEHICLES)), np.empty((rows, VEHICLES)), np.empty((rows, VEHICLES))
@@ -224,9 +231,10 @@ def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
                         path_spread=timed["path"][1], plain_spread=timed["plain"][1],
                         ratio=timed["plain"][0] / timed["path"][0])
     notes.append("single run: simulate.run_trajectory (every step recorded, positions computed) against a plain "
-                 "numba loop for one uniform platoon doing the same work (bench._plain_reference: the law's own "
-                 "command, clip, speed floor, H/v/a recorded, four summaries), one core, interleaved; ratio = "
-                 "plain seconds / path seconds (>= 1: the path is at least as fast)")
+                 "numba loop for one uniform platoon (bench._plain_reference: the law's own command, clip, speed "
+                 "floor, H/v/a recorded, four summaries; it gives the path's H, v, a bit for bit, but not the "
+                 "positions, the leader's speed and position, the time of the smallest headway), one core, "
+                 "interleaved; ratio = plain seconds / path seconds (>= 1: the path is at least as fast)")
     return out
 
 
@@ -601,9 +609,10 @@ def _jit(repeats: int, notes: list) -> dict:
         raise RuntimeError(f"the compile probe failed (exit {bad[0]['rc']}): {bad[0]['stderr']}")
     warm_s = statistics.median(r["wall_s"] for r in warm)
     out["cold_compile_s"] = cold["wall_s"] - warm_s
-    notes.append(f"cold_compile_s: a fresh interpreter importing accplat.simulate and running one tiny batch and "
-                 f"one trajectory took {cold['wall_s']:.2f} s with an empty NUMBA_CACHE_DIR and {warm_s:.2f} s "
-                 f"with that cache filled; the difference is reported")
+    notes.append("cold_compile_s: a fresh interpreter importing accplat.simulate and running a tiny batch through "
+                 f"the lanes, two platoons through the scalar loop and one trajectory took {cold['wall_s']:.2f} s "
+                 f"with an empty NUMBA_CACHE_DIR and {warm_s:.2f} s with that cache filled; the difference is "
+                 "reported")
 
     script = _console_script()
     runs = [_run_child([*script, "--help"]) for _ in range(max(1, repeats))]
@@ -788,7 +797,8 @@ def _pct(x) -> str:
 
 def targets(result: dict) -> list[tuple[str, str, bool | str | None]]:
     """(what, measured, met) for each target; met is None where the measurement is missing, and "noisy" where a
-    per-core figure misses its target but its repeats spread by more than NOISY_SPREAD."""
+    figure misses its target but the repeats behind it (a per-core rate; both rates of a two-core speed-up; both
+    sides of a single-run ratio) spread by more than NOISY_SPREAD."""
     k, r, j = result["kernel"], result["ratios"], result["jit"]
 
     def check(value, target):

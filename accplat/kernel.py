@@ -5,7 +5,7 @@ acceleration), the shared actuator (the clip to [-b_max, a_max], feedback xi, de
 5.1-5.2) and the road (an open road behind a leader driven by a per-step acceleration array, or a ring, where
 vehicle 1 follows vehicle N) are separate: a law is a small inlined function, chosen per vehicle by its id. One
 fused time loop (`_run_one`) serves both actuators: the simple model (Eqs. 2.1-2.3) is the general model (Eqs.
-5.1-5.2) with tau = t_d = xi = 0. Two functions are compiled: `_run_one` (one platoon) and `_lanes_chunk` (the
+5.1-5.2) with tau = t_d = xi = 0. Two time loops are compiled: `_run_one` (one platoon) and `_lanes_chunk` (the
 lanes path below, which repeats `_run_one`'s operations with chunks of runs innermost and gives the same numbers bit
 for bit). The entry points around them are plain Python: `_run_batch` / `_run_runs` (summaries of many parameter
 sets, runs spread over threads, never vehicles), `_run_trajectory` (full, decimated time series of one run) and
@@ -472,10 +472,11 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                  min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
     """Advance the runs `runs` (1 to LANES indices into the batch, all with the same law, nd, ff and mode vehicle
     by vehicle: `lane_chunks`) together, one per lane, and write their outputs as `_run_batch` does. Lanes past
-    the last run repeat the first run; their outputs are dropped. A run that stops (divergence, or a collision
-    with stop_at_collision) has its outputs written at once and its lane is parked on a harmless state (zero
-    coefficients and limits, at rest, H = 1 m), where every law commands 0, so it raises no further events; the
-    chunk ends when every lane has stopped."""
+    the last run repeat the first run; their outputs are dropped. A run that stops has its outputs written at once
+    (a collision with stop_at_collision) or its status set to STATUS_RERUN (a divergence: `_run_lanes` then runs
+    it through `_run_one`), and its lane is parked on a harmless state (zero coefficients and limits, at rest,
+    H = 1 m), where every law commands 0, so it raises no further events; the chunk ends when every lane has
+    stopped."""
     n_real = runs.shape[0]
     n_veh = H0.shape[1]
     n_steps = a_lead.shape[0]
