@@ -664,8 +664,9 @@ def simulate(
 
 @app.command()
 @user_errors
-def bench(quick: Annotated[bool, typer.Option("--quick", help="Kernel and baseline rows only, in well under a "
-                                              "minute (the `reproduce` fields are null).")] = False,
+def bench(quick: Annotated[bool, typer.Option("--quick", help="Kernel, law, single-run and baseline rows only, in "
+                                              "about 100 s on 2 cores, numba's cold compile included (the "
+                                              "`reproduce` fields are null).")] = False,
           repeats: Annotated[int, typer.Option(help="Repeats per measurement; the table shows medians.")] = 3):
     """Measure kernel throughput (vehicle-steps per second) beside the NumPy and pure-Python baselines (and SUMO
     where the `bench` extra is installed), JIT and start-up times, and `make reproduce` wall time and memory.
