@@ -453,6 +453,14 @@ _lanes_law = njit(**INLINE)(_generated(
         for j, i in enumerate(_LAW_IDS)), dict(_COMMANDS, _lanes_command=_lanes_command)))
 
 
+@njit(inline="always", **JIT)
+def _lanes_copy(dst, d, src, s):
+    """dst[d:d + LANES] = src[s:s + LANES], with np.uint64 offsets (a loop LLVM vectorises, where numba's slice
+    copy between the delay lines and the state costs more than a vehicle's step)."""
+    for ln in range(_LANES):
+        dst[d + ln] = src[s + ln]
+
+
 @njit(**JIT)
 def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, min_headway, min_headway_time,
                  peak_abs_a, min_speed, max_speed, final_speed, final_headway):
@@ -493,7 +501,6 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     for j in range(n_real):
         mixed = mixed or _is_mixed(params[runs[j]], nd)
     n_blocks = n_veh if mixed else 1
-    uniform_nd = nd.min() == nd.max()
     nd_max = nd.max()
     n_ring = nd_max + 1
     ff_max = ff.max()
@@ -502,8 +509,10 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     st_flat = np.zeros((n_veh + 1) * BLOCK)
     lp = lp_flat.reshape((n_blocks, N_LANE_PARAMS, LANES))  # the same memory, by block, row and lane
     st = st_flat.reshape((n_veh + 1, N_FIELDS, LANES))
-    ring = np.zeros((n_ring, n_veh, LANES))  # delay line of commands a_d; zero history = equilibrium
-    acc_ring = np.zeros((n_acc, n_veh, LANES))  # applied accelerations of the vehicle ahead; zero before t = 0
+    ring_flat = np.zeros(n_ring * n_veh * LANES)  # delay line of commands a_d; zero history = equilibrium
+    acc_flat = np.zeros(n_acc * n_veh * LANES)  # applied accelerations of the vehicle ahead; zero before t = 0
+    ring = ring_flat.reshape((n_ring, n_veh, LANES))  # the same memory, by slot, follower and lane
+    acc_ring = acc_flat.reshape((n_acc, n_veh, LANES))
     lane_status = np.full(LANES, STATUS_OK)
     lane_t = np.full(LANES, -1.0)
     lane_n = np.full(LANES, -1)
@@ -561,16 +570,15 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             parked = False
         t = (step + 1) * dt
         if nd_max > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
-            if uniform_nd:
-                st[1:, F_DELAYED, :] = ring[(step + 1) % n_ring]
-            else:
-                for i in range(n_veh):
-                    if nd[i] > 0:
-                        st[i + 1, F_DELAYED, :] = ring[(step + n_ring - nd[i]) % n_ring, i]
+            for i in range(n_veh):
+                if nd[i] > 0:
+                    _lanes_copy(st_flat, _U(i + 1) * _BLOCK + _DELAYED, ring_flat,
+                                _U(((step + n_ring - nd[i]) % n_ring) * n_veh + i) * _LANES)
         if ff_max > 0:  # what the vehicle ahead applied during the step that began ff steps ago
             for i in range(n_veh):
                 if ff[i] > 0:
-                    st[i + 1, F_AFRONT, :] = acc_ring[(step + n_acc - ff[i]) % n_acc, i]
+                    _lanes_copy(st_flat, _U(i + 1) * _BLOCK + _AFRONT, acc_flat,
+                                _U(((step + n_acc - ff[i]) % n_acc) * n_veh + i) * _LANES)
         if on_ring:  # block 0 stands for vehicle N-1 at t, and what it applied during the previous step
             st[0, F_V_OLD, :] = st[n_veh, F_V, :]
             st[0, F_V, :] = st[n_veh, F_V, :]
@@ -622,11 +630,13 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                                      event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed,
                                      max_speed, final_speed, final_headway)
         if nd_max > 0:
-            ring[step % n_ring] = st[1:, F_COMMAND, :]
+            for i in range(n_veh):
+                _lanes_copy(ring_flat, _U((step % n_ring) * n_veh + i) * _LANES, st_flat,
+                            _U(i + 1) * _BLOCK + _COMMAND)
         if ff_max > 0:
-            acc_ring[step % n_acc] = st[:n_veh, F_ACC, :]
-            if on_ring:  # vehicle 0 hears vehicle N-1's acceleration of this step
-                acc_ring[step % n_acc, 0] = st[n_veh, F_ACC, :]
+            for i in range(n_veh):  # on a ring vehicle 0 hears vehicle N-1's acceleration of this step
+                _lanes_copy(acc_flat, _U((step % n_acc) * n_veh + i) * _LANES, st_flat,
+                            _U(n_veh if on_ring and i == 0 else i) * _BLOCK + _ACC)
     for ln in range(n_real):
         if not done[ln]:
             _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
