@@ -1,3 +1,4 @@
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,35 @@ REPO = Path(__file__).resolve().parent.parent
 @pytest.fixture
 def results_dir(tmp_path):
     return tmp_path / "results"
+
+
+@pytest.fixture(scope="session")
+def shipped_results(tmp_path_factory):
+    """The one results folder of a session's runs of shipped experiments (tests/smoke, the doctored claims, the
+    adaptive maps' full grids): `experiments.run` finds a table an earlier test stored there and runs nothing,
+    so each shipped experiment is computed once per session. ACCPLAT_TEST_RESULTS names a folder to keep between
+    sessions (`make mutants` sets it); a stored table is reused only where its hash, which covers the numeric
+    modules' source, still matches."""
+    keep = os.environ.get("ACCPLAT_TEST_RESULTS")
+    return Path(keep) if keep else tmp_path_factory.mktemp("shipped-results")
+
+
+@pytest.fixture(scope="session")
+def stored(shipped_results):
+    """stored(name): the (table, meta) of a shipped experiment, run once per session through the package's API
+    into `shipped_results`; a fresh copy each call, so that a test doctors its own."""
+    from accplat import experiments, store
+
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            res = experiments.run(experiments.load_experiment(name), shipped_results)
+            cache[name] = store.read_table(res.path)
+        t, meta = cache[name]
+        return t.copy(), dict(meta)
+
+    return get
 
 
 # Left out of `make test-fast` as a whole (pytest -m "not slow"): the full figures, and the files that build a

@@ -61,11 +61,11 @@ def test_coarse_step():
 @pytest.mark.parametrize("name", ["fig05", pytest.param("fig06", marks=pytest.mark.slow),
                                   pytest.param("fig07", marks=pytest.mark.slow),
                                   pytest.param("fig08", marks=pytest.mark.slow)])
-def test_the_adaptive_map_gives_the_full_grids_classes_at_41_by_41(name, tmp_path):
+def test_the_adaptive_map_gives_the_full_grids_classes_at_41_by_41(name, shipped_results, tmp_path):
     """Figs. 5-8 with sweep.method = "adaptive": every cell's collision verdict and every column's bisected
     boundary equal the full grid's (the shipped "grid" tables), with fewer kernel runs; the table says which
     cells ran, and the metadata how many were run and inferred."""
-    grid = experiments.run(experiments.load_experiment(name), tmp_path)
+    grid = experiments.run(experiments.load_experiment(name), shipped_results)  # the shipped table, run once
     adaptive = experiments.run(experiments.load_experiment(name, ["sweep.method=adaptive"]), tmp_path)
     tg, mg = store.read_table(grid.path)
     ta, ma = store.read_table(adaptive.path)

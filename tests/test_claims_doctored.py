@@ -6,33 +6,10 @@ Fig. 2's claim does not hold on the real table (a finding, tests/smoke/test_clai
 real table with the 10th vehicle's peaks moved just below a_max, which holds, and the doctored ones start from it.
 """
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from accplat import claims, config, experiments, stability, store
-
-
-@pytest.fixture(scope="session")
-def stored(tmp_path_factory):
-    """The stored (table, meta) of a shipped experiment, run once per session through the package's API.
-    ACCPLAT_TEST_RESULTS names a results folder to keep between sessions (`make mutants` sets it): a stored
-    table is reused only where its hash, which covers the numeric modules' source, still matches."""
-    keep = os.environ.get("ACCPLAT_TEST_RESULTS")
-    results = Path(keep) if keep else tmp_path_factory.mktemp("doctored-results")
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            exp = experiments.load_experiment(name)
-            res = experiments.run(exp, results)
-            cache[name] = store.read_table(res.path)
-        t, meta = cache[name]
-        return t.copy(), meta  # a fresh copy: a test doctors its own
-
-    return get
+from accplat import claims, config, stability
 
 
 def holds(name, table, meta, others=None):

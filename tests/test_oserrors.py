@@ -280,10 +280,11 @@ def test_rerun_writer_failure_names_the_os_reason(exps, tmp_path):
     results = tmp_path / "results"
     try:
         rc, out, err = accplat(exps, results, "simulate", "--duration", "60", "--rrd", "one.rrd", limit=20_000,
-                               argv0=(sys.executable, "-c", script), extra_env={"RUST_LOG": "off"}, timeout=120)
+                               argv0=(sys.executable, "-c", script), extra_env={"RUST_LOG": "off"}, timeout=30)
     except subprocess.TimeoutExpired:
-        # rerun-sdk 0.41's writer can hang on a failed write (seen on this machine under load): the reason
-        # accplat reserves the space before rerun writes. This test switches the reservation off on purpose.
+        # rerun-sdk 0.41's writer often hangs on a failed write (5 times in 6 on an idle 2-core machine, where the
+        # run otherwise ends in about 4 s): the reason accplat reserves the space before rerun writes. This test
+        # switches the reservation off on purpose; the timeout only bounds that hang.
         pytest.xfail("rerun's file writer hung on the write error (a rerun-sdk 0.41 problem, not accplat's)")
     assert rc == 1
     one_line_error(err, results / "one.rrd")

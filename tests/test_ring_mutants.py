@@ -5,13 +5,11 @@ and the ext07a / ext08 / ext09 verdicts on doctored tables."""
 
 import dataclasses
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from accplat import claims, config, experiments, kernel, road, simulate, store
+from accplat import claims, config, kernel, road, simulate
 from accplat.kinds import ring as ring_kind
 from accplat.kinds import ring_map
 
@@ -195,24 +193,6 @@ def test_a_ring_maps_measured_growth_is_the_linear_one_where_no_clip_acts(small_
 
 
 # --- accplat.claims: ext07a, ext08, ext09 on doctored tables --------------------------------------------------------
-
-
-@pytest.fixture(scope="session")
-def stored(tmp_path_factory):
-    """The stored (table, meta) of a shipped experiment, as in tests/test_claims_doctored.py (ACCPLAT_TEST_RESULTS
-    names a results folder kept between sessions; a table is reused only where its hash matches)."""
-    keep = os.environ.get("ACCPLAT_TEST_RESULTS")
-    results = Path(keep) if keep else tmp_path_factory.mktemp("ring-doctored-results")
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            res = experiments.run(experiments.load_experiment(name), results)
-            cache[name] = store.read_table(res.path)
-        t, meta = cache[name]
-        return t.copy(), dict(meta)
-
-    return get
 
 
 def verdict(name, table, meta):

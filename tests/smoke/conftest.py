@@ -4,9 +4,10 @@ from accplat import claims, config, experiments, store
 
 
 @pytest.fixture(scope="session")
-def figure_table(tmp_path_factory):
-    """Run a shipped experiment once per session (optionally with overrides); return (table, meta)."""
-    results = tmp_path_factory.mktemp("results")
+def figure_table(shipped_results):
+    """Run a shipped experiment once per session (optionally with overrides) into `shipped_results` (tests/conftest.py),
+    plot it; return (table, meta, figure)."""
+    results = shipped_results
     cache = {}
 
     def get(name, *overrides):
