@@ -47,12 +47,17 @@ reproduce: $(STAMP)
 	$(BIN)/accplat reproduce
 	$(BIN)/accplat report
 
+# pytest-xdist workers (CI has 2 cores); --dist loadgroup keeps a file's tests, and all the tests that read the
+# shipped experiments' tables, on one worker each (tests/conftest.py). TEST_WORKERS=0 runs in this process.
+TEST_WORKERS ?= 2
+PYTEST := $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+
 test: lint
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
 
 # The markers are registered in pyproject.toml; tests/conftest.py marks whole files and folders slow.
 test-fast: lint
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 # Not part of `make test`: run it before landing a change to a numeric module (docs/mutants.md).
 # MUTANTS_FLAGS: e.g. --verbose (how each mutant was caught), --only NAME ..., --list.

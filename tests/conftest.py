@@ -48,9 +48,17 @@ def stored(shipped_results):
 SLOW_PATHS = ("smoke/", "test_wheel.py", "test_viewer.py", "test_sumo.py")
 
 
+# `make test` runs the suite on two pytest-xdist workers (--dist loadgroup): each file's tests stay on one
+# worker, so a module fixture (one viewer, one wheel) is set up once, and every test that reads a shipped
+# experiment's table (the `shipped_results` fixture) is on the same worker, so each experiment is computed once.
+SHIPPED_GROUP = "shipped-experiments"
+
+
 def pytest_collection_modifyitems(config, items):
     tests = Path(__file__).parent
     for item in items:
         where = Path(str(item.fspath)).resolve().relative_to(tests).as_posix()
         if any(where == p or where.startswith(p) for p in SLOW_PATHS):
             item.add_marker(pytest.mark.slow)
+        shipped = "shipped_results" in getattr(item, "fixturenames", ())
+        item.add_marker(pytest.mark.xdist_group(SHIPPED_GROUP if shipped else where))

@@ -267,6 +267,7 @@ def test_permission_denied_is_one_line(exps, good, tmp_path):
                 d.chmod(0o755)
 
 
+@pytest.mark.slow  # up to 30 s where rerun's writer hangs
 def test_rerun_writer_failure_names_the_os_reason(exps, tmp_path):
     # Without the reservation, rerun's own file writer hits the limit; its RuntimeError becomes the OS reason.
     # RUST_LOG=off: rerun's Rust logger would add its own lines about the failure to stderr.
