@@ -454,6 +454,13 @@ _lanes_law = njit(**INLINE)(_generated(
 
 
 @njit(inline="always", **JIT)
+def _ring_back(slot, n, size):
+    """The slot of a delay line of `size` slots written n steps before `slot` (0 <= slot, n < size)."""
+    back = slot - n
+    return back + size if back < 0 else back
+
+
+@njit(inline="always", **JIT)
 def _lanes_copy(dst, d, src, s):
     """dst[d:d + LANES] = src[s:s + LANES], with np.uint64 offsets (a loop LLVM vectorises, where numba's slice
     copy between the delay lines and the state costs more than a vehicle's step)."""
@@ -569,16 +576,19 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                     acc_ring[:, :, ln] = 0.0
             parked = False
         t = (step + 1) * dt
+        # this step's slots in the delay lines (one integer division per step, not per vehicle: it costs as much
+        # as a vehicle's pass over the lanes)
+        slot, acc_slot = step % n_ring, step % n_acc
         if nd_max > 0:  # the slot written nd steps ago holds a_d(t - t_d); it is overwritten below with a_d(t)
             for i in range(n_veh):
                 if nd[i] > 0:
                     _lanes_copy(st_flat, _U(i + 1) * _BLOCK + _DELAYED, ring_flat,
-                                _U(((step + n_ring - nd[i]) % n_ring) * n_veh + i) * _LANES)
+                                _U(_ring_back(slot, nd[i], n_ring) * n_veh + i) * _LANES)
         if ff_max > 0:  # what the vehicle ahead applied during the step that began ff steps ago
             for i in range(n_veh):
                 if ff[i] > 0:
                     _lanes_copy(st_flat, _U(i + 1) * _BLOCK + _AFRONT, acc_flat,
-                                _U(((step + n_acc - ff[i]) % n_acc) * n_veh + i) * _LANES)
+                                _U(_ring_back(acc_slot, ff[i], n_acc) * n_veh + i) * _LANES)
         if on_ring:  # block 0 stands for vehicle N-1 at t, and what it applied during the previous step
             st[0, F_V_OLD, :] = st[n_veh, F_V, :]
             st[0, F_V, :] = st[n_veh, F_V, :]
@@ -631,11 +641,10 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                                      max_speed, final_speed, final_headway)
         if nd_max > 0:
             for i in range(n_veh):
-                _lanes_copy(ring_flat, _U((step % n_ring) * n_veh + i) * _LANES, st_flat,
-                            _U(i + 1) * _BLOCK + _COMMAND)
+                _lanes_copy(ring_flat, _U(slot * n_veh + i) * _LANES, st_flat, _U(i + 1) * _BLOCK + _COMMAND)
         if ff_max > 0:
             for i in range(n_veh):  # on a ring vehicle 0 hears vehicle N-1's acceleration of this step
-                _lanes_copy(acc_flat, _U((step % n_acc) * n_veh + i) * _LANES, st_flat,
+                _lanes_copy(acc_flat, _U(acc_slot * n_veh + i) * _LANES, st_flat,
                             _U(n_veh if on_ring and i == 0 else i) * _BLOCK + _ACC)
     for ln in range(n_real):
         if not done[ln]:
