@@ -354,18 +354,18 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only; on a ring
 # a copy of vehicle N's, made at the start of each step), 1..N the followers; F_V_OLD is the speed at t once F_V
 # holds the speed at t + dt, F_ACC the acceleration the vehicle applies during the step (what a follower with
-# feed-forward at ff = 0 reads), F_AFRONT the predecessor's acceleration received ff > 0 steps late. The delay
-# lines ring[slot, follower, lane] (commands) and
-# acc_ring[slot, follower, lane] (applied accelerations of the vehicle ahead) are separate arrays, copied to
-# F_DELAYED (a_d(t - t_d)) and F_AFRONT before each step and from F_COMMAND and F_ACC after it, so that the hot
-# loop touches st and lp only. Within a step F_COMMAND first holds the law's command A, from the law's own loop
+# feed-forward at ff = 0 reads). The delay line of commands ring[slot, follower, lane] is a separate array, copied
+# to F_DELAYED (a_d(t - t_d)) before each step and from F_COMMAND after it, so that the actuator's loop touches st
+# and lp only; the applied accelerations of the vehicle ahead, acc_ring[slot, follower, lane], follow the vehicle
+# blocks in st's memory (copied from F_ACC after each step), and a follower with feed-forward ff > 0 steps late
+# reads its slot there directly. Within a step F_COMMAND first holds the law's command A, from the law's own loop
 # (`_lanes_command`), which the actuator's loop (`_lanes_vehicle`) reads and replaces by the delayed command a_d.
-F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC, F_AFRONT = range(10)
-N_FIELDS = 10
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC = range(9)
+N_FIELDS = 9
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
 _LANES, _BLOCK, _PBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK)
-_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC, _AFRONT = (
+_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC = (
     _U(f * LANES) for f in range(N_FIELDS))
 _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(LP_C0))
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = (_U((LP_C0 + j) * LANES) for j in range(N_COEF))
@@ -383,7 +383,7 @@ def _lanes_command(command, lp, st, me, pme, front):
     """One follower's law, one step, every lane: its command A from the state at t into F_COMMAND. `me` is the
     follower's offset in st (the vehicle ahead is the block before; its F_V_OLD is its speed at t, as it has been
     advanced already), `pme` the offset of its parameters in lp, `front` the offset of the predecessor's
-    acceleration it reads (the block ahead's F_ACC, or its own F_AFRONT), all np.uint64. Inlined with a constant
+    acceleration it reads (the block ahead's F_ACC, or its slot of acc_ring), all np.uint64. Inlined with a constant
     law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and per actuator
     branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast (measured: with
     the 16 fused (law, branch) loops of four laws in one chunk, davis's ran 35 % slower than before there were
@@ -513,13 +513,15 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     ff_max = ff.max()
     n_acc = ff_max + 1
     lp_flat = np.empty(n_blocks * PBLOCK)
-    st_flat = np.zeros((n_veh + 1) * BLOCK)
+    n_st = (n_veh + 1) * BLOCK  # the vehicle blocks; acc_ring follows them in the same memory
+    st_flat = np.zeros(n_st + n_acc * n_veh * LANES)
     lp = lp_flat.reshape((n_blocks, N_LANE_PARAMS, LANES))  # the same memory, by block, row and lane
-    st = st_flat.reshape((n_veh + 1, N_FIELDS, LANES))
+    st = st_flat[:n_st].reshape((n_veh + 1, N_FIELDS, LANES))
     ring_flat = np.zeros(n_ring * n_veh * LANES)  # delay line of commands a_d; zero history = equilibrium
-    acc_flat = np.zeros(n_acc * n_veh * LANES)  # applied accelerations of the vehicle ahead; zero before t = 0
     ring = ring_flat.reshape((n_ring, n_veh, LANES))  # the same memory, by slot, follower and lane
-    acc_ring = acc_flat.reshape((n_acc, n_veh, LANES))
+    # applied accelerations of the vehicle ahead, by slot, follower and lane; zero before t = 0
+    acc_ring = st_flat[n_st:].reshape((n_acc, n_veh, LANES))
+    acc0 = _U(n_st)
     lane_status = np.full(LANES, STATUS_OK)
     lane_t = np.full(LANES, -1.0)
     lane_n = np.full(LANES, -1)
@@ -584,15 +586,11 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 if nd[i] > 0:
                     _lanes_copy(st_flat, _U(i + 1) * _BLOCK + _DELAYED, ring_flat,
                                 _U(_ring_back(slot, nd[i], n_ring) * n_veh + i) * _LANES)
-        if ff_max > 0:  # what the vehicle ahead applied during the step that began ff steps ago
-            for i in range(n_veh):
-                if ff[i] > 0:
-                    _lanes_copy(st_flat, _U(i + 1) * _BLOCK + _AFRONT, acc_flat,
-                                _U(_ring_back(acc_slot, ff[i], n_acc) * n_veh + i) * _LANES)
         if on_ring:  # block 0 stands for vehicle N-1 at t, and what it applied during the previous step
-            st[0, F_V_OLD, :] = st[n_veh, F_V, :]
-            st[0, F_V, :] = st[n_veh, F_V, :]
-            st[0, F_ACC, :] = st[n_veh, F_ACC, :]
+            last = _U(n_veh) * _BLOCK
+            _lanes_copy(st_flat, _V_OLD, st_flat, last + _V)
+            _lanes_copy(st_flat, _V, st_flat, last + _V)
+            _lanes_copy(st_flat, _ACC, st_flat, last + _ACC)
         else:
             for ln in range(LANES):
                 new_lead = st[0, F_V, ln] + a_lead[step] * dt
@@ -604,7 +602,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
-            front = me + _AFRONT if ff[i] > 0 else me - _BLOCK + _ACC
+            # what the vehicle ahead applied during this step, or during the step that began ff steps ago
+            front = (acc0 + _U(_ring_back(acc_slot, ff[i], n_acc) * n_veh + i) * _LANES if ff[i] > 0 else
+                     me - _BLOCK + _ACC)
             _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
             mode = modes[i]
             if mode == MODE_INSTANT:
@@ -644,7 +644,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 _lanes_copy(ring_flat, _U(slot * n_veh + i) * _LANES, st_flat, _U(i + 1) * _BLOCK + _COMMAND)
         if ff_max > 0:
             for i in range(n_veh):  # on a ring vehicle 0 hears vehicle N-1's acceleration of this step
-                _lanes_copy(acc_flat, _U(acc_slot * n_veh + i) * _LANES, st_flat,
+                _lanes_copy(st_flat, acc0 + _U(acc_slot * n_veh + i) * _LANES, st_flat,
                             _U(n_veh if on_ring and i == 0 else i) * _BLOCK + _ACC)
     for ln in range(n_real):
         if not done[ln]:
