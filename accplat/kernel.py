@@ -114,13 +114,14 @@ _command = njit(**INLINE)(_generated(
 
 @njit(**JIT)
 def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, threshold, history_initial, on_ring,
-             stop_at_collision, stats, every, out_H, out_v, out_a, out_v_lead, out_x_lead):
+             stop_at_collision, stats, every, D, out_H, out_v, out_a, out_x, out_v_lead, out_x_lead):
     """Advance one platoon from (H, v, a, v_lead) through the leader's accelerations, in place.
 
     `p` holds one parameter row per vehicle (columns PARAM_*), `nd` one delay (in steps) per vehicle. One fused
     time loop (no allocation inside it) serves every law and both entry points: summaries go into `stats` (rows:
     min H, time of min H, peak |a|, min v, max v); when every > 0 the state at every `every`-th step (t = 0 first)
-    is also recorded into the out_* arrays. Returns (status, event time, 0-based event vehicle).
+    is also recorded into the out_* arrays, with every follower's position x_n = x_{n-1} - D - H_n (Eq. 4.14, D
+    the vehicle length) in out_x. Returns (status, event time, 0-based event vehicle).
 
     Per step, in this order: (1) every follower's command from the state at t (its law, accplat.laws), front to
     back, then the shared actuator (Eqs. 2.1, 5.1-5.2): the acceleration acting during [t, t + dt) and, with a
@@ -132,7 +133,8 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     counts the steps: vehicle 0's predecessor speed is v[N-1] at t, and the acceleration it reads is what vehicle
     N-1 applied during the step that began ff steps ago when ff >= 1, and during the previous step when ff = 0
     (vehicle N-1's command of the same step comes after vehicle 0's; 0 before t = 0). out_v_lead and out_x_lead
-    then record vehicle 0's speed and its position, from x = 0 at t = 0.
+    then record vehicle 0's speed and its position, from x = 0 at t = 0, and out_x is unwrapped (vehicle 0 at
+    out_x_lead, the others behind it; the caller takes it modulo the circumference).
     """
     # A mixed platoon reads each vehicle's parameters inside the vehicle loop; a uniform one keeps vehicle 0's
     # (the branch on `mixed` is the same at every step; docs/performance.md says what it costs).
@@ -221,6 +223,16 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
             a_front = a_i
             if record:  # the state at t, element by element (a slice copy per step costs more than the step)
                 out_H[row, i], out_v[row, i], out_a[row, i] = H[i], v_i, a_i
+                # Eq. 4.14 summed front to back: x_n = x_lead - sum_{k<=n} (H_k + D); on a ring vehicle 0 is at
+                # x_lead and the sum starts behind it (measured: in the loop, a tenth of numpy's cumsum over the
+                # recorded rows)
+                if i == 0:
+                    behind = 0.0 if on_ring else H[0] + D
+                elif on_ring and i == 1:
+                    behind = H[1] + D
+                else:
+                    behind += H[i] + D
+                out_x[row, i] = x_lead - behind
         if ff_max > 0 and step < n_steps:
             slot = step % n_acc
             acc_ring[slot, 0] = acting[n_veh - 1] if on_ring else a_lead[step]
@@ -280,7 +292,7 @@ def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_impl
     no_rows, no_row = np.empty((0, n_veh)), np.empty(0)
     status[r], event_time[r], event_vehicle[r] = _run_one(
         params[r], delay_steps[r], H, v, a, v_lead0[r], a_lead, dt, semi_implicit, speed_floor, threshold,
-        history_initial, on_ring, stop_at_collision, stats, 0, no_rows, no_rows, no_rows, no_row, no_row)
+        history_initial, on_ring, stop_at_collision, stats, 0, 0.0, no_rows, no_rows, no_rows, no_rows, no_row, no_row)
     min_headway[r], min_headway_time[r], peak_abs_a[r], min_speed[r], max_speed[r] = stats
     final_speed[r], final_headway[r] = v, H
 
@@ -706,14 +718,15 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
 
 
 def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
-                    history_initial, on_ring, stop_at_collision, every, out_H, out_v, out_a, out_v_lead, out_x_lead,
-                    summary):
-    """One run; record H, v, a of every follower and the leader's speed and position (x_lead(0) = 0)
-    every `every` steps, t = 0 first, through the same `_run_one` as the batch, which stops at the first collision
-    when `stop_at_collision` is set (as the batch does) and at a divergence always. Followers' positions follow
-    from H (Eq. 4.14). summary (7, N) receives the batch's per-vehicle summaries (min H, its time, peak |a|,
-    min v, max v, final v, final H), up to and including the step of the stop when the run stopped. Returns (rows
-    written, status, event time, 0-based event vehicle) as `_run_one` (-1.0, -1 if no event).
+                    history_initial, on_ring, stop_at_collision, every, D, out_H, out_v, out_a, out_x, out_v_lead,
+                    out_x_lead, summary):
+    """One run; record H, v, a and the position x of every follower (vehicle length D; on a ring unwrapped,
+    as `_run_one` records it) and the leader's speed and position (x_lead(0) = 0) every `every` steps, t = 0 first,
+    through the same `_run_one` as the batch, which stops at the first collision when `stop_at_collision` is set
+    (as the batch does) and at a divergence always. summary (7, N) receives the batch's per-vehicle summaries
+    (min H, its time, peak |a|, min v, max v, final v, final H), up to and including the step of the stop when the
+    run stopped. Returns (rows written, status, event time, 0-based event vehicle) as `_run_one` (-1.0, -1 if no
+    event).
 
     Rows written: all of them (a_lead.size // every + 1) for a run to the end; for a run that stopped in the step
     from t to t + dt, the rows up to and including t's (the state at the stop is in the summaries, not a row:
@@ -722,20 +735,19 @@ def _run_trajectory(params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_i
     H, v = H0.copy(), v0.copy()
     stats = np.empty((5, H0.shape[0]))
     status, t, n = _run_one(params, delay_steps, H, v, a0.copy(), v_lead0, a_lead, dt, semi_implicit, speed_floor,
-                            threshold, history_initial, on_ring, stop_at_collision, stats, every, out_H, out_v, out_a,
-                            out_v_lead, out_x_lead)
+                            threshold, history_initial, on_ring, stop_at_collision, stats, every, D, out_H, out_v,
+                            out_a, out_x, out_v_lead, out_x_lead)
     summary[:5, :] = stats
     summary[5, :] = v
     summary[6, :] = H
     rows = a_lead.shape[0] // every + 1
     if status == STATUS_DIVERGED or (status == STATUS_COLLIDED and stop_at_collision):
         stopped_step = int(np.round(t / dt)) - 1  # the step that began at stopped_step * dt; -1: the initial state
-        if stopped_step < 0:
-            out_H[0, :] = H0
-            out_v[0, :] = v0
+        if stopped_step < 0:  # the initial state, recorded by a run of no steps that does not stop
+            _run_one(params, delay_steps, H0.copy(), v0.copy(), a0.copy(), v_lead0, a_lead[:0], dt, semi_implicit,
+                     speed_floor, threshold, history_initial, on_ring, False, np.empty_like(stats), 1, D, out_H, out_v,
+                     out_a, out_x, out_v_lead, out_x_lead)
             out_a[0, :] = a0
-            out_v_lead[0] = v_lead0
-            out_x_lead[0] = 0.0
             rows = 1
         else:
             rows = stopped_step // every + 1

@@ -111,13 +111,6 @@ def perturb_ring(H: np.ndarray, v: np.ndarray, vehicle: int, dx: float, dv: floa
     return H, v
 
 
-def ring_positions(x1: np.ndarray, H: np.ndarray, D: float, length: float) -> np.ndarray:
-    """Positions around the ring, in [0, length): vehicle 1 at x1 (unwrapped, per row), vehicle n at
-    x_{n-1} - D - H_n (Eq. 4.14), everything modulo the circumference."""
-    x = x1[:, None] - np.concatenate([np.zeros((H.shape[0], 1)), np.cumsum(H[:, 1:] + D, axis=1)], axis=1)
-    return np.mod(x, length)
-
-
 # ----------------------------------------------------------------------------------------------------------
 # What a traffic scientist reads off a ring run (all from the recorded rows; t in s, x wrapped in [0, L)).
 

@@ -11,7 +11,6 @@ import numpy as np
 
 from . import kernel
 from . import laws
-from . import road
 from .config import (Experiment, Model, Numerics, Perturbation, check_feedforward, check_timing, law_of, ring_state,
                      vehicle_models, with_b_max)
 from .leaders import leader_arrays, n_steps
@@ -207,7 +206,7 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
     steps = a_lead.size
     rows = steps // every + 1
     N = p.H0.size
-    H, v, a = np.empty((rows, N)), np.empty((rows, N)), np.empty((rows, N))
+    H, v, a, x = np.empty((rows, N)), np.empty((rows, N)), np.empty((rows, N)), np.empty((rows, N))
     v_lead, x_lead = np.empty(rows), np.empty(rows)
     summary = np.empty((len(BATCH_FIELDS), N))
     semi, floor, hist = _options(num)
@@ -217,26 +216,23 @@ def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1
         np.ascontiguousarray(p.H0, dtype=np.float64), np.ascontiguousarray(p.v0, dtype=np.float64),
         np.ascontiguousarray(p.a0, dtype=np.float64), float(p.v_lead0), np.ascontiguousarray(a_lead, dtype=np.float64),
         float(num.dt), semi, floor, float(num.collision_threshold), hist, _on_ring(p, num), bool(stop_at_collision),
-        np.int64(every),
-        H, v, a, v_lead, x_lead, summary)
+        np.int64(every), float(D),
+        H, v, a, x, v_lead, x_lead, summary)
     assert 1 <= n <= rows
     stopped = status == kernel.STATUS_DIVERGED or (status == kernel.STATUS_COLLIDED and bool(stop_at_collision))
-    H, v, a, v_lead, x_lead = H[:n], v[:n], a[:n], v_lead[:n], x_lead[:n]
+    H, v, a, x, v_lead, x_lead = H[:n], v[:n], a[:n], x[:n], v_lead[:n], x_lead[:n]
     t = np.arange(n) * every * num.dt
+    if p.ring_length > 0:  # x_lead is vehicle 1's position; positions wrap around the ring
+        x = np.mod(x, p.ring_length)
     done = int(round(event_time / num.dt))  # the steps run up to the stop
     if stopped and status == kernel.STATUS_COLLIDED and done > 0:
         # The state at the collision: the same run over `done` steps, recorded at t = 0 and at its end.
         last = run_trajectory(p, a_lead[:done], num, every=done, D=D)
         H, v, a = np.vstack([H, last["H"][-1:]]), np.vstack([v, last["v"][-1:]]), np.vstack([a, last["a"][-1:]])
+        x = np.vstack([x, last["x"][-1:]])
         v_lead, x_lead = np.r_[v_lead, last["v_lead"][-1]], np.r_[x_lead, last["x_lead"][-1]]
         t = np.r_[t, event_time]
         n += 1
-    if p.ring_length > 0:  # x_lead is vehicle 1's position; positions wrap around the ring
-        x = road.ring_positions(x_lead, H, D, p.ring_length)
-    else:
-        x = np.add(H, D)  # Eq. 4.14: x_n = x_{n-1} - D - H_n, in one array (x_lead - cumsum(H + D))
-        np.cumsum(x, axis=1, out=x)
-        np.subtract(x_lead[:, None], x, out=x)
     result = dict(t=t, H=H, v=v, a=a, x=x, v_lead=v_lead, x_lead=x_lead, rows=int(n), stopped=bool(stopped))
     result.update({key: value[0] for key, value in _outputs(np.array([status]), np.array([event_time]),
                                                             np.array([event_vehicle])).items()})

@@ -109,3 +109,31 @@ def test_simulate_rrd_shows_the_run_up_to_the_collision(tmp_path):
     assert r.exit_code == 0, r.output
     t_all, _ = recording.read_series(tmp_path / "all.rrd", "runs/run/velocity")
     assert t_all.size == round(300 / DT) + 1 and t_all.size > t.size
+
+
+@pytest.mark.parametrize("ring", [False, True])
+def test_a_collision_in_the_initial_state_records_that_state_as_its_one_row(ring):
+    """A platoon that starts with a headway at the collision threshold stops before any step: its one row is the
+    initial state, positions (Eq. 4.14, with the vehicle length D; on a ring modulo the circumference) included."""
+    import dataclasses
+
+    raw = {"kind": "single", "model": {"vehicles": 4, "D": 5.0}}
+    if ring:
+        raw.update(road={"kind": "ring", "length": 120.0}, perturbation={"vehicle": 1, "dx": 0.0})
+    exp = config.resolve(raw, "s")
+    p = simulate.platoon(exp)
+    H0 = p.H0.copy()
+    H0[2] = exp.numerics.collision_threshold
+    p = dataclasses.replace(p, H0=H0)
+    _, a_lead = simulate.leader(exp)
+    tr = simulate.run_trajectory(p, a_lead, exp.numerics, D=5.0, stop_at_collision=True)
+    assert tr["rows"] == 1 and tr["collision_time"] == 0.0 and tr["collision_vehicle"] == 3
+    np.testing.assert_array_equal(tr["H"][0], H0)
+    np.testing.assert_array_equal(tr["v"][0], p.v0)
+    np.testing.assert_array_equal(tr["a"][0], p.a0)
+    assert tr["x_lead"][0] == 0.0
+    if ring:  # vehicle 1 at 0, each one behind it D + H further back
+        want = np.mod(-np.r_[0.0, np.cumsum(H0[1:] + 5.0)], 120.0)
+    else:
+        want = -np.cumsum(H0 + 5.0)
+    np.testing.assert_allclose(tr["x"][0], want, rtol=0, atol=1e-12)
