@@ -10,8 +10,9 @@
   the batch, the scalar one for one platoon), so the (small) cost of its argument packing is included; the
   batch also through the scalar kernel (`kernel._run_batch`, one platoon per thread at a time) for comparison;
 * the same batch on a ring road (`ring_batch`: the 10 vehicles at the open road's equilibrium on a ring of 210 m,
-  vehicle 1 following vehicle 10, no leader) through the lanes on one core, timed exactly as the open road's
-  batch on one core and interleaved with it round by round, and the ratio ring / open road;
+  vehicle 1 following vehicle 10, no leader) and for each control law, through the lanes on one core: every
+  one-core lanes case (both models, open road and ring, and the laws) is timed in one interleaved set
+  (`_lanes_one_core`), and the ratio ring / open road;
 * the baselines of `accplat.baselines` (simple model): NumPy for one platoon and for the batch, the pure-Python
   loop for one platoon, on fewer steps where that would take long (scaled to vehicle-steps per second; the
   notes say how many steps), and SUMO's ACC car-following model where `libsumo` is importable (a speed
@@ -139,59 +140,76 @@ def ring_batch(model: str, count: int, steps: int) -> tuple[list[simulate.Platoo
     return batch_platoons(exp, count, RING_DX), a_ring, exp.numerics
 
 
-def _laws(sizes: dict, repeats: int) -> dict:
-    """Per law: the batch through the lanes on one core [vehicle-steps/s], the laws interleaved round by round
-    (each round times every law once after a warm-up), so a slow spell of the machine hits all of them."""
+def _lanes_one_core(sizes: dict, repeats: int) -> dict:
+    """Every batch through the lanes on one core, interleaved round by round in one `_timed_each` (each round
+    times every case once, after a warm-up of each, so a slow spell of the machine hits all of them): the simple
+    and the general model on the open road and on the ring (`ring_batch`), and each control law of LAW_MODELS
+    (davis's is the simple model's case, the same experiment). Returns {case: (vehicle-steps/s, spread)}, the
+    cases named "simple", "general", "ring simple", "ring general" and by law."""
     _, a_full = square_wave(FULL_STEPS)
     a_batch = a_full[: sizes["batch_steps"]]
-    runs = {}
+    cases = {}
+    for model in MODELS:  # ring cases between the open road's, so that no two ring timings run back to back
+        exp = experiment(model)
+        cases[model] = (batch_platoons(exp, sizes["batch"]), a_batch, exp.numerics)
+        cases[f"ring {model}"] = ring_batch(model, sizes["batch"], sizes["batch_steps"])
     for law in LAW_MODELS:
-        exp = experiment(law)
-        runs[law] = (batch_platoons(exp, sizes["batch"]), exp.numerics)
-        simulate.run_batch(runs[law][0][: kernel.LANES], a_batch[:10], exp.numerics)  # compile or load
-    fns = {law: (lambda plats=plats, num=num: simulate.run_batch(plats, a_batch, num))
-           for law, (plats, num) in runs.items()}
+        if experiment(law) != experiment("simple"):
+            exp = experiment(law)
+            cases[law] = (batch_platoons(exp, sizes["batch"]), a_batch, exp.numerics)
+    fns = {key: (lambda plats=plats, a=a, num=num: simulate.run_batch(plats, a, num))
+           for key, (plats, a, num) in cases.items()}
     with _threads(1):
-        timed = _timed_each(fns, max(3, repeats))
-    return {law: sizes["batch"] * VEHICLES * a_batch.size / secs for law, (secs, _) in timed.items()}
+        timed = _timed_each(fns, max(3, repeats), min_time=sizes["lanes_min_time"], warmup=True)
+    return {key: (len(plats) * VEHICLES * a.size / timed[key][0], timed[key][1])
+            for key, (plats, a, _) in cases.items()}
 
 
 def _plain_reference(command):
     """A plain scalar loop for one uniform platoon of a law with the simple actuator, independent of
-    accplat.kernel: explicit Euler, the clip to [-b_max, a_max], the speed floor, every step's H, v and a recorded
-    and the summaries min H, peak |a|, min v, max v kept, the first collision noted. The law's own `command`
-    (accplat.laws, compiled) is called, so the comparison with the kernel's single-run path measures what is
-    around the law. numba-compiled on first use, for that law."""
+    accplat.kernel, that records what the single-run path records: explicit Euler, the clip to [-b_max, a_max],
+    the speed floor, every step's H, v, a and position x of each follower (Eq. 4.14, vehicle length D) and the
+    leader's speed and position, the summaries min H and its time, peak |a|, min v, max v, the first collision
+    noted. The law's own `command` (accplat.laws, compiled) is called, so the comparison with the kernel's
+    single-run path measures what is around the law: the path's generality (any actuator, mixed platoons, the
+    ring, the options), not a difference of work. numba-compiled on first use, for that law."""
     from numba import njit
 
     @njit(nogil=True, error_model="numpy")
-    def run(c, a_max, b_max, H, v, v_lead, a_lead, dt, out_H, out_v, out_a, stats):
+    def run(c, a_max, b_max, D, H, v, v_lead, a_lead, dt, out_H, out_v, out_a, out_x, out_v_lead, out_x_lead, stats):
         n, steps = H.shape[0], a_lead.shape[0]
         acc = np.zeros(n)
         for i in range(n):
-            stats[0, i], stats[1, i], stats[2, i], stats[3, i] = H[i], 0.0, v[i], v[i]
+            stats[0, i], stats[1, i], stats[2, i], stats[3, i], stats[4, i] = H[i], 0.0, 0.0, v[i], v[i]
         collided = -1
+        x_lead = 0.0
         for step in range(steps + 1):
             v_front, a_front = v_lead, (a_lead[step] if step < steps else 0.0)
+            behind = 0.0  # the sum of (H + D) from the leader back
             for i in range(n):
                 a = min(max(command(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], H[i], v[i], v_front, a_front),
                             -b_max), a_max)
-                out_H[step, i], out_v[step, i], out_a[step, i] = H[i], v[i], a
+                behind += H[i] + D
+                out_H[step, i], out_v[step, i], out_a[step, i], out_x[step, i] = H[i], v[i], a, x_lead - behind
                 acc[i] = a
                 v_front, a_front = v[i], a
+            out_v_lead[step], out_x_lead[step] = v_lead, x_lead
             if step == steps:
                 break
             v_front = v_lead
+            x_lead += v_lead * dt
             v_lead = max(v_lead + a_lead[step] * dt, 0.0)
+            t = (step + 1) * dt
             for i in range(n):
                 v_new = max(v[i] + acc[i] * dt, 0.0)
                 H[i] += (v_front - v[i]) * dt
                 v_front = v[i]
                 v[i] = v_new
-                stats[0, i] = min(stats[0, i], H[i])
-                stats[1, i] = max(stats[1, i], abs(acc[i]))
-                stats[2, i] = min(stats[2, i], v_new)
-                stats[3, i] = max(stats[3, i], v_new)
+                if H[i] < stats[0, i]:
+                    stats[0, i], stats[1, i] = H[i], t
+                stats[2, i] = max(stats[2, i], abs(acc[i]))
+                stats[3, i] = min(stats[3, i], v_new)
+                stats[4, i] = max(stats[4, i], v_new)
                 if H[i] <= 0.0 and collided < 0:
                     collided = i
         return collided
@@ -202,9 +220,9 @@ def _plain_reference(command):
 def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
     """Per law (simple actuator, 10 vehicles, 300 s; SINGLE_RUN_OVERRIDES): the single-run path
     (`simulate.run_trajectory`, every step recorded: what `accplat simulate` and every recording run) against
-    `_plain_reference` (compiled first; its allocation of the recorded arrays included; it does the path's loop
-    but not its positions, the leader's record or the time of the smallest headway), in vehicle-steps/s on
-    one core, interleaved round by round, each timing at least sizes["lanes_min_time"] (0.5 s); and their ratio."""
+    `_plain_reference` (compiled first; its allocation of the recorded arrays included; it records what the path
+    records), in vehicle-steps/s on one core, interleaved round by round, each timing at least
+    sizes["lanes_min_time"] (0.5 s); and their ratio."""
     from . import laws
 
     _, a_full = square_wave(sizes.get("single_steps", FULL_STEPS))
@@ -216,13 +234,15 @@ def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
         c = np.array(laws.coefficient_row(m))
         plain = _plain_reference(laws.LAWS[law].command)
         rows = a_full.size + 1
-        plain(c, float(m.a_max), float(m.b_max), p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full[:1],
-              float(num.dt), *(np.empty((2, VEHICLES)) for _ in range(3)), np.empty((4, VEHICLES)))  # compile it
+        plain(c, float(m.a_max), float(m.b_max), 0.0, p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full[:1],
+              float(num.dt), *(np.empty((2, VEHICLES)) for _ in range(4)), np.empty(2), np.empty(2),
+              np.empty((5, VEHICLES)))  # compile it
 
         def reference(plain=plain, c=c, m=m, p=p):
-            out_H, out_v, out_a = np.empty((rows, VEHICLES)), np.empty((rows, VEHICLES)), np.empty((rows, VEHICLES))
-            plain(c, float(m.a_max), float(m.b_max), p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full, float(num.dt),
-                  out_H, out_v, out_a, np.empty((4, VEHICLES)))
+            # what run_trajectory allocates: H, v, a, x, the leader's v and x, the summaries
+            out = [np.empty((rows, VEHICLES)) for _ in range(4)] + [np.empty(rows), np.empty(rows)]
+            plain(c, float(m.a_max), float(m.b_max), 0.0, p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full,
+                  float(num.dt), *out, np.empty((5, VEHICLES)))
 
         timed = _timed_each(dict(path=lambda p=p, num=num: simulate.run_trajectory(p, a_full, num), plain=reference),
                             max(3, repeats), min_time=sizes["lanes_min_time"])
@@ -232,9 +252,8 @@ def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
                         ratio=timed["plain"][0] / timed["path"][0])
     notes.append("single run: simulate.run_trajectory (every step recorded, positions computed) against a plain "
                  "numba loop for one uniform platoon (bench._plain_reference: the law's own command, clip, speed "
-                 "floor, H/v/a recorded, four summaries; it gives the path's H, v, a bit for bit, but not the "
-                 "positions, the leader's speed and position, the time of the smallest headway), one core, "
-                 "interleaved; ratio = plain seconds / path seconds (>= 1: the path is at least as fast)")
+                 "floor, H/v/a/x and the leader's v/x recorded, five summaries: the path's numbers bit for bit), "
+                 "one core, interleaved; ratio = plain seconds / path seconds (>= 1: the path is at least as fast)")
     return out
 
 
@@ -444,9 +463,9 @@ def _scalar_batch(platoons: list[simulate.Platoon], a_lead: np.ndarray, num: con
                       floor, float(num.collision_threshold), hist, False, False, *outputs)
 
 
-def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> tuple[dict, dict]:
-    """Kernel throughput: one platoon, and the batch through the lanes and the scalar path, on 1 and all cores;
-    and the ring's batch through the lanes on 1 core, timed with the open road's, interleaved (the second dict)."""
+def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> dict:
+    """Kernel throughput: one platoon, and the batch through the scalar path on 1 core, and through the lanes and
+    the scalar path on all cores (the lanes on one core: `_lanes_one_core`)."""
     import numba
 
     exp = experiment(model)
@@ -455,21 +474,11 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> tuple[dict, d
     one = [simulate.platoon(exp)]
     batch = batch_platoons(exp, sizes["batch"])
     a_batch = a_full[: sizes["batch_steps"]]
-    ring, a_ring, ring_num = ring_batch(model, sizes["batch"], sizes["batch_steps"])
     all_threads = int(numba.config.NUMBA_NUM_THREADS)
     out = {}
     with _threads(1):
         secs = _median_seconds(lambda: simulate.run_batch(one, a_full, num), repeats, sizes["min_time"])
         out["one_platoon"] = VEHICLES * FULL_STEPS / secs
-        # the case the per-core targets read: warmed up, each timing at least 0.5 s, its spread kept; the ring's
-        # batch of the same size and steps timed the same way, round by round with it
-        lanes = _timed_each(dict(open=lambda: simulate.run_batch(batch, a_batch, num),
-                                 ring=lambda: simulate.run_batch(ring, a_ring, ring_num)),
-                            max(repeats, 3), min_time=sizes["lanes_min_time"], warmup=True)
-        secs, out["batch_one_core_spread"] = lanes["open"]
-        out["batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
-        ring_secs, ring_spread = lanes["ring"]
-        on_ring = dict(batch_one_core=len(ring) * VEHICLES * a_ring.size / ring_secs, batch_one_core_spread=ring_spread)
         secs = _median_seconds(lambda: _scalar_batch(batch, a_batch, num), repeats, warmup=True)
         out["scalar_batch_one_core"] = len(batch) * VEHICLES * a_batch.size / secs
     with _threads(all_threads), _cpu_probe() as load:
@@ -483,7 +492,7 @@ def _kernel(model: str, sizes: dict, repeats: int, notes: list) -> tuple[dict, d
         notes.append(f"kernel {model}, batch on {all_threads} threads: this process got only {load['ours']:.2f} "
                      f"CPUs on average{others}; its all-cores number and the speed-up are understated "
                      "(rerun on an idle machine)")
-    return out, on_ring
+    return out
 
 
 def _baselines(sizes: dict, repeats: int, notes: list) -> dict:
@@ -725,17 +734,22 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
     notes.append(f"kernel: one platoon = 300 s ({FULL_STEPS} steps); batch = {size['batch']} platoons "
                  f"(vehicle 1 offset dx in [0, 1] m) over {size['batch_steps']} steps; one core = "
                  f"numba.set_num_threads(1), all cores = {numba.config.NUMBA_NUM_THREADS} threads; timed through "
-                 "simulate.run_batch (argument packing included)")
+                 "simulate.run_batch (argument packing included); every lanes case on one core (simple, general, "
+                 "their rings, the laws) in one set, round by round, after a warm-up of each, each timing at least "
+                 f"{size['lanes_min_time']:g} s")
     notes.append(f"ring: the same batch size, vehicles and steps on a ring of {RING_LENGTH:g} m (no leader; vehicle "
                  f"1 follows vehicle {VEHICLES}; uniform flow at 16 m/s, H = 16 m, D = {RING_D:g} m; vehicle 1 moved "
-                 f"back by dx in [{-RING_DX[1]:g}, {-RING_DX[0]:g}] m) through the lanes on one core, timed exactly as "
-                 "the open road's batch (lanes, 1 core) and interleaved with it round by round; ring_vs_open_* = ring "
-                 "/ open road")
+                 f"back by dx in [{-RING_DX[1]:g}, {-RING_DX[0]:g}] m) through the lanes on one core, timed in the "
+                 "one-core lanes set; ring_vs_open_* = ring / open road")
     with _cpu_probe() as load:
-        measured = {model: _kernel(model, size, repeats, notes) for model in MODELS}
-        kernel_rows = {model: row for model, (row, _) in measured.items()}
-        kernel_rows["ring"] = {model: ring for model, (_, ring) in measured.items()}
-        law_rows = _laws(size, repeats)
+        # the per-core figures first, every case interleaved with every other
+        lanes = _lanes_one_core(size, repeats)
+        kernel_rows = {model: _kernel(model, size, repeats, notes) for model in MODELS}
+        for model in MODELS:
+            kernel_rows[model].update(batch_one_core=lanes[model][0], batch_one_core_spread=lanes[model][1])
+        kernel_rows["ring"] = {model: dict(batch_one_core=lanes[f"ring {model}"][0],
+                                           batch_one_core_spread=lanes[f"ring {model}"][1]) for model in MODELS}
+        law_rows = {law: lanes.get(law, lanes["simple"])[0] for law in LAW_MODELS}
         with _threads(1):
             single = _single_run(size, repeats, notes)
         base = _baselines(size, repeats, notes)
@@ -768,7 +782,8 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
                  "core, kernel_batch_all_cores_vs_numpy_batch uses every core for the kernel")
     notes.append(f"bench wall time {time.perf_counter() - started:.1f} s")
     notes.append("laws: the same batch through the lanes on one core for each law (cacc: kappa = 0.5, theta = 0.1 s; "
-                 "idm: Treiber et al.'s parameters; ovm: a_ov = 2/s behind a leader at 10 m/s), interleaved")
+                 "idm: Treiber et al.'s parameters; ovm: a_ov = 2/s behind a leader at 10 m/s), in the one-core lanes "
+                 "set (davis's is the simple model's case)")
     machine = _machine(load_at_start)
     machine.update(load_average_at_end=list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
                    other_processes_cpus=others_cpus)

@@ -173,20 +173,23 @@ def test_the_speed_up_and_the_single_run_verdicts_are_noisy_when_their_repeats_d
 
 @pytest.mark.parametrize("law", sorted(bench.LAW_MODELS))
 def test_the_plain_reference_gives_the_single_run_paths_numbers(law):
-    """The single-run benchmark's plain loop does the path's work: every recorded H, v and a of a uniform
-    platoon with the simple actuator is the kernel's, bit for bit (so the comparison is of like with like)."""
+    """The single-run benchmark's plain loop does the path's work: every recorded H, v, a and position of a
+    uniform platoon with the simple actuator, the leader's speed and position and the summaries are the
+    kernel's, bit for bit (so the comparison is of like with like)."""
     from accplat import config, laws
 
     exp = bench.experiment(law, 2000, **bench.SINGLE_RUN_OVERRIDES.get(law, {}))
     p, num = simulate.platoon(exp), exp.numerics
     _, a_lead = bench.square_wave(2000)
-    want = simulate.run_trajectory(p, a_lead, num)
+    want = simulate.run_trajectory(p, a_lead, num, D=5.0)
     m = config.with_b_max(exp.model)
     rows = a_lead.size + 1
-    out = [np.empty((rows, bench.VEHICLES)) for _ in range(3)]
-    bench._plain_reference(laws.LAWS[law].command)(np.array(laws.coefficient_row(m)), m.a_max, m.b_max, p.H0.copy(),
-                                                   p.v0.copy(), p.v_lead0, a_lead, num.dt, *out,
-                                                   np.empty((4, bench.VEHICLES)))
-    for got, key in zip(out, ("H", "v", "a")):
+    out = [np.empty((rows, bench.VEHICLES)) for _ in range(4)] + [np.empty(rows), np.empty(rows)]
+    stats = np.empty((5, bench.VEHICLES))
+    bench._plain_reference(laws.LAWS[law].command)(np.array(laws.coefficient_row(m)), m.a_max, m.b_max, 5.0,
+                                                   p.H0.copy(), p.v0.copy(), p.v_lead0, a_lead, num.dt, *out, stats)
+    for got, key in zip(out, ("H", "v", "a", "x", "v_lead", "x_lead")):
+        assert np.array_equal(got, want[key]), key
+    for got, key in zip(stats, ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed")):
         assert np.array_equal(got, want[key]), key
     assert np.ptp(want["a"]) > 0.1  # the leader's square wave reaches the platoon

@@ -67,7 +67,6 @@ def test_the_bench_times_the_ring_beside_the_open_road(tmp_path, monkeypatch):
 
     monkeypatch.setattr(simulate, "run_batch", recording)
     monkeypatch.setattr(bench, "check_baselines", lambda *a: 0.0)
-    monkeypatch.setattr(bench, "_laws", lambda *a: {})
     monkeypatch.setattr(bench, "_single_run", lambda *a: {})
     monkeypatch.setattr(bench, "_baselines", lambda *a: dict(numpy_one_platoon=None, numpy_batch=None,
                                                              python_one_platoon=None, sumo_one_platoon=None))
