@@ -224,8 +224,9 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
             if record:  # the state at t, element by element (a slice copy per step costs more than the step)
                 out_H[row, i], out_v[row, i], out_a[row, i] = H[i], v_i, a_i
                 # Eq. 4.14 summed front to back: x_n = x_lead - sum_{k<=n} (H_k + D); on a ring vehicle 0 is at
-                # x_lead and the sum starts behind it (measured: in the loop, a tenth of numpy's cumsum over the
-                # recorded rows)
+                # x_lead and the sum starts behind it. Here it is an add and a subtraction per recorded value;
+                # numpy's add, cumsum and subtract over the rows afterwards took 3.6 ms of a 25-29 ms single run
+                # (300 s, 10 vehicles; docs/performance.md).
                 if i == 0:
                     behind = 0.0 if on_ring else H[0] + D
                 elif on_ring and i == 1:
