@@ -31,6 +31,47 @@ def run_batch(platoons, a_lead, num, stop_at_collision: bool = False) -> dict:
     return ex.run_batch(platoons, a_lead, num, stop_at_collision)
 
 
+def run_batches(batches: list, stop_at_collision: bool = False, on_done: Callable[[int], None] | None = None
+                ) -> list[dict]:
+    """Run independent batches, each (platoons, a_lead, num), and return their results in order.
+
+    In-process, several batches run at once, each in a thread of its own (the kernel's compiled loops release
+    the GIL), up to the kernel's thread count, longest first: a sweep of several small batches (a ring map's ring
+    sizes, each one lanes chunk) then keeps every core busy, where one batch after another would leave a core
+    idle. Each batch is computed as it would be alone, so the results are the same bits. On another executor
+    (Dask), one after another: it spreads each batch itself. `on_done(i)` is called, in this thread, as batch i
+    finishes (progress)."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    import numba
+
+    results: list = [None] * len(batches)
+    threads = min(len(batches), numba.get_num_threads())
+    if _current.get() is not None or threads <= 1:
+        for i, (platoons, a_lead, num) in enumerate(batches):
+            results[i] = run_batch(platoons, a_lead, num, stop_at_collision)
+            if on_done is not None:
+                on_done(i)
+        return results
+    work = [len(platoons) * platoons[0].H0.size * np.asarray(a_lead).size for platoons, a_lead, _ in batches]
+    with ThreadPoolExecutor(threads, thread_name_prefix="accplat-batches") as pool:
+        # each batch in a copy of this context, so that it sees the executor in use and the Ctrl-C check
+        pending = {pool.submit(contextvars.copy_context().run, run_batch, *batches[i], stop_at_collision): i
+                   for i in sorted(range(len(batches)), key=lambda i: -work[i])}
+        try:
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    i = pending.pop(future)
+                    results[i] = future.result()
+                    if on_done is not None:
+                        on_done(i)
+        finally:
+            for future in pending:
+                future.cancel()
+    return results
+
+
 @contextlib.contextmanager
 def checking(check: Callable[[], None]):
     """Call `check` between the kernel calls of every in-process batch within the block (the CLI's Ctrl-C

@@ -22,6 +22,9 @@ String stable: D has no root with Re s >= 0 (internal stability of the single-fo
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 # Dominance margin for the tail of the argument principle: beyond omega_end, |Q| < this * |P|, so
@@ -217,6 +220,15 @@ def _feedforward_limit(c_a, tau, xi):
         return np.where((tau == 0) & (c_a != 0), np.abs(c_a) / np.abs(1 - np.abs(xi)), 0.0)
 
 
+def _threads() -> int:
+    """Threads for the analysis: NUMBA_NUM_THREADS where it is set (the kernel's setting), else the CPUs this
+    process may run on."""
+    try:
+        return max(1, int(os.environ["NUMBA_NUM_THREADS"]))
+    except (KeyError, ValueError):
+        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _analyse(cH, cv, cf, ca, th, ta, d, x, lowf, chunk_elems, density) -> dict:
     """The argument principle and peak gain over chunks of cells (flat arrays), and the verdicts."""
     w_end = _omega_end(cH, cv, cf, ca, ta, d, x)
@@ -229,18 +241,33 @@ def _analyse(cH, cv, cf, ca, th, ta, d, x, lowf, chunk_elems, density) -> dict:
     out = {name: np.empty(cH.size) for name in ("unstable_roots", "peak_gain", "peak_omega", "resonant_peak")}
     args = (cH, cv, cf, ca, th, ta, d, x)
     order = np.argsort(need)  # chunks of similar size, so no cell pays for the largest grid
+    chunks = []
     lo = 0
     while lo < cH.size:
         # sorted by need: grow the chunk while its largest grid still fits in chunk_elems
         hi = lo + 1
         while hi < cH.size and (hi + 1 - lo) * (need[order[hi]] + n_geo) <= chunk_elems:
             hi += 1
-        idx = order[lo:hi]
+        chunks.append(order[lo:hi])
+        lo = hi
+
+    def one(idx):
+        """One chunk's cells, into their entries of `out` (the chunks' cells are disjoint)."""
         sub = {name: np.empty(idx.size) for name in out}
         _analyse_chunk(_grid(w_end[idx], int(need[idx].max()), n_geo), *(v[idx] for v in args), sub, slice(None))
         for name in out:
             out[name][idx] = sub[name]
-        lo = hi
+
+    # NumPy releases the GIL inside its array operations, so chunks in threads use every core; each chunk's
+    # numbers are computed alone, as in one thread, so they do not depend on the number of threads.
+    threads = min(len(chunks), _threads())
+    if threads <= 1:
+        for idx in chunks:
+            one(idx)
+    else:
+        with ThreadPoolExecutor(threads, thread_name_prefix="accplat-stability") as pool:
+            for _ in pool.map(one, chunks):  # in order, so that the first failure is raised
+                pass
     if np.any(ca != 0):
         out["peak_gain"] = np.maximum(out["peak_gain"], _feedforward_limit(ca, ta, x))
     neutral_bad = (ta == 0) & (d > 0) & (np.abs(x) >= 1)  # essential spectrum at Re s = ln|xi|/t_d >= 0

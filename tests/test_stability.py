@@ -152,3 +152,17 @@ def test_oscillatory_class_is_a_resonant_peak_above_the_threshold(tau, td, xi, o
     local_max = (g[1:-1] > g[:-2]) & (g[1:-1] >= g[2:])
     dense_peak = g[1:-1][local_max].max() if local_max.any() else 0.0
     assert (dense_peak >= st.RESONANCE_THRESHOLD) == oscillatory
+
+
+def test_the_analysis_in_threads_gives_the_one_thread_numbers(monkeypatch):
+    """The chunks of the frequency grid run in threads; every verdict and number is the one a single thread
+    computes, bit for bit (a map's stored columns depend on it)."""
+    alpha, k = np.meshgrid(np.linspace(0.1, 3.0, 23), np.linspace(0.0, 2.0, 19), indexing="ij")
+    got = {}
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("NUMBA_NUM_THREADS", threads)
+        got[threads] = st.analyse(alpha, k, 1.0, 0.3, 0.2, 0.5, chunk_elems=50_000)
+    assert st._threads() == 3
+    for threads in ("2", "3"):
+        for name, value in got["1"].items():
+            np.testing.assert_array_equal(got[threads][name], value, err_msg=f"{name}, {threads} threads")

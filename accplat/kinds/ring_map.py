@@ -132,23 +132,33 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     sw: Sweep = exp.sweep
     xs, ys = _cells(exp)
     total = planned_runs(exp)
-    done = 0
-    tables = []
+    rings = []  # per ring size: its experiment, platoons, leader array, uniform-flow headways, initial disturbance
     for n in sizes(exp):
         ring = ring_of(exp, n)
         models = [dataclasses.replace(ring.model, **{sw.x: float(a), sw.y: float(b)}) for a, b in zip(xs, ys)]
         platoons = [simulate.platoon(ring, m) for m in models]
         _, a_lead = simulate.leader(ring)
-        half = a_lead.size // 2
         flat = [ring_state(ring, m, dataclasses.replace(ring.perturbation, dx=0.0, dv=0.0))[0] for m in models]
         H_e = np.array(flat)  # each vehicle's headway in the uniform flow
         size0 = np.abs(np.array([p.H0 for p in platoons]) - H_e).max(axis=1)
-        mid = executors.run_batch(platoons, a_lead[:half], ring.numerics, stop_at_collision=True)
-        done += len(platoons)
+        rings.append((n, ring, models, platoons, a_lead, H_e, size0))
+    # every ring to half time and to the end, all batches at once (each ring size is a small batch of its own)
+    batches = []
+    for _, ring, _, platoons, a_lead, _, _ in rings:
+        batches += [(platoons, a_lead[:a_lead.size // 2], ring.numerics), (platoons, a_lead, ring.numerics)]
+    done = 0
+
+    def finished(i):
+        """Progress: batch i is done."""
+        nonlocal done
+        done += len(batches[i][0])
         progress(done, total)
-        end = executors.run_batch(platoons, a_lead, ring.numerics, stop_at_collision=True)
-        done += len(platoons)
-        progress(done, total)
+
+    ran = executors.run_batches(batches, stop_at_collision=True, on_done=finished)
+    tables = []
+    for j, (n, ring, models, platoons, a_lead, H_e, size0) in enumerate(rings):
+        mid, end = ran[2 * j], ran[2 * j + 1]
+        half = a_lead.size // 2
         bad = unsafe(end)
         size_mid = np.where(unsafe(mid), np.nan, np.abs(mid["final_headway"] - H_e).max(axis=1))
         size_end = np.where(bad, np.nan, np.abs(end["final_headway"] - H_e).max(axis=1))
