@@ -1,4 +1,5 @@
-"""The road's geometry: the ring's uniform flow, its perturbation and the vehicles' positions around it.
+"""The road's geometry: the ring's uniform flow, its perturbation, and what a ring run's rows tell (the kernel records
+the positions, accplat.kernel._run_one).
 
 On the open road (the default) the platoon follows a scripted leader and starts at the leader's speed with each
 follower at its law's equilibrium headway (accplat.simulate.equilibrium). On a ring of circumference L nobody is
