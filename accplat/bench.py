@@ -154,8 +154,8 @@ def _lanes_one_core(sizes: dict, repeats: int) -> dict:
         cases[model] = (batch_platoons(exp, sizes["batch"]), a_batch, exp.numerics)
         cases[f"ring {model}"] = ring_batch(model, sizes["batch"], sizes["batch_steps"])
     for law in LAW_MODELS:
-        if experiment(law) != experiment("simple"):
-            exp = experiment(law)
+        exp = experiment(law)
+        if exp != experiment("simple"):
             cases[law] = (batch_platoons(exp, sizes["batch"]), a_batch, exp.numerics)
     fns = {key: (lambda plats=plats, a=a, num=num: simulate.run_batch(plats, a, num))
            for key, (plats, a, num) in cases.items()}
