@@ -204,7 +204,8 @@ def _report(name: str, result) -> None:
         runs = f", {result.kernel_runs} kernel runs" if result.kernel_runs else ""
         typer.echo(f"{name}: computed in {result.wall_s:.1f} s{runs} -> {result.path}")
     if result.recording:
-        typer.echo(f"{name}: recording -> {result.recording}")
+        typer.echo(f"{name}: recording -> {result.recording}" if result.recorded else
+                   f"{name}: recording current, kept {result.recording}")
 
 
 SetOption = Annotated[Optional[list[str]], typer.Option(
@@ -319,13 +320,15 @@ def plot(name: Annotated[str, typer.Argument(help="Experiment name.")], set_: Se
     from . import experiments
 
     exp = experiments.load_experiment(name, set_ or [])
-    typer.echo(f"{name}: figure -> {experiments.plot(exp, STATE['results'])}")
+    typer.echo(f"{name}: figure -> {experiments.plot(exp, STATE['results'])[0]}")
 
 
 @app.command()
 @user_errors
-def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute every table.")] = False):
-    """Run and plot every experiment of one folder (cache hits where nothing changed), then write the manifest.
+def reproduce(force: Annotated[bool, typer.Option(
+        "--force", help="Recompute every table, redraw every figure, rewrite every recording.")] = False):
+    """Run and plot every experiment of one folder, then write the manifest. Nothing is redone that is current: a
+    table of the same config and code, a figure or recording made from it by the same view code (its stamp).
 
     The folder is $ACCPLAT_EXPERIMENTS, else ./experiments where it exists (in a clone: the paper's figures and
     ext01-ext09), else the experiments shipped with accplat.
@@ -339,9 +342,10 @@ def reproduce(force: Annotated[bool, typer.Option("--force", help="Recompute eve
     for name in experiments.reproduce_order(experiments.available()):
         exp, result = _run_one(name, [], force)
         _report(name, result)
-        figure = experiments.plot(exp, STATE["results"], result.stored) if experiments.has_figure(exp) else None
-        if figure:
-            typer.echo(f"{name}: figure -> {figure}")
+        figure = None
+        if experiments.has_figure(exp):
+            figure, drawn = experiments.plot(exp, STATE["results"], result.stored, force=force)
+            typer.echo(f"{name}: figure -> {figure}" if drawn else f"{name}: figure current, kept {figure}")
         entries.append(experiments.manifest_entry(exp, result, figure))
     path = experiments.write_manifest(STATE["results"], entries)
     typer.echo(f"reproduce: done in {time.perf_counter() - start:.1f} s; manifest -> {path}")

@@ -60,6 +60,7 @@ class RunResult:
     kernel_runs: int | None
     recording: Path | None = None
     note: str | None = None  # why a stored table was not reused, when one was there
+    recorded: bool = False  # whether the recording was written by this run (else it was current, or not asked for)
     stored: "Stored | None" = None  # the handle on the table, holding its one read
 
 
@@ -69,12 +70,13 @@ class Stored:
     metadata (read once, by that check or on demand). `run`, `plot`, the manifest, `accplat status` and the API
     use it, so `reproduce` reads each table once."""
 
-    def __init__(self, exp: Experiment, results_dir: Path):
-        """The handle on `exp`'s table under `results_dir` (nothing is read yet)."""
-        self.exp, self.results_dir = exp, Path(results_dir)
+    def __init__(self, exp: Experiment, results_dir: Path, remember: bool = True):
+        """The handle on `exp`'s table under `results_dir` (nothing is read yet). With `remember`, a table verified
+        by reading it is stamped, so that the next check trusts the stamp (`store.check_stamped`)."""
+        self.exp, self.results_dir, self.remember = exp, Path(results_dir), remember
         self.hash = key(exp)
         self.path = store.table_path(self.results_dir, exp.name, self.hash)
-        self._checked, self._problem, self._read = False, None, None
+        self._checked, self._problem, self._meta, self._read = False, None, None, None
 
     @property
     def recording(self) -> Path:
@@ -87,9 +89,11 @@ class Stored:
         return figure_path(self.results_dir, self.exp.name)
 
     def problem(self) -> str | None:
-        """None when the stored table is current (reads back, hash, config, data checksum); else why not."""
+        """None when the stored table is current (reads back, hash, config, data checksum: checked by reading it,
+        or trusted from its stamp where it has not changed since); else why not."""
         if not self._checked:
-            self._problem, self._read = store.check_stored(self.path, self.hash, _config_json(self.exp))
+            self._problem, self._meta, self._read = store.check_stamped(self.path, self.hash, _config_json(self.exp),
+                                                                        self.remember)
             self._checked = True
         return self._problem
 
@@ -97,6 +101,13 @@ class Stored:
     def current(self) -> bool:
         """Whether a usable table of this config is stored."""
         return self.problem() is None
+
+    @property
+    def meta(self) -> dict:
+        """The stored table's metadata (from its stamp, or read), without reading its data where it is known."""
+        if self.problem() is None and self._meta is not None:
+            return self._meta
+        return self.read()[1]
 
     def read(self) -> tuple:
         """(table, meta) of the stored table, read once."""
@@ -106,7 +117,23 @@ class Stored:
 
     def written(self, table, meta: dict) -> None:
         """The table just written under this handle's path: current, and its contents known."""
-        self._checked, self._problem, self._read = True, None, (table, meta)
+        self._checked, self._problem, self._meta, self._read = True, None, meta, (table, meta)
+
+
+def output_key(exp: Experiment, output: str) -> str:
+    """The key a figure ("figure") or recording ("recording") of `exp` is made under: the table's hash (its numbers
+    and the code they depend on), the experiment as resolved (its title and caption included: presentation is
+    not in the table's hash but is in its figure), and the source of the code that draws or records it: the
+    kind's view module and the view modules it imports, and for a recording `recording.py`."""
+    names = store.package_modules("views", exp.kind) + (("recording.py",) if output == "recording" else ())
+    given = json.dumps(dict(output=output, hash=key(exp), experiment=exp.to_dict()), sort_keys=True)
+    return store.sources_digest(names, given.encode())
+
+
+def output_current(path: Path, output_key_: str) -> bool:
+    """Whether the file at `path` was made under this key (its stamp) and has not changed since."""
+    s = store.stamp(path)
+    return s is not None and s.get("key") == output_key_
 
 
 def recording_path(table: Path) -> Path:
@@ -213,12 +240,12 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     problem = handle.problem()
     note = None if problem in (None, "missing") else f"stored table {path.name} {problem}: recomputing"
     if not force and problem is None:
-        table, meta = handle.read()
-        rrd = handle.recording
-        if record and not rrd.is_file():
-            write_recording(exp, table, rrd, h)
+        meta, rrd = handle.meta, handle.recording
+        recorded = record and not output_current(rrd, output_key(exp, "recording"))
+        if recorded:
+            _record(exp, handle)
         return RunResult(path, h, True, meta["timings"]["wall_s"], meta.get("kernel_runs"),
-                         rrd if rrd.is_file() else None, stored=handle)
+                         rrd if rrd.is_file() else None, stored=handle, recorded=recorded)
     check_work(exp, yes)
     start = time.perf_counter()
     kwargs = {"progress": progress} if progress else {}
@@ -234,29 +261,47 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(exp.kind),
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
                 environment=store.environment(), **info)
-    store.write_table(path, table, meta)
-    handle.written(*store.read_table(path))  # as stored (the metadata gains its data checksum on the way)
-    rrd = write_recording(exp, table, handle.recording, h) if record else None
-    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note, stored=handle)
+    meta = store.write_table(path, table, meta)  # as stored: the metadata gains its data checksum on the way
+    handle.written(*store.read_table(path))
+    rrd = _record(exp, handle) if record else None
+    return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note, stored=handle, recorded=record)
+
+
+def _record(exp: Experiment, handle: Stored) -> Path:
+    """Write the recording of the handle's table and stamp it with its key (`output_key`)."""
+    rrd = write_recording(exp, handle.read()[0], handle.recording, handle.hash)
+    store.set_stamp(rrd, key=output_key(exp, "recording"))
+    return rrd
 
 
 def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> dict:
-    """One experiment's line in results/manifest.json: where its outputs are, their checksums, its claim."""
+    """One experiment's line in results/manifest.json: where its outputs are, their checksums, its claim. The claim's
+    verdict and the table's file checksum are kept in the table's stamp under a key of the table's hash, the hashes
+    of the tables the claim compares with and the source of `claims.py`, and reused while that key holds."""
     import hashlib
 
-    from .claims import REFERENCES, verdict
+    from .claims import REFERENCES
 
-    table, meta = (result.stored or Stored(exp, result.path.parent.parent)).read()
-    others = {}  # the stored tables a claim compares with (Fig. 8's with Fig. 7's), where they are current
-    for ref in REFERENCES.get(exp.name, ()):
-        other = Stored(load_experiment(ref), result.path.parent.parent)
-        if other.current:
-            others[ref] = other.read()
+    results_dir = result.path.parent.parent
+    handle = result.stored or Stored(exp, results_dir)
+    others = {ref: Stored(load_experiment(ref), results_dir) for ref in REFERENCES.get(exp.name, ())}
+    others = {ref: other for ref, other in others.items() if other.current}  # where they are current
+    claim_key = store.sources_digest(("claims.py",), json.dumps(
+        [result.hash, {ref: other.hash for ref, other in others.items()}], sort_keys=True).encode())
+    known = (store.stamp(result.path) or {}).get("entry") or {}
+    if known.get("key") != claim_key:
+        from .claims import verdict
+
+        table, meta = handle.read()
+        known = dict(key=claim_key, table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(),
+                     claim=verdict(exp.name, exp, table, meta, {ref: o.read() for ref, o in others.items()}))
+        store.set_stamp(result.path, entry=known)
+    meta = handle.meta
     return dict(name=exp.name, title=exp.title, kind=exp.kind, hash=result.hash, table=str(result.path),
-                table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(), data_sha256=meta["data_sha256"],
+                table_sha256=known["table_sha256"], data_sha256=meta["data_sha256"],
                 recording=str(result.recording) if result.recording else None,
                 figure=str(figure) if figure else None, wall_s=meta["timings"]["wall_s"],
-                kernel_runs=meta.get("kernel_runs"), claim=verdict(exp.name, exp, table, meta, others),
+                kernel_runs=meta.get("kernel_runs"), claim=known["claim"],
                 environment=meta.get("environment"))  # the table's own (None for tables from before it was stored)
 
 
@@ -280,10 +325,12 @@ def has_figure(exp: Experiment) -> bool:
     return VIEWS[exp.kind].draw is not None
 
 
-def plot(exp: Experiment, results_dir: Path, stored: Stored | None = None) -> Path:
+def plot(exp: Experiment, results_dir: Path, stored: Stored | None = None, force: bool = True) -> tuple[Path, bool]:
     """Draw the figure from the stored table of this exact config; never runs a simulation. The view gets the
     typed Experiment rebuilt from the table's metadata, so it draws what was computed (with the experiment's
-    current title and caption)."""
+    current title and caption). Without `force`, a figure already drawn under the same key (`output_key`: the
+    table, the experiment, the view's source) is left as it is. Returns (the figure's path, whether it was
+    drawn)."""
     from .config import from_dict
     from .views import VIEWS
 
@@ -293,9 +340,12 @@ def plot(exp: Experiment, results_dir: Path, stored: Stored | None = None) -> Pa
     if not handle.current:
         raise ConfigError(f"no stored table for {exp.name} with this config (hash {handle.hash}); "
                           f"run `accplat run {exp.name}` first")
+    out, figure_key = figure_path(results_dir, exp.name), output_key(exp, "figure")
+    if not force and output_current(out, figure_key):
+        return out, False
     table, meta = handle.read()
-    out = figure_path(results_dir, exp.name)
     # the numbers as computed, the presentation (title, caption) as the experiment file has it now
     shown = dataclasses.replace(from_dict(meta["config"]), name=exp.name, title=exp.title, caption=exp.caption)
     VIEWS[exp.kind].draw(shown, table, meta, out)
-    return out
+    store.set_stamp(out, key=figure_key)
+    return out, True

@@ -3,7 +3,9 @@
 For every experiment file, the table its config would have today (resolved, hashed with today's code version,
 `experiments.key`) is looked up under results/<name>/:
 
-    current  that table is stored and passes `store.check_cached` (reads back, hash, config, data checksum)
+    current  that table is stored and passes `store.check_stamped`: it reads back, with its hash, config and data
+             checksum, checked by reading it or, for a table verified (or written) here and unchanged since, from
+             its stamp (`store.stamp`), without reading it again
     stale    it is not stored, but older tables of the experiment are: what changed since the newest of them
              (config keys, or the code version) is listed
     missing  no table of the experiment is stored
@@ -11,8 +13,8 @@ For every experiment file, the table its config would have today (resolved, hash
     invalid  the experiment file itself does not load (the reason is given)
 
 For a current table it also says whether its figure (results/figures/<name>.png) and its recording
-(<hash>.rrd beside the table) exist and are at least as new as the table. Nothing is written and no kernel
-runs: only files are read.
+(<hash>.rrd beside the table) are missing, current (made from this table by today's view code:
+`experiments.output_key`) or stale. Nothing is written and no kernel runs: only files are read.
 """
 
 from __future__ import annotations
@@ -77,11 +79,12 @@ def what_changed(old_meta: dict, config: dict, code_version: str) -> list[str]:
     return changes or ["the hash differs, with the same config and code version (a different hashing scheme?)"]
 
 
-def output_state(output: Path, table: Path) -> str:
-    """'missing', 'older than table' or 'current' for a file derived from `table`."""
+def output_state(output: Path, key: str) -> str:
+    """'missing', 'current' (made under `key`: `experiments.output_key`, and unchanged since) or 'stale' (made from
+    another table or by other view code, or changed since) for a file derived from a table."""
     if not output.is_file():
         return "missing"
-    return "older than table" if output.stat().st_mtime < table.stat().st_mtime else "current"
+    return "current" if experiments.output_current(output, key) else "stale"
 
 
 def experiment_status(name: str, results_dir: Path, directory: Path | None = None) -> dict:
@@ -91,14 +94,15 @@ def experiment_status(name: str, results_dir: Path, directory: Path | None = Non
         exp = experiments.load_experiment(name, directory=directory)
     except ConfigError as e:
         return dict(record, state="invalid", detail=str(e))
-    handle = experiments.Stored(exp, results_dir)
+    handle = experiments.Stored(exp, results_dir, remember=False)
     path, config = handle.path, experiments._config_json(exp)
     problem = handle.problem()
     record["table"] = str(path)
     if problem is None:
-        record.update(state="current", recording=output_state(handle.recording, path))
+        record.update(state="current",
+                      recording=output_state(handle.recording, experiments.output_key(exp, "recording")))
         if experiments.has_figure(exp):
-            record["figure"] = output_state(handle.figure, path)
+            record["figure"] = output_state(handle.figure, experiments.output_key(exp, "figure"))
         return record
     if problem != "missing":
         return dict(record, state="corrupt", detail=problem)

@@ -18,12 +18,13 @@ import tempfile
 from importlib import metadata
 from pathlib import Path
 
-import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .errors import OutputError, os_reason
+
+if TYPE_CHECKING:  # pandas and pyarrow are imported where a table is read or written: `status` needs neither
+    import pandas as pd
 
 META_KEY = b"accplat"
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -36,13 +37,14 @@ CORE_MODULES = ("kernel.py", "simulate.py", "leaders.py", "road.py", "stability.
 NUMERIC_MODULES = CORE_MODULES + tuple(sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
 
 
-def kind_modules(kind: str, package_dir: Path | None = None) -> tuple[str, ...]:
-    """The kind's module, the registry, and every kind module it imports (`from .name import`, `from . import
-    name`), transitively: the kind code a table of that kind depends on."""
+def package_modules(folder: str, name: str, package_dir: Path | None = None) -> tuple[str, ...]:
+    """Module `name` of the subpackage `folder` (kinds, views), that package's registry, and every module of it that
+    one imports (`from .name import`, `from . import name`), transitively: the code of that folder a result of
+    kind `name` depends on."""
     import re
 
-    root = (package_dir or PACKAGE_DIR) / "kinds"
-    todo, seen = [kind, "__init__"], set()
+    root = (package_dir or PACKAGE_DIR) / folder
+    todo, seen = [name, "__init__"], set()
     while todo:
         name = todo.pop()
         if name in seen or not (root / f"{name}.py").is_file():
@@ -52,26 +54,37 @@ def kind_modules(kind: str, package_dir: Path | None = None) -> tuple[str, ...]:
         todo += re.findall(r"^from \.(\w+) import", text, re.M)
         for group in re.findall(r"^from \. import ([\w, ]+)", text, re.M):
             todo += [n.strip() for n in group.split(",")]
-    return tuple(sorted(f"kinds/{n}.py" for n in seen))
+    return tuple(sorted(f"{folder}/{n}.py" for n in seen))
 
 
-_VERSIONS: dict = {}
+def kind_modules(kind: str, package_dir: Path | None = None) -> tuple[str, ...]:
+    """The kind's module, the registry, and every kind module it imports, transitively: the kind code a table of
+    that kind depends on."""
+    return package_modules("kinds", kind, package_dir)
+
+
+_DIGESTS: dict = {}
+
+
+def sources_digest(names: tuple[str, ...], prefix: bytes = b"") -> str:
+    """sha256 of `prefix` and the named package files' bytes, in order; computed once per process for the same
+    files (each file's size and modification time key the cached value)."""
+    paths = [PACKAGE_DIR / n for n in names]
+    stamp = (prefix, str(PACKAGE_DIR), tuple((n, p.stat().st_size, p.stat().st_mtime_ns) for n, p in zip(names, paths)))
+    if stamp not in _DIGESTS:
+        h = hashlib.sha256(prefix)
+        for p in paths:
+            h.update(p.read_bytes())
+        _DIGESTS[stamp] = h.hexdigest()
+    return _DIGESTS[stamp]
 
 
 def code_version(kind: str | None = None) -> str:
     """accplat's version plus a hash of the source the numbers depend on: the core modules and, for a kind, its own
-    kind modules (`kind_modules`); without a kind, every kind (`accplat --version`). Computed once per process
-    for the same files (a file's size and modification time key the cached value)."""
+    kind modules (`kind_modules`); without a kind, every kind (`accplat --version`)."""
     names = CORE_MODULES + (kind_modules(kind) if kind else tuple(n for n in NUMERIC_MODULES
                                                                   if n.startswith("kinds/")))
-    paths = [PACKAGE_DIR / n for n in names]
-    stamp = (kind, str(PACKAGE_DIR), tuple((p.stat().st_size, p.stat().st_mtime_ns) for p in paths))
-    if stamp not in _VERSIONS:
-        h = hashlib.sha256(__version__.encode())
-        for p in paths:
-            h.update(p.read_bytes())
-        _VERSIONS[stamp] = f"{__version__}+{h.hexdigest()[:12]}"
-    return _VERSIONS[stamp]
+    return f"{__version__}+{sources_digest(names, __version__.encode())[:12]}"
 
 
 def git_commit() -> str | None:
@@ -204,23 +217,34 @@ def atomic_write_bytes(path: Path, write) -> None:
         os.close(fd)
 
 
-def write_table(path: Path, table: pd.DataFrame, meta: dict) -> None:
-    """Write `table` to `path` (atomically) with `meta` and the data's checksum in the schema metadata."""
+def write_table(path: Path, table: pd.DataFrame, meta: dict) -> dict:
+    """Write `table` to `path` (atomically) with `meta` and the data's checksum in the schema metadata; stamp it as
+    verified (`stamp`). Returns the metadata as stored."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     meta = dict(meta, data_sha256=data_sha256(table))
     arrow = pa.Table.from_pandas(table, preserve_index=False)
     arrow = arrow.replace_schema_metadata({**(arrow.schema.metadata or {}),
                                            META_KEY: json.dumps(meta, sort_keys=True).encode()})
     atomic_write_bytes(path, lambda tmp: pq.write_table(arrow, tmp))
+    meta = json.loads(json.dumps(meta, sort_keys=True))  # as it reads back
+    set_stamp(path, meta=meta)
+    return meta
 
 
 def read_meta(path: Path) -> dict:
     """The provenance metadata of a stored table (reads the schema only)."""
+    import pyarrow.parquet as pq
+
     schema = pq.read_schema(path)
     return json.loads(schema.metadata[META_KEY])
 
 
 def read_table(path: Path) -> tuple[pd.DataFrame, dict]:
     """A stored table and its provenance metadata."""
+    import pyarrow.parquet as pq
+
     arrow = pq.read_table(path)
     return arrow.to_pandas(), json.loads(arrow.schema.metadata[META_KEY])
 
@@ -228,11 +252,23 @@ def read_table(path: Path) -> tuple[pd.DataFrame, dict]:
 def data_sha256(table: pd.DataFrame) -> str:
     """sha256 of the table's data and schema (Arrow IPC, without the provenance metadata): equal for equal
     results, whatever the run's timings."""
+    import pyarrow as pa
+
     arrow = pa.Table.from_pandas(table, preserve_index=False).replace_schema_metadata(None)
     sink = pa.BufferOutputStream()
     with pa.ipc.new_stream(sink, arrow.schema) as writer:
         writer.write_table(arrow)
     return hashlib.sha256(sink.getvalue().to_pybytes()).hexdigest()
+
+
+def _meta_problem(meta: dict, config_hash: str, config: dict | None) -> str | None:
+    """Why a stored table's metadata is not that of this hash (and config), or None."""
+    if meta.get("hash") != config_hash:
+        return "stored hash differs"
+    stored = {k: (meta.get("config") or {}).get(k) for k in (config or {})}  # the keys asked about only
+    if config is not None and json.dumps(stored, sort_keys=True) != json.dumps(config, sort_keys=True):
+        return "stored config does not match its hash"
+    return None
 
 
 def check_stored(path: Path, config_hash: str, config: dict | None = None) -> tuple[str | None, tuple | None]:
@@ -248,14 +284,33 @@ def check_stored(path: Path, config_hash: str, config: dict | None = None) -> tu
         table, meta = read_table(path)
     except Exception as e:  # noqa: BLE001 - any unreadable file is a miss, recomputed and replaced
         return f"unreadable ({type(e).__name__})", None
-    if meta.get("hash") != config_hash:
-        return "stored hash differs", None
-    stored = {k: (meta.get("config") or {}).get(k) for k in (config or {})}  # the keys asked about only
-    if config is not None and json.dumps(stored, sort_keys=True) != json.dumps(config, sort_keys=True):
-        return "stored config does not match its hash", None
+    problem = _meta_problem(meta, config_hash, config)
+    if problem:
+        return problem, None
     if meta.get("data_sha256") not in (None, data_sha256(table)):
         return "data does not match its stored checksum", None
     return None, (table, meta)
+
+
+def check_stamped(path: Path, config_hash: str, config: dict | None = None,
+                  remember: bool = True) -> tuple[str | None, dict | None, tuple | None]:
+    """`check_stored`, trusting the stamp of a table verified (or written) here before and unchanged since: then
+    only the stamp's metadata is checked and nothing is read. Returns (None, meta, (table, meta) or None when
+    the table was not read) for a usable cache hit, else (why not, None, None). A table that had to be read and
+    passed is stamped when `remember` (a read-only caller, `accplat status`, passes False and writes nothing)."""
+    s = stamp(path)
+    if s is not None and isinstance(s.get("meta"), dict):
+        problem = _meta_problem(s["meta"], config_hash, config)
+        return (problem, None, None) if problem else (None, s["meta"], None)
+    problem, read = check_stored(path, config_hash, config)
+    if problem:
+        return problem, None, None
+    if remember:
+        try:
+            set_stamp(path, meta=read[1])
+        except OutputError:  # a folder we may read but not write: verified all the same, and again next time
+            pass
+    return None, read[1], read
 
 
 def check_cached(path: Path, config_hash: str, config: dict | None = None) -> str | None:
@@ -266,6 +321,56 @@ def check_cached(path: Path, config_hash: str, config: dict | None = None) -> st
 def cached(path: Path, config_hash: str, config: dict | None = None) -> bool:
     """Whether `path` is a usable cache hit (see `check_cached`)."""
     return check_cached(path, config_hash, config) is None
+
+
+# Stamps: what is known of a file written or verified here (a table's checked metadata, the key a figure or a
+# recording was made under), kept in one small JSON file per folder and trusted only while the file is the very
+# one it was recorded for: the same inode, size and modification time (an atomic rewrite is a new inode). A lost
+# or foreign stamp only costs a re-check or a redraw, never a wrong answer: two writers racing on the stamps file
+# can drop each other's entries (the last rename wins), and an entry whose file changed is ignored.
+STAMPS = ".stamps.json"
+
+
+def _file_id(path: Path) -> list[int]:
+    """(inode, size, modification time in ns) of `path`."""
+    st = os.stat(path)
+    return [st.st_ino, st.st_size, st.st_mtime_ns]
+
+
+def _read_stamps(folder: Path) -> dict:
+    """The stamps file of `folder` ({} where there is none, or it does not read)."""
+    try:
+        stamps = json.loads((folder / STAMPS).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return stamps if isinstance(stamps, dict) else {}
+
+
+def stamp(path: Path) -> dict | None:
+    """What was recorded for `path` (`set_stamp`), if the file is still the one it was recorded for; else None."""
+    path = Path(path)
+    entry = _read_stamps(path.parent).get(path.name)
+    try:
+        return entry if isinstance(entry, dict) and entry.get("file") == _file_id(path) else None
+    except OSError:
+        return None
+
+
+def set_stamp(path: Path, **info) -> None:
+    """Record `info` (JSON values) for `path` as it is now, merged into what is recorded for the same file
+    (entries of files that are gone, or changed, are dropped)."""
+    path = Path(path)
+    folder, fid = path.parent, _file_id(path)
+    stamps = {}
+    for name, entry in _read_stamps(folder).items():
+        try:
+            if isinstance(entry, dict) and entry.get("file") == _file_id(folder / name):
+                stamps[name] = entry
+        except OSError:
+            continue
+    stamps[path.name] = {**(stamps.get(path.name) or {}), **info, "file": fid}
+    text = json.dumps(stamps, sort_keys=True)
+    atomic_write_bytes(folder / STAMPS, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def latest(results_dir: Path, name: str) -> Path | None:

@@ -104,6 +104,11 @@ def good(exps, tmp_path_factory):
                 figure=results / "figures" / "quick.png", manifest=results / "manifest.json")
 
 
+def files(folder: Path) -> list[Path]:
+    """The files in `folder` but its stamps (store.STAMPS: what is known of the files beside them)."""
+    return [p for p in folder.iterdir() if p.name != store.STAMPS]
+
+
 def size(path: Path) -> int:
     return path.stat().st_size
 
@@ -122,7 +127,7 @@ def test_recording_write_past_the_limit_keeps_the_whole_table(exps, good, tmp_pa
     rc, out, err = accplat(exps, results, "run", "quick", limit=size(good["recording"]) // 2)
     assert rc == 1
     one_line_error(err, results / "quick" / good["recording"].name)
-    [table] = (results / "quick").iterdir()  # the table landed whole; no .rrd, no temp file
+    [table] = files(results / "quick")  # the table landed whole (and its stamp); no .rrd, no temp file
     assert table.name == good["table"].name and store.cached(table, table.stem)
 
 
@@ -305,7 +310,7 @@ def test_full_disk_on_a_tiny_tmpfs(exps, good, tmp_path):
         rc, out, err = accplat(exps, results, "run", "quick")
         assert rc == 1
         one_line_error(err, results / "quick" / good["recording"].name, os.strerror(28))  # "No space left on device"
-        [table] = (results / "quick").iterdir()
+        [table] = files(results / "quick")
         assert store.cached(table, table.stem)
     finally:
         subprocess.run(["umount", str(mnt)], check=True)

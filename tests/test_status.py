@@ -85,11 +85,11 @@ def test_status_corrupt_and_outdated_outputs(exps, tmp_path):
 
     figure = results / "figures" / "quick.png"
     t = quick_table.stat().st_mtime
-    os.utime(figure, (t - 10, t - 10))
+    os.utime(figure, (t - 10, t - 10))  # no longer the file its stamp was recorded for
     one_table.with_suffix(".rrd").unlink()
     code, st = status(results)
     assert code == 1
-    assert st["quick"]["state"] == "current" and st["quick"]["figure"] == "older than table"
+    assert st["quick"]["state"] == "current" and st["quick"]["figure"] == "stale"
     assert st["one"]["state"] == "current" and st["one"]["recording"] == "missing"
 
     quick_table.write_bytes(quick_table.read_bytes()[:-100])  # truncated
@@ -108,7 +108,8 @@ def test_status_reads_only_and_never_imports_the_kernel(exps, tmp_path):
             app(["--results-dir", {str(results)!r}, "status"], prog_name="accplat")
         except SystemExit as e:
             assert e.code == 0, e.code
-        assert not [m for m in sys.modules if m.startswith(("numba", "accplat.kernel", "accplat.sweep"))]
+        heavy = ("numba", "accplat.kernel", "pandas", "pyarrow", "matplotlib", "rerun")
+        assert not [m for m in sys.modules if m.startswith(heavy)], [m for m in sys.modules if m.startswith(heavy)]
     """)
     p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                        env=dict(os.environ, ACCPLAT_EXPERIMENTS=str(exps)))
@@ -132,3 +133,32 @@ def test_environment_provenance_in_tables_manifest_and_show(exps, tmp_path):
     assert all(e["environment"] == manifest["environment"] for e in manifest["experiments"])
     shown = json.loads(cli(results, "show", "quick").stdout)
     assert shown["environment"] == store.read_meta(results / "quick" / os.path.basename(shown["path"]))["environment"]
+
+
+def test_status_trusts_a_stamp_only_while_the_table_is_unchanged(exps, tmp_path, monkeypatch):
+    """A table written (or verified) here is stamped: status then checks its stamp, not its data; without a stamp,
+    or once the file changed, it reads the table whole again, and writes nothing either way."""
+    from collections import Counter
+
+    results = tmp_path / "results"
+    assert cli(results, "reproduce").exit_code == 0
+    reads = Counter()
+    real = store.read_table
+    monkeypatch.setattr(store, "read_table", lambda path: reads.update([path.parent.name]) or real(path))
+    code, st = status(results)
+    assert code == 0 and not reads, reads
+
+    stamps = results / "quick" / store.STAMPS
+    saved = stamps.read_bytes()
+    stamps.unlink()  # e.g. a results folder copied from elsewhere without its stamps
+    code, st = status(results)
+    assert st["quick"]["state"] == "current" and reads == Counter(quick=1)
+    assert code == 1 and st["quick"]["recording"] == "stale"  # its key was in the stamps too: rewritten next time
+    assert not stamps.exists()  # status writes nothing, not even a stamp
+
+    stamps.write_bytes(saved)
+    table = results / "quick" / os.path.basename(st["quick"]["table"])
+    data = table.read_bytes()
+    table.write_bytes(data[:-100] + bytes(100))  # the same size, another file
+    code, st = status(results)
+    assert code == 1 and st["quick"]["state"] == "corrupt" and reads == Counter(quick=2)

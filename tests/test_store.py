@@ -69,26 +69,68 @@ def test_tampered_data_is_not_a_cache_hit(tmp_path):
     assert store.check_cached(path, "abc") == "data does not match its stored checksum"
 
 
-def test_a_warm_reproduce_reads_each_table_once(tmp_path, monkeypatch):
-    """The run, the figure and the manifest share one handle on the stored table (experiments.Stored): a
-    reproduce whose every table is a cache hit reads each table once, for its check."""
+def _fig03_folder(tmp_path):
+    """An experiments folder with a small Fig. 3 in it, and the CLI arguments of a reproduce into tmp_path."""
+    exps = tmp_path / "experiments"
+    exps.mkdir()
+    source = (Path(__file__).resolve().parents[1] / "experiments" / "fig03.toml").read_text()
+    (exps / "fig03.toml").write_text(source.replace("alpha_num = 40", "alpha_num = 5"))
+    return {"ACCPLAT_EXPERIMENTS": str(exps)}, ["--results-dir", str(tmp_path / "results"), "reproduce"]
+
+
+def test_a_noop_reproduce_reads_draws_and_records_nothing(tmp_path, monkeypatch):
+    """A reproduce whose every table, figure and recording is current reads no table (the stamps say they are
+    the files verified or written here), draws no figure and writes no recording; --force redoes all three."""
     from collections import Counter
+
+    from typer.testing import CliRunner
+
+    from accplat import experiments, store
+    from accplat.cli import app
+
+    env, args = _fig03_folder(tmp_path)
+    assert CliRunner().invoke(app, args, env=env).exit_code == 0
+    calls = Counter()
+    for module, name in ((store, "read_table"), (experiments, "write_recording"), (store, "write_table")):
+        real = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda *a, _real=real, _name=name, **k: calls.update([_name]) or
+                            _real(*a, **k))
+    figure = tmp_path / "results" / "figures" / "fig03.png"
+    before = figure.stat().st_mtime_ns
+    r = CliRunner().invoke(app, args, env=env)
+    assert r.exit_code == 0 and "cache hit" in r.output and "figure current" in r.output, r.output
+    assert "recording current" in r.output and not calls, calls
+    assert figure.stat().st_mtime_ns == before
+    r = CliRunner().invoke(app, [*args, "--force"], env=env)
+    assert r.exit_code == 0 and "figure -> " in r.output and "recording -> " in r.output
+    assert calls["write_table"] == 1 and calls["write_recording"] == 1
+    assert figure.stat().st_mtime_ns != before
+
+
+def test_editing_one_view_redraws_that_kinds_figures_only(tmp_path, monkeypatch):
+    """A figure's key holds its view's source: a changed view (here a copy of the package with one view edited)
+    redraws the figures of its kind and no other, and rewrites their recordings; the tables stay cache hits."""
+    import shutil
 
     from typer.testing import CliRunner
 
     from accplat import store
     from accplat.cli import app
 
-    exps = tmp_path / "experiments"
-    exps.mkdir()
-    source = (Path(__file__).resolve().parents[1] / "experiments" / "fig03.toml").read_text()
-    (exps / "fig03.toml").write_text(source.replace("alpha_num = 40", "alpha_num = 5"))
-    env = {"ACCPLAT_EXPERIMENTS": str(exps)}
-    args = ["--results-dir", str(tmp_path / "results"), "reproduce"]
+    env, args = _fig03_folder(tmp_path)
+    exps = Path(env["ACCPLAT_EXPERIMENTS"])
+    fig09 = (Path(__file__).resolve().parents[1] / "experiments" / "fig09.toml").read_text()
+    (exps / "fig09.toml").write_text(fig09)
     assert CliRunner().invoke(app, args, env=env).exit_code == 0
-    reads = Counter()
-    real = store.read_table
-    monkeypatch.setattr(store, "read_table", lambda path: reads.update([path.name]) or real(path))
+    copy = tmp_path / "package"
+    shutil.copytree(store.PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    view = copy / "views" / "brake_closed_form.py"  # fig03's kind; fig09 is a perturbation
+    view.write_text(view.read_text() + "\n# restyled\n")
+    monkeypatch.setattr(store, "PACKAGE_DIR", copy)
     r = CliRunner().invoke(app, args, env=env)
-    assert r.exit_code == 0 and "cache hit" in r.output
-    assert list(reads.values()) == [1], reads
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert "fig03: figure -> " in r.output and "fig09: figure current" in r.output, r.output
+    assert any(line.startswith("fig03: recording -> ") for line in lines)
+    assert any(line.startswith("fig09: recording current") for line in lines)
+    assert "computed in" not in r.output

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import pandas as pd
 
 from ..config import ConfigError, Experiment, Vehicles, numbers
 from .common import Progress, no_progress
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,7 @@ def placed(exp: Experiment, m: int) -> tuple[Vehicles, ...]:
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """One run per spacing, with its summaries."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     _, a_lead = simulate.leader(exp)

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..config import ConfigError, Experiment, choice, numbers
 from . import collision_boundary
 from .common import Progress, no_progress, run_models, snap, stack
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 FAMILIES = ("b_max", "vehicles", "kappa", "theta")  # model fields a family may vary (kappa, theta: law cacc)
 

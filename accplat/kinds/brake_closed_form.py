@@ -6,12 +6,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import pandas as pd
 
 from .. import stability
 from ..config import Experiment, integer, number
 from .common import Progress, axis, no_progress
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,7 @@ def planned_runs(exp: Experiment) -> int:
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """At k = k_min(alpha), vehicle 1's H(t0) and v(t0) from Eqs. 4.15/4.17 and from the kernel."""
+    import pandas as pd
     from .. import executors, simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

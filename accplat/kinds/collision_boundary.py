@@ -9,13 +9,16 @@ above); where it is not, the table says so, and the boundary reported is still t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import params, search
 from ..config import ConfigError, Experiment, box_corners, choice, integer, number
 from .common import Progress, axis, no_progress, run_models, snap, unsafe
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,7 @@ def planned_runs(exp: Experiment) -> int:
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Per column: the highest row value with a collision and the lowest one above it without."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

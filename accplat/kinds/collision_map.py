@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import stability
 from ..config import ConfigError, Experiment, box_corners, flag
 from .common import AlphaKGrid, Progress, axis, no_progress, run_models, snap, stack, unsafe
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,7 @@ def linear(exp: Experiment, xs: np.ndarray, ys: np.ndarray) -> dict:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Every cell of every variant: collided (or diverged), the first colliding vehicle and time, the smallest
     headway, and the cell's linear analysis."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import search
 from ..config import ConfigError, Experiment, choice, integer, number, numbers
 from .common import Progress, no_progress, unsafe
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 CRITICAL_SCAN_POINTS = 21  # |dv| from 0 to its limit, before bisection
 
@@ -71,6 +74,7 @@ def _critical_dv(exp: Experiment, sign: float, dv_max: float, resolution: float)
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """The time series of one perturbed platoon (every `every`-th step, long format), per-vehicle peak |a|
     (from every step), and the critical dv of vehicle 1 above and below v0."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import search
 from ..config import ConfigError, Experiment, Model, Perturbation, integer, number, numbers
 from .common import Progress, no_progress, unsafe
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,7 @@ def variants(exp: Experiment) -> list[Model]:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Per variant and ray, the largest perturbation (dx, dv) of vehicle 1 from which the platoon recovers
     (final speeds within recover_tol of v0) without a collision. Scan, then bisect the radius."""
+    import pandas as pd
     from .. import executors, simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

@@ -11,13 +11,16 @@ window (the last `window` seconds), and the uniform flow's linear growth rate (a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import road
 from ..config import ConfigError, Experiment, integer, number, ring_state
 from .common import Progress, no_progress
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 ROADS = ("ring",)
 KMH = 3.6  # km/h per m/s
@@ -106,6 +109,7 @@ def simulate_readings(exp: Experiment, tr: dict) -> dict:
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """The ring's time series to the end or its first collision, and its readings."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
     from ..config import vehicle_models
 

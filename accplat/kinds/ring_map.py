@@ -16,15 +16,18 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import road
 from ..config import (ConfigError, Experiment, box_corners, integer, number, numbers, ring_state,
                       vehicle_models)
 from .common import AlphaKGrid, Progress, axis, no_progress, snap, stack, unsafe
 from .ring import linear_growth
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 ROADS = ("ring",)
 OUTCOMES = ("decays", "stop_and_go", "collision")  # the classes, in the order the views colour them
@@ -127,6 +130,7 @@ def critical(ring: Experiment, model, x: str, lo: float, hi: float, resolution: 
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Every cell of every ring: its outcome, disturbance, measured and linear growth, and the chain's verdict."""
+    import pandas as pd
     from .. import executors, simulate, stability  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

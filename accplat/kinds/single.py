@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..config import Experiment
 from .common import Progress, no_progress
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 
 ROADS = ("open", "ring")  # one platoon runs on either road
@@ -45,6 +48,7 @@ def trajectory(exp: Experiment, every: int, stop_at_collision: bool = False) -> 
 
 def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
     """The per-vehicle table (vehicle 1 first) and the run's outcome, from a trajectory's summaries."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     table = pd.DataFrame({"vehicle": np.arange(1, exp.model.vehicles + 1),

@@ -5,13 +5,16 @@ x column, the smallest y with a collision, bisected."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import params, search, stability
 from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number, numbers
 from .common import Progress, axis, no_progress, run_models, snap, unsafe
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
 
 LINEAR_COLUMNS = ("string_stable", "internally_stable", "low_frequency_stable", "peak_gain", "resonant_peak",
                   "oscillatory")
@@ -80,6 +83,7 @@ def planned_runs(exp: Experiment) -> int:
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """The map's cells, then per column the boundary: the first (string-stable, if `boundary_in_stable`) cell
     along y with a collision, bisected against the safe cell below it."""
+    import pandas as pd
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 
 from ..config import Experiment
 from ..kinds.acc_share import placed
 from .common import Recorded, finish, new_figure
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import stability
 from ..config import Experiment
 from .common import Recorded, finish, label, new_figure
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 COLOURS = ("tab:red", "tab:orange", "tab:green", "tab:blue", "tab:purple", "tab:brown")
 NAMES = {"b_max": "b_max = {:g} m/s²", "vehicles": "N = {:g}", "kappa": "κ = {:g}", "theta": "θ = {:g} s"}

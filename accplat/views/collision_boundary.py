@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import stability
 from ..config import Experiment
 from .common import Recorded, finish, label, new_figure, spread
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from matplotlib.colors import ListedColormap
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
 from ..config import Experiment
 from .common import Recorded, label, save_captioned
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 CLASSES = ("no collision", "collision", "collides only in the mixed platoon")
 COLOURS = ("0.88", "#f4b6b6", "tab:red")
@@ -28,6 +27,8 @@ def grid(sub: pd.DataFrame, x: str, y: str, column: str) -> tuple[np.ndarray, np
 
 def only_mixed(table: pd.DataFrame, x: str, y: str) -> pd.DataFrame:
     """The cells where the uniform platoon is safe and the mixed one is not."""
+    import pandas as pd
+
     u = table[table["variant"] == "uniform"].set_index([x, y])["unsafe"]
     m = table[table["variant"] == "mixed"].set_index([x, y])["unsafe"]
     both = pd.concat({"uniform": u, "mixed": m}, axis=1).dropna()
@@ -37,6 +38,12 @@ def only_mixed(table: pd.DataFrame, x: str, y: str) -> pd.DataFrame:
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     """One panel per variant: cells by verdict (the mixed panel marks the cells only it collides in), the
     contour where every vehicle's loop stops being internally stable, and the string-stability line."""
+    import pandas as pd
+    from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     sw = exp.sweep
     names = [v for v in ("uniform", "mixed") if v in set(table["variant"])]
     fig = Figure(figsize=(6.2 * len(names), 5.4))
@@ -78,6 +85,8 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
     """A cell where the uniform platoon is safe and the mixed one collides (among those where every vehicle's
     loop is internally stable if there are any, the one with the largest y, then the smallest x), run both ways;
     the map of the mixed platoon's verdicts. With no such cell, the uniform and mixed runs at the grid's centre."""
+    import pandas as pd
+
     sw = exp.sweep
     extra = only_mixed(table, sw.x, sw.y) if exp.vehicles else pd.DataFrame()
     if len(extra):

@@ -7,13 +7,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-# Figures are made as plain Figure objects, never through pyplot: saving one needs no GUI backend, and importing
-# the views leaves a notebook's backend (inline) as it was.
-from matplotlib.figure import Figure
 
 from ..params import label  # noqa: F401  (re-exported for the views)
 from ..store import atomic_write_bytes
-
 
 
 @dataclass(frozen=True)
@@ -32,6 +28,11 @@ class Recorded:
 
 def new_figure(height: float = 5.6):
     """One axes on the house's figure size, with room below for the caption."""
+    # Figures are made as plain Figure objects, never through pyplot: saving one needs no GUI backend, and importing
+    # the views leaves a notebook's backend (inline) as it was. matplotlib is imported here, where a figure is
+    # made, so that `accplat status` (which asks the views whether a kind has a figure) never loads it.
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(7.2, height))
     ax = fig.subplots()
     fig.subplots_adjust(bottom=0.27, top=0.93, left=0.11, right=0.97)

@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from matplotlib.figure import Figure
 
 from ..config import Experiment
 from .common import Recorded, new_figure, save_captioned
 
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
+
 
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     """`panels`: v and a of each vehicle drawn, with +-a_max; `offset`: the speeds stacked."""
+    from matplotlib.figure import Figure
+
     sw = exp.sweep
     vehicles = [int(v) for v in sw.plot_vehicles]
     a_max = exp.model.a_max

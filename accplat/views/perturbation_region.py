@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..config import Experiment, Perturbation
 from ..kinds.perturbation_region import variants
 from .common import Recorded, finish, new_figure
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
 

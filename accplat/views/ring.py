@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from matplotlib.collections import LineCollection
 
 from ..config import Experiment
-from matplotlib.figure import Figure
 
 from .common import Recorded, finish
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 ZOOM_S = 120.0  # the lower panel: the last this many seconds, where single paths can be told apart
 
@@ -19,6 +20,9 @@ ZOOM_S = 120.0  # the lower panel: the last this many seconds, where single path
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     """Every vehicle's position around the ring against time, coloured by its speed (red: slow): the whole run
     (the analysis window shaded) and, below, its last ZOOM_S seconds; the readings in the caption."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(7.2, 8.2))
     ax, zoom = fig.subplots(2, 1, gridspec_kw=dict(height_ratios=(3, 2)))
     fig.subplots_adjust(bottom=0.2, top=0.95, left=0.11, right=0.86, hspace=0.3)

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from matplotlib.colors import ListedColormap
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
 from ..config import Experiment
 from ..kinds.ring_map import OUTCOMES
 from .common import Recorded, finish, label, new_figure
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 COLOURS = ("0.88", "tab:orange", "tab:red")  # decays, stop_and_go, collision
 NAMES = {"decays": "disturbance dies out", "stop_and_go": "stop-and-go, no collision", "collision": "collision"}
@@ -22,6 +22,10 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     """Two parameters: the outcome classes with the ring's linear line (growth rate 0) and the chain's string
     line; one parameter: the measured and the linear growth rate against x per ring size, with each ring's
     critical x."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     sw = exp.sweep
     fig, ax = new_figure(6.0)
     counts = ", ".join(f"{int((table['outcome'] == o).sum())} {NAMES[o]}" for o in OUTCOMES)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from ..config import Experiment
 from .common import Recorded
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 draw = None  # the table is the result
 

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from matplotlib.colors import ListedColormap
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
 from ..config import Experiment
 from .common import Recorded, label, save_captioned, spread
+
+if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
+    import pandas as pd
 
 
 def _edges(values: np.ndarray) -> np.ndarray:
@@ -24,6 +23,11 @@ def _edges(values: np.ndarray) -> np.ndarray:
 
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     """One panel per panel value: region classes from G, collision cells from the kernel, boundary markers."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     sw = exp.sweep
     pname, xname, yname = sw.panel or "panel", sw.x, sw.y
     threshold = exp.numerics.collision_threshold
