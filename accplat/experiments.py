@@ -269,8 +269,10 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
 
 def _record(exp: Experiment, handle: Stored) -> Path:
     """Write the recording of the handle's table and stamp it with its key (`output_key`)."""
+    import hashlib
+
     rrd = write_recording(exp, handle.read()[0], handle.recording, handle.hash)
-    store.set_stamp(rrd, key=output_key(exp, "recording"))
+    store.set_stamp(rrd, key=output_key(exp, "recording"), sha256=hashlib.sha256(rrd.read_bytes()).hexdigest())
     return rrd
 
 
@@ -278,8 +280,6 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
     """One experiment's line in results/manifest.json: where its outputs are, their checksums, its claim. The claim's
     verdict and the table's file checksum are kept in the table's stamp under a key of the table's hash, the hashes
     of the tables the claim compares with and the source of `claims.py`, and reused while that key holds."""
-    import hashlib
-
     from .claims import REFERENCES
 
     results_dir = result.path.parent.parent
@@ -293,7 +293,7 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
         from .claims import verdict
 
         table, meta = handle.read()
-        known = dict(key=claim_key, table_sha256=hashlib.sha256(result.path.read_bytes()).hexdigest(),
+        known = dict(key=claim_key, table_sha256=store.file_sha256(result.path),
                      claim=verdict(exp.name, exp, table, meta, {ref: o.read() for ref, o in others.items()}))
         store.set_stamp(result.path, entry=known)
     meta = handle.meta

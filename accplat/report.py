@@ -14,7 +14,6 @@ The README's verdict table is rendered from the same entries (`readme_table`), b
 from __future__ import annotations
 
 import base64
-import hashlib
 import html
 import json
 import shutil
@@ -100,7 +99,7 @@ def _data_uri(png: bytes) -> str:
 def _meta(entry: dict) -> dict:
     """The table's stored metadata, or {} if the table is gone."""
     try:
-        return store.read_meta(Path(entry["table"]))
+        return store.stored_meta(Path(entry["table"]))
     except Exception:  # noqa: BLE001 - a missing/unreadable table shows as missing provenance, not a crash
         return {}
 
@@ -121,7 +120,7 @@ def screenshot_path(results_dir: Path, entry: dict) -> Path | None:
     rrd = entry.get("recording")
     if not rrd or not Path(rrd).is_file():
         return None
-    digest = hashlib.sha256(Path(rrd).read_bytes()).hexdigest()[:16]
+    digest = store.file_sha256(Path(rrd))[:16]
     return Path(results_dir) / "screenshots" / f"{entry['name']}-{digest}.png"
 
 

@@ -241,6 +241,20 @@ def read_meta(path: Path) -> dict:
     return json.loads(schema.metadata[META_KEY])
 
 
+def stored_meta(path: Path) -> dict:
+    """A stored table's metadata: from its stamp where the file is the one stamped, else read (`read_meta`)."""
+    s = stamp(path)
+    return s["meta"] if s is not None and isinstance(s.get("meta"), dict) else read_meta(path)
+
+
+def file_sha256(path: Path) -> str:
+    """sha256 of a file's bytes: from its stamp (`sha256`) where the file is the one stamped, else computed."""
+    s = stamp(path)
+    if s is not None and isinstance(s.get("sha256"), str):
+        return s["sha256"]
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def read_table(path: Path) -> tuple[pd.DataFrame, dict]:
     """A stored table and its provenance metadata."""
     import pyarrow.parquet as pq

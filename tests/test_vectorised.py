@@ -46,3 +46,41 @@ def test_the_lanes_loop_compiles_to_packed_double_arithmetic(tmp_path):
     # Vectorised, the eight lanes loops (four laws' commands, four actuator branches) hold about 300 packed
     # operations; with signed indices (numba's wraparound hides the access pattern) 48 are left (seen).
     assert counts["packed"] >= 100, counts
+
+
+LAW_CODE = """
+import json, re
+from accplat import kernel, laws
+out = {}
+for name in laws.NAMES:  # each law's lanes loop alone: a constant law id leaves the one arm
+    src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({laws.LAW_ID[name]}, lp, st, me, pme, front)\\n"
+    ns = dict(_lanes_law=kernel._lanes_law)
+    exec(src, ns)
+    fn = kernel.njit(**dict(kernel.JIT, cache=False))(ns["one"])
+    u = kernel.numba.types.uint64
+    sig = (kernel.numba.types.float64[::1],) * 2 + (u, u, u)
+    fn.compile(sig)
+    # the compiled function itself: its block up to the next symbol (the CPython wrapper, which calls the NRT)
+    asm = fn.inspect_asm(sig).split("\\t.globl\\t")[1]
+    assert asm.startswith("_ZN") and "cpython" not in asm.splitlines()[0], asm[:200]
+    out[name] = dict(packed=len(re.findall(r"v(?:mul|add|sub|div|max|min|fmadd\\w*)pd\\s+[^\\n]*%[yz]mm", asm)),
+                     calls=re.findall(r"\\bcall[lq]?\\s+([^\\n]*)", asm))
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(not _has_avx(), reason="no AVX2 or AVX-512 on this CPU: nothing packed to look for")
+def test_every_laws_lanes_loop_is_vectorised_and_calls_nothing(tmp_path):
+    """Each law's loop over the lanes, compiled alone: packed double arithmetic and no call at all, so no libm
+    function (tanh, pow, exp: scalar calls that keep LLVM from vectorising; accplat.elementary has its own)."""
+    r = subprocess.run([sys.executable, "-c", LAW_CODE], capture_output=True, text=True, timeout=600,
+                       cwd=Path(__file__).resolve().parents[1],
+                       env={"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path), "HOME": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    counts = json.loads(r.stdout.strip().splitlines()[-1])
+    from accplat import laws
+
+    assert set(counts) == set(laws.NAMES)
+    for name, c in counts.items():
+        assert c["calls"] == [], (name, c["calls"])
+        assert c["packed"] >= 4, (name, c)
