@@ -618,13 +618,14 @@ def simulate(
     single = KINDS["single"]
     stop = not after_collision
     on_ring = exp.road.kind == "ring"
-    if rrd is None and not on_ring:
-        table, info = single.run(exp, stop_at_collision=stop)
-    else:  # one run gives both the summary and the recorded time series (a ring's readings need the rows)
-        traj = single.trajectory(exp, every=rrd_every, stop_at_collision=stop)
-        table, info = single.summary(exp, traj)
-        if rrd is not None:
-            experiments.write_recording(exp, table, rrd, experiments.key(exp), every=rrd_every, known={"run": traj})
+    # one run gives both the summary and, where asked for, the recorded time series (a ring's readings need the
+    # rows); without them, the same run as `single.run` (one row at t = 0 and one at the end), and no pandas
+    every = rrd_every if rrd is not None or on_ring else single.summary_every(exp)
+    traj = single.trajectory(exp, every=every, stop_at_collision=stop)
+    table, info = single.columns(exp, traj), single.outcome(traj)
+    if rrd is not None:
+        experiments.write_recording(exp, single.summary(exp, traj)[0], rrd, experiments.key(exp), every=rrd_every,
+                                    known={"run": traj})
     stopped = bool(info["collided"]) and stop
     out = dict(collided=info["collided"], diverged=info["diverged"], collision_time=info["collision_time"],
                collision_vehicle=info["collision_vehicle"], stopped_at_collision=stopped,
@@ -661,9 +662,9 @@ def simulate(
         typer.echo("ran on after the collision (--after-collision): vehicles pass through each other, and the "
                    "numbers below include the run after the crash")
     typer.echo(f"{'vehicle':>7} {'min H [m]':>11} {'at t [s]':>9} {'peak|a|':>8} {'min v':>8} {'max v':>8}")
-    for r in table.itertuples():
-        typer.echo(f"{r.vehicle:7d} {r.min_headway:11.4g} {r.min_headway_time:9.2f} {r.peak_abs_a:8.4f} "
-                   f"{r.min_speed:8.3f} {r.max_speed:8.3f}")
+    for n, min_h, at, peak, v_lo, v_hi in zip(*(table[c] for c in ("vehicle", "min_headway", "min_headway_time",
+                                                                    "peak_abs_a", "min_speed", "max_speed"))):
+        typer.echo(f"{n:7d} {min_h:11.4g} {at:9.2f} {peak:8.4f} {v_lo:8.3f} {v_hi:8.3f}")
 
 
 @app.command()

@@ -36,6 +36,11 @@ def planned_runs(exp: Experiment) -> int:
     return 1
 
 
+def summary_every(exp: Experiment) -> int:
+    """The recording step of a run whose time series is not kept: one row at t = 0 and one at the end."""
+    return max(1, round(exp.numerics.duration / exp.numerics.dt))
+
+
 def trajectory(exp: Experiment, every: int, stop_at_collision: bool = False) -> dict:
     """The platoon's time series every `every`-th step, with its status and per-vehicle summaries; with
     stop_at_collision, up to the first collision only (accplat.simulate.run_trajectory)."""
@@ -46,17 +51,25 @@ def trajectory(exp: Experiment, every: int, stop_at_collision: bool = False) -> 
                                    stop_at_collision=stop_at_collision)
 
 
-def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
-    """The per-vehicle table (vehicle 1 first) and the run's outcome, from a trajectory's summaries."""
-    import pandas as pd
+def columns(exp: Experiment, traj: dict) -> dict:
+    """The per-vehicle table's columns (vehicle 1 first), NumPy arrays, from a trajectory's summaries."""
     from .. import simulate  # the numba kernel: loaded when a run starts
 
-    table = pd.DataFrame({"vehicle": np.arange(1, exp.model.vehicles + 1),
-                          **{name: traj[name] for name in simulate.BATCH_FIELDS}})
-    info = dict(kernel_runs=1, collided=bool(traj["collided"]), diverged=bool(traj["diverged"]),
+    return {"vehicle": np.arange(1, exp.model.vehicles + 1), **{name: traj[name] for name in simulate.BATCH_FIELDS}}
+
+
+def outcome(traj: dict) -> dict:
+    """The run's outcome (whether and where it collided or diverged), from a trajectory."""
+    return dict(kernel_runs=1, collided=bool(traj["collided"]), diverged=bool(traj["diverged"]),
                 collision_time=None if np.isnan(traj["collision_time"]) else float(traj["collision_time"]),
                 collision_vehicle=int(traj["collision_vehicle"]) or None)
-    return table, info
+
+
+def summary(exp: Experiment, traj: dict) -> tuple[pd.DataFrame, dict]:
+    """The per-vehicle table (`columns`) and the run's outcome (`outcome`), from a trajectory's summaries."""
+    import pandas as pd
+
+    return pd.DataFrame(columns(exp, traj)), outcome(traj)
 
 
 def run(exp: Experiment, progress: Progress = no_progress,
@@ -67,7 +80,6 @@ def run(exp: Experiment, progress: Progress = no_progress,
     An experiment's table (`accplat run`) covers the whole run, through a collision (stop_at_collision False, as
     it always has: its data does not change); `accplat simulate` stops at the first collision unless told
     otherwise."""
-    every = max(1, round(exp.numerics.duration / exp.numerics.dt))
-    table, info = summary(exp, trajectory(exp, every=every, stop_at_collision=stop_at_collision))
+    table, info = summary(exp, trajectory(exp, every=summary_every(exp), stop_at_collision=stop_at_collision))
     progress(1, 1)
     return table, info
