@@ -232,7 +232,7 @@ def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
         num, p = exp.numerics, simulate.platoon(exp)
         m = config.with_b_max(exp.model)
         c = np.array(laws.coefficient_row(m))
-        plain = _plain_reference(laws.LAWS[law].command)
+        plain = _plain_reference(laws.kernel_command(m))
         rows = a_full.size + 1
         plain(c, float(m.a_max), float(m.b_max), 0.0, p.H0.copy(), p.v0.copy(), float(p.v_lead0), a_full[:1],
               float(num.dt), *(np.empty((2, VEHICLES)) for _ in range(4)), np.empty(2), np.empty(2),

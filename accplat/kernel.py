@@ -45,7 +45,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from . import laws
+from . import elementary, laws
 from .laws import N_COEF
 
 # The parameter matrix's columns: per vehicle, its law (an id of accplat.laws, as a float), the feed-forward delay
@@ -59,7 +59,7 @@ N_PARAMS = PARAM_C0 + N_COEF
 # loops below: an edit of a law alone would leave a stale kernel in the cache. So the cache lives in a directory
 # named by the hash of the sources the compiled code depends on (under $NUMBA_CACHE_DIR where it is set, else in
 # accplat/__pycache__), and a changed law is a fresh compile.
-_SOURCES = [Path(__file__)] + sorted(Path(laws.__file__).parent.glob("*.py"))
+_SOURCES = [Path(__file__), Path(elementary.__file__)] + sorted(Path(laws.__file__).parent.glob("*.py"))
 _KEY = hashlib.sha256(b"".join(p.read_bytes() for p in _SOURCES)).hexdigest()[:16]
 _CACHE_ROOT = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).parent / "__pycache__")
 _previous_cache_dir = numba.config.CACHE_DIR
@@ -101,9 +101,14 @@ def _generated(name: str, source: str, namespace: dict):
 
 
 INLINE = dict(inline="always", nogil=True, error_model="numpy")  # the laws' commands and the generated dispatch
+# The elementary functions first: the laws' commands call them (ovm's tanh, idm's pow), and numba resolves a
+# called function when it compiles the caller. error_model="numpy" matters to them: numba's "python" model checks
+# every division for zero, and log, tanh and pow would not vectorise.
+elementary.compile_functions(njit(**INLINE))
 laws.compile_commands(njit(**INLINE))
-_LAW_IDS = tuple(laws.LAW_ID[name] for name in laws.NAMES)
-_COMMANDS = {f"law_{laws.LAW_ID[n]}": laws.LAWS[n].command for n in laws.NAMES}
+# One id per (law, command): a law's variants (laws.VARIANTS) are laws of their own to the kernel.
+_LAW_IDS = tuple(range(len(laws.KERNEL_COMMANDS)))
+_COMMANDS = {f"law_{i}": getattr(laws.LAWS[name], command) for (name, command), i in laws.KERNEL_ID.items()}
 _COMMAND_ARGS = "c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front, a_front"
 # The law's command A (before the actuator) for a runtime law id: the scalar loop's dispatch.
 _command = njit(**INLINE)(_generated(

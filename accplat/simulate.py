@@ -27,7 +27,7 @@ def param_row(model: Model, num: Numerics) -> np.ndarray:
     the actuator's a_max, b_max (unset: a_max, the symmetric limit), tau, xi, and the law's coefficients."""
     model = with_b_max(model)
     ff = check_feedforward(model, num, "round")
-    return np.array([laws.LAW_ID[model.law], ff, model.a_max, model.b_max, model.tau, model.xi,
+    return np.array([laws.kernel_id(model), ff, model.a_max, model.b_max, model.tau, model.xi,
                      *laws.coefficient_row(model)], dtype=np.float64)
 
 

@@ -186,7 +186,7 @@ def test_the_plain_reference_gives_the_single_run_paths_numbers(law):
     rows = a_lead.size + 1
     out = [np.empty((rows, bench.VEHICLES)) for _ in range(4)] + [np.empty(rows), np.empty(rows)]
     stats = np.empty((5, bench.VEHICLES))
-    bench._plain_reference(laws.LAWS[law].command)(np.array(laws.coefficient_row(m)), m.a_max, m.b_max, 5.0,
+    bench._plain_reference(laws.kernel_command(m))(np.array(laws.coefficient_row(m)), m.a_max, m.b_max, 5.0,
                                                    p.H0.copy(), p.v0.copy(), p.v_lead0, a_lead, num.dt, *out, stats)
     for got, key in zip(out, ("H", "v", "a", "x", "v_lead", "x_lead")):
         assert np.array_equal(got, want[key]), key

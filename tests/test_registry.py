@@ -44,10 +44,12 @@ def test_the_registry_finds_every_kind_module():
     assert {"collision_boundary", "stability_map", "single"} <= set(KINDS)
 
 
-def test_numbas_cache_is_keyed_by_the_kernel_and_law_sources(tmp_path):
-    """numba's cache watches the decorated function's own file only, and the laws' commands are compiled into the
-    kernel's loops: the cache directory is named by a hash of kernel.py and every law module, so an edit of a law
-    alone is a fresh compile (here: the key of a copy of the package with one law edited differs)."""
+@pytest.mark.parametrize("edited", ["laws/ovm.py", "elementary.py"])
+def test_numbas_cache_is_keyed_by_the_kernel_and_law_sources(tmp_path, edited):
+    """numba's cache watches the decorated function's own file only, and the laws' commands and the elementary
+    functions they call are compiled into the kernel's loops: the cache directory is named by a hash of kernel.py,
+    elementary.py and every law module, so an edit of a law or of an elementary function alone is a fresh compile
+    (here: the key of a copy of the package with one of them edited differs)."""
     import hashlib
     import shutil
     from pathlib import Path
@@ -55,12 +57,12 @@ def test_numbas_cache_is_keyed_by_the_kernel_and_law_sources(tmp_path):
     from accplat import kernel, laws
 
     here = Path(kernel.__file__).parent
-    sources = [here / "kernel.py", *sorted((here / "laws").glob("*.py"))]
+    sources = [here / "kernel.py", here / "elementary.py", *sorted((here / "laws").glob("*.py"))]
     assert kernel._KEY == hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()[:16]
     assert kernel._KEY in kernel._run_one._cache._cache_path
     copy = tmp_path / "accplat"
     shutil.copytree(here, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    (copy / "laws" / "ovm.py").write_text((copy / "laws" / "ovm.py").read_text() + "\n# edited\n")
+    (copy / edited).write_text((copy / edited).read_text() + "\n# edited\n")
     code = f"import sys; sys.path.insert(0, {str(tmp_path)!r}); import accplat.kernel as k; print(k._KEY)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                        env={"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path / "cache")})

@@ -16,7 +16,13 @@ A law module defines
     dt_bound(m)            the largest update time dt it tolerates (its fastest time constant);
     linearise(m, v)        (dA/dH, dA/dv, dA/dv_front, dA/da_front) at the equilibrium of speed v, NumPy, broadcasting
                            over arrays of parameters; accplat.stability builds G(s) from them;
-and, where the law reads the predecessor's acceleration over a delay, `feedforward_delay(m)` [s].
+and, where the law reads the predecessor's acceleration over a delay, `feedforward_delay(m)` [s]; where one formula
+needs a cheaper specialised form for some parameters (idm: a product in place of pow for an integer delta),
+    VARIANTS               names of further commands in the module, each with `command`'s signature,
+    variant(m)             which of "command" and VARIANTS model `m` uses,
+    INLINED                names of the helpers those commands share (the formula, written once), compiled with them.
+Each (law, command) pair is a kernel law id of its own (`KERNEL_ID`), so that a chunk of the lanes runs one of them
+and never evaluates the other: a select would compute both sides in every lane.
 
 The registry below finds every module of this package, gives each law a fixed id (its place in name order) and
 refuses, at import, a law missing a part. Adding a law is its module, its page in docs/laws/ and its tests.
@@ -49,15 +55,48 @@ def _load(name: str) -> ModuleType:
 
 
 LAWS: dict[str, ModuleType] = {name: _load(name) for name in NAMES}
-LAW_ID = {name: i for i, name in enumerate(NAMES)}  # the kernel's per-vehicle law column
+LAW_ID = {name: i for i, name in enumerate(NAMES)}  # each law's place in name order: its `command`'s kernel id
+
+
+def commands(name: str) -> tuple[str, ...]:
+    """The names of law `name`'s commands: "command", then its VARIANTS."""
+    return ("command", *getattr(LAWS[name], "VARIANTS", ()))
+
+
+# The kernel's per-vehicle law column: one id per (law, command), each law's `command` at LAW_ID[law], the variants
+# after all of them.
+KERNEL_COMMANDS = tuple((name, "command") for name in NAMES) + tuple(
+    (name, c) for name in NAMES for c in commands(name)[1:])
+KERNEL_ID = {pair: i for i, pair in enumerate(KERNEL_COMMANDS)}
+
+
+def command_name(m) -> str:
+    """Which of its law's commands model `m` uses ("command" unless the law's `variant` says otherwise)."""
+    variant = getattr(LAWS[m.law], "variant", None)
+    name = variant(m) if variant else "command"
+    if name not in commands(m.law):
+        raise LawError(f"law {m.law!r}: variant {name!r} is not among its commands {commands(m.law)}")
+    return name
+
+
+def kernel_id(m) -> int:
+    """The kernel's law id of model `m`: its law and the command it uses."""
+    return KERNEL_ID[(m.law, command_name(m))]
+
+
+def kernel_command(m):
+    """The command function model `m` runs (compiled once `compile_commands` has run)."""
+    return getattr(LAWS[m.law], command_name(m))
 
 
 def compile_commands(njit) -> None:
-    """Replace every law's `command` by its numba-compiled form (`njit`: the kernel's decorator), all before any
-    is compiled, so that a law calling another's command (cacc calls davis's) calls the compiled one. Idempotent."""
-    for module in LAWS.values():
-        if not hasattr(module.command, "py_func"):
-            module.command = njit(module.command)
+    """Replace every law's commands and their INLINED helpers by their numba-compiled forms (`njit`: the kernel's
+    decorator), all before any is compiled, so that a law calling another's command (cacc calls davis's) calls
+    the compiled one. Idempotent."""
+    for name, module in LAWS.items():
+        for part in (*getattr(module, "INLINED", ()), *commands(name)):
+            if not hasattr(getattr(module, part), "py_func"):
+                setattr(module, part, njit(getattr(module, part)))
 
 
 def coefficient_row(m) -> tuple[float, ...]:

@@ -11,6 +11,8 @@ T = 1.6 s, s0 = 2 m, a = 0.73 m/s^2, b = 1.67 m/s^2, delta = 4 (their s1 = 0). T
 maximum acceleration; the shared actuator's clip [-b_max, a_max] still applies after it, and b_max defaults to
 a_max as for every law, so set b_max (e.g. 9 m/s^2, a physical limit) for human drivers that may brake hard
 (docs/laws/idm.md). The ratio s*/H grows without bound as H -> 0: the command is then clipped to -b_max.
+(v/v0)^delta is a product for an integer delta up to 4 and accplat.elementary's pow otherwise, vectorisable
+arithmetic both: libm's pow would keep the lanes scalar (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import math
 
 import numpy as np
 
+from .. import elementary
 from ..parameter import Param
 
 PARAMS = (
@@ -36,11 +39,33 @@ def coefficients(m):
     return m.a_idm, 1.0 / m.v0, m.delta, m.s0, m.T, 1.0 / (2.0 * math.sqrt(m.a_idm * m.b_idm))
 
 
-def command(a, inv_v0, delta, s0, T, inv_2sqrt_ab, c6, c7, H, v, v_front, a_front):
-    """Treiber et al. (2000), Eqs. (4)-(5)."""
+def acceleration(a, s0, T, inv_2sqrt_ab, free, H, v, v_front):
+    """Treiber et al. (2000), Eqs. (4)-(5), with the free-road term free = (v/v0)^delta given; (s*/H)^2 is a
+    product."""
     s_star = s0 + max(0.0, v * T + v * (v - v_front) * inv_2sqrt_ab)
     r = s_star / H
-    return a * (1.0 - (v * inv_v0) ** delta - r * r)
+    return a * (1.0 - free - r * r)
+
+
+def command(a, inv_v0, delta, s0, T, inv_2sqrt_ab, c6, c7, H, v, v_front, a_front):
+    """Eqs. (4)-(5) for any delta > 0: (v/v0)^delta by accplat.elementary.pow."""
+    return acceleration(a, s0, T, inv_2sqrt_ab, elementary.pow(v * inv_v0, delta), H, v, v_front)
+
+
+def command_integer_delta(a, inv_v0, delta, s0, T, inv_2sqrt_ab, c6, c7, H, v, v_front, a_front):
+    """Eqs. (4)-(5) for an integer delta up to elementary.POWI_MAX (the published 4): (v/v0)^delta as a product,
+    ((v/v0)^2)^2 at delta = 4 (elementary.powi), an eighth of pow's cost in the lanes."""
+    return acceleration(a, s0, T, inv_2sqrt_ab, elementary.powi(v * inv_v0, delta), H, v, v_front)
+
+
+VARIANTS = ("command_integer_delta",)
+INLINED = ("acceleration",)
+
+
+def variant(m) -> str:
+    """The product for an integer delta in [1, POWI_MAX], pow otherwise."""
+    d = float(m.delta)
+    return "command_integer_delta" if d == int(d) and 1 <= d <= elementary.POWI_MAX else "command"
 
 
 def equilibrium_headway(m, v):

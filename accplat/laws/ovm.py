@@ -14,10 +14,10 @@ Equilibrium: V(H) = v; the chain is string stable iff V'(H) <= a_ov / 2 (Bando e
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
+from .. import elementary
 from ..parameter import Param
 
 PARAMS = (
@@ -35,8 +35,9 @@ def coefficients(m):
 
 
 def command(a_ov, V1, V2, C1, C2, c5, c6, c7, H, v, v_front, a_front):
-    """Bando et al. (1995) with Helbing and Tilch's V."""
-    return a_ov * (V1 + V2 * math.tanh(C1 * H - C2) - v)
+    """Bando et al. (1995) with Helbing and Tilch's V; tanh from accplat.elementary (libm's would keep the lanes
+    scalar)."""
+    return a_ov * (V1 + V2 * elementary.tanh(C1 * H - C2) - v)
 
 
 def equilibrium_headway(m, v):
