@@ -19,8 +19,9 @@
   reference only: a different control law);
 * the single-run path (`simulate.run_trajectory`) per law against a plain numba loop for one platoon
   (`_plain_reference`), interleaved;
-* numba's cold compile time, the start-up of `accplat --help`, a warm `accplat simulate`, and (unless quick)
-  a full `accplat reproduce` warm and cold with its peak memory, each in a subprocess.
+* numba's cold compile time, the start-up of `accplat --help`, `list` and `laws`, a warm `accplat simulate`, and
+  (unless quick) a full `accplat reproduce` cold, warm and once more with nothing to redo, with its peak memory,
+  and `accplat status` on the result, each in a subprocess.
 
 Before anything is timed, every implementation is checked against the kernel on a shorter run of both
 models (`check_baselines`): a mismatch beyond round-off raises, and nothing is timed.
@@ -93,9 +94,13 @@ SIZES = {
 SUBPROCESS_TIMEOUT_S = 3600.0
 SUMO_LABEL = "speed reference only: a different control law"
 
-TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, single_run_vs_plain=1.0,
-               numpy_one_platoon=100.0,
-               numpy_batch=5.0, help_s=1.0)
+TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, law_vs_davis=0.6,
+               numpy_one_platoon=100.0, numpy_batch=5.0, help_s=0.5, list_s=0.5, laws_s=0.5, simulate_s=0.8,
+               status_s=1.0, noop_reproduce_s=5.0)
+# Laws held to TARGETS["law_vs_davis"] (the human-driver laws, whose tanh and pow are accplat.elementary's).
+LAWS_HELD_TO_DAVIS = ("idm", "ovm")
+# Reported, no longer targets: the single-run path against the plain loop (its milliseconds hide behind the start-up
+# of `accplat simulate`, which has a target of its own).
 
 # Imports the kernel and runs a tiny batch through the lanes, two platoons through the scalar loop and one
 # trajectory: both compiled loops, what every first sweep pays.
@@ -624,10 +629,11 @@ def _jit(repeats: int, notes: list) -> dict:
                  "reported")
 
     script = _console_script()
-    runs = [_run_child([*script, "--help"]) for _ in range(max(1, repeats))]
-    if any(r["rc"] != 0 for r in runs):
-        raise RuntimeError(f"accplat --help failed: {runs[0]['stderr']}")
-    out["help_s"] = statistics.median(r["wall_s"] for r in runs)
+    for key, args in (("help_s", ["--help"]), ("list_s", ["list"]), ("laws_s", ["laws"])):
+        runs = [_run_child([*script, *args]) for _ in range(max(1, repeats))]
+        if any(r["rc"] != 0 for r in runs):
+            raise RuntimeError(f"accplat {' '.join(args)} failed: {runs[0]['stderr']}")
+        out[key] = statistics.median(r["wall_s"] for r in runs)
 
     sim = [*script, "simulate", "--vehicles", str(VEHICLES), "--duration", "300", "--json"]
     first = _run_child(sim)  # fills the default numba cache if it is empty
@@ -650,16 +656,23 @@ def _reproduce(notes: list) -> dict:
             results = tmp / f"results-{name}"
             results.mkdir()
             runs[name] = _run_child([*script, "--results-dir", str(results), "reproduce"], env)
+        warm = [*script, "--results-dir", str(tmp / "results-warm")]
+        if runs["warm"]["rc"] == 0:  # into the warm folder again: every table, figure and recording current
+            runs["noop"] = _run_child([*warm, "reproduce"], env)
+            status = [_run_child([*warm, "status"], env) for _ in range(3)]
     failed = {k: r for k, r in runs.items() if r["rc"] != 0}
     if failed:
         for name, r in failed.items():
             notes.append(f"reproduce ({name}) exited with code {r['rc']} after {r['wall_s']:.1f} s: {r['stderr']}")
-        return dict(warm_s=None, cold_s=None, peak_rss_mb=None)
+        return dict(warm_s=None, cold_s=None, noop_s=None, status_s=None, peak_rss_mb=None)
     notes.append("reproduce: `accplat --results-dir <empty folder> reproduce`, cold = empty NUMBA_CACHE_DIR "
-                 "(compile included), warm = the same cache filled; peak_rss_mb is the larger of the two "
-                 f"(cold {runs['cold']['peak_rss_mb']:.0f} MB, warm {runs['warm']['peak_rss_mb']:.0f} MB)")
-    return dict(warm_s=runs["warm"]["wall_s"], cold_s=runs["cold"]["wall_s"],
-                peak_rss_mb=max(r["peak_rss_mb"] for r in runs.values()))
+                 "(compile included), warm = the same cache filled, noop = once more into the warm folder (nothing "
+                 "to redo); status_s: `accplat status` on that folder, median of 3; peak_rss_mb is the larger of "
+                 f"cold and warm (cold {runs['cold']['peak_rss_mb']:.0f} MB, warm {runs['warm']['peak_rss_mb']:.0f} "
+                 "MB)")
+    return dict(warm_s=runs["warm"]["wall_s"], cold_s=runs["cold"]["wall_s"], noop_s=runs["noop"]["wall_s"],
+                status_s=statistics.median(r["wall_s"] for r in status),  # exit 0: all current
+                peak_rss_mb=max(runs[k]["peak_rss_mb"] for k in ("cold", "warm")))
 
 
 def _machine(load_at_start: list | None = None) -> dict:
@@ -759,7 +772,7 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
                      "kernel and the baselines: the numbers may be low; rerun on an idle machine")
     jit = _jit(repeats, notes)
     if quick:
-        rep = dict(warm_s=None, cold_s=None, peak_rss_mb=None)
+        rep = dict(warm_s=None, cold_s=None, noop_s=None, status_s=None, peak_rss_mb=None)
         notes.append("reproduce skipped in quick mode")
     else:
         rep = _reproduce(notes)
@@ -836,12 +849,11 @@ def targets(result: dict) -> list[tuple[str, str, bool | str | None]]:
             met = "noisy"
         rows.append((f"batch speed-up on 2 cores >= {TARGETS['parallel_2_cores']}x ({model})",
                      _num(s, "x"), met))
-    for law, row in (result.get("single_run") or {}).items():
-        met = check(row["ratio"], TARGETS["single_run_vs_plain"])
-        if met is False and max(row["path_spread"], row["plain_spread"]) > NOISY_SPREAD:
-            met = "noisy"
-        rows.append((f"single run ({law}) >= {TARGETS['single_run_vs_plain']:.1f}x a plain loop",
-                     _num(row["ratio"], "x") + f" (spread {row['path_spread']:.0%} / {row['plain_spread']:.0%})", met))
+    laws_row = result.get("laws") or {}
+    for law in LAWS_HELD_TO_DAVIS:
+        ratio = _ratio(laws_row.get(law), laws_row.get("davis"))
+        rows.append((f"{law} >= {TARGETS['law_vs_davis']}x davis's rate (lanes, 1 core, same process)",
+                     _num(ratio, "x"), check(ratio, TARGETS["law_vs_davis"])))
     rows.append((f"kernel vs numpy, one platoon >= {TARGETS['numpy_one_platoon']:.0f}x",
                  _num(r["kernel_vs_numpy_one_platoon"], "x"),
                  check(r["kernel_vs_numpy_one_platoon"], TARGETS["numpy_one_platoon"])))
@@ -849,9 +861,14 @@ def targets(result: dict) -> list[tuple[str, str, bool | str | None]]:
                  f"{_num(r['kernel_batch_vs_numpy_batch'], 'x')}; "
                  f"{_num(r['kernel_batch_all_cores_vs_numpy_batch'], 'x')}",
                  check(r["kernel_batch_vs_numpy_batch"], TARGETS["numpy_batch"])))
-    help_s = j["help_s"]
-    rows.append((f"accplat --help <= {TARGETS['help_s']:.0f} s", _num(help_s, " s"),
-                 None if help_s is None else help_s <= TARGETS["help_s"]))
+    rep = result.get("reproduce") or {}
+    for what, key, value in (("accplat --help", "help_s", j.get("help_s")), ("accplat list", "list_s", j.get("list_s")),
+                             ("accplat laws", "laws_s", j.get("laws_s")),
+                             ("accplat simulate --json, warm", "simulate_s", j.get("simulate_warm_s")),
+                             ("accplat status, everything current", "status_s", rep.get("status_s")),
+                             ("accplat reproduce, everything current", "noop_reproduce_s", rep.get("noop_s"))):
+        rows.append((f"{what} <= {TARGETS[key]:g} s", _num(value, " s"),
+                     None if value is None else value <= TARGETS[key]))
     return rows
 
 
@@ -896,7 +913,8 @@ def format_table(result: dict) -> str:
         lines.append("")
     single = result.get("single_run") or {}
     if single:
-        lines += [f"single run (run_trajectory), 1 core {'':{w - 36}} {'path':>12} {'plain loop':>12} {'ratio':>8}"]
+        lines += ["single run (run_trajectory), 1 core: reported, no longer a target",
+                  f"  {'':{w}} {'path':>12} {'plain loop':>12} {'ratio':>8}"]
         for law, row in single.items():
             lines.append(f"  {law:{w}} {_num(row['path']):>12} {_num(row['plain']):>12} {_num(row['ratio'], 'x'):>8}")
         lines.append("")
@@ -913,7 +931,11 @@ def format_table(result: dict) -> str:
               "start-up and end to end",
               f"  {'numba cold compile':{w}} {_num(j['cold_compile_s'], ' s'):>12}",
               f"  {'accplat --help':{w}} {_num(j['help_s'], ' s'):>12}",
+              f"  {'accplat list':{w}} {_num(j.get('list_s'), ' s'):>12}",
+              f"  {'accplat laws':{w}} {_num(j.get('laws_s'), ' s'):>12}",
               f"  {'accplat simulate (300 s, warm cache)':{w}} {_num(j['simulate_warm_s'], ' s'):>12}",
+              f"  {'accplat status, everything current':{w}} {_num(rep.get('status_s'), ' s'):>12}",
+              f"  {'accplat reproduce, everything current':{w}} {_num(rep.get('noop_s'), ' s'):>12}",
               f"  {'accplat reproduce, warm cache':{w}} {_num(rep['warm_s'], ' s'):>12}",
               f"  {'accplat reproduce, cold cache':{w}} {_num(rep['cold_s'], ' s'):>12}",
               f"  {'accplat reproduce, peak RSS':{w}} {_num(rep['peak_rss_mb'], ' MB'):>12}",

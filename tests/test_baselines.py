@@ -118,9 +118,10 @@ def test_run_bench_quick_writes_json(tmp_path):
     assert all(result["baselines"][key] > 0 for key in ("numpy_one_platoon", "numpy_batch", "python_one_platoon"))
     assert {"kernel_vs_numpy_one_platoon", "kernel_batch_vs_numpy_batch", "kernel_vs_python_one_platoon"} \
         <= set(result["ratios"])
-    assert set(result["jit"]) == {"cold_compile_s", "help_s", "simulate_warm_s"}
-    assert result["jit"]["help_s"] > 0 and result["jit"]["simulate_warm_s"] > 0
-    assert result["reproduce"] == {"warm_s": None, "cold_s": None, "peak_rss_mb": None}
+    assert set(result["jit"]) == {"cold_compile_s", "help_s", "list_s", "laws_s", "simulate_warm_s"}
+    assert all(result["jit"][k] > 0 for k in ("help_s", "list_s", "laws_s", "simulate_warm_s"))
+    assert result["reproduce"] == {"warm_s": None, "cold_s": None, "noop_s": None, "status_s": None,
+                                   "peak_rss_mb": None}
     assert {"cpu_count", "platform", "python", "numpy", "numba", "cpu_model"} <= set(result["machine"])
     assert isinstance(result["notes"], list) and all(isinstance(n, str) for n in result["notes"])
     if result["baselines"]["sumo_one_platoon"] is None:
@@ -149,9 +150,9 @@ def test_a_missed_target_with_a_wide_spread_is_noisy_not_missed():
     assert "spread 30%" in bench.targets(result(4e8, 0.30))[0][1]
 
 
-def test_the_speed_up_and_the_single_run_verdicts_are_noisy_when_their_repeats_disagree():
-    """A missed two-core speed-up is [MISSED] only when both timings behind it agree within NOISY_SPREAD, and the
-    single-run ratio likewise; otherwise [noisy]."""
+def test_the_speed_up_verdict_is_noisy_when_its_repeats_disagree_and_the_single_run_is_no_target():
+    """A missed two-core speed-up is [MISSED] only when both timings behind it agree within NOISY_SPREAD, otherwise
+    [noisy]; the single-run ratio is reported in the table but is no longer a target."""
     def result(speedup, spreads, ratio, single_spread):
         row = dict(batch_one_core=6e8, batch_one_core_spread=spreads[0], batch_all_cores_spread=spreads[1])
         return dict(kernel=dict(simple=row, general=row), jit=dict(help_s=0.5),
@@ -166,9 +167,25 @@ def test_the_speed_up_and_the_single_run_verdicts_are_noisy_when_their_repeats_d
     assert verdict(result(1.9, (0.5, 0.5), 1.0, 0.5), "batch speed-up") is True
     assert verdict(result(1.5, (0.05, 0.05), 1.0, 0.0), "batch speed-up") is False
     assert verdict(result(1.5, (0.05, 0.20), 1.0, 0.0), "batch speed-up") == "noisy"
-    assert verdict(result(1.9, (0.0, 0.0), 1.2, 0.5), "single run (davis)") is True
-    assert verdict(result(1.9, (0.0, 0.0), 0.5, 0.05), "single run (davis)") is False
-    assert verdict(result(1.9, (0.0, 0.0), 0.5, 0.30), "single run (davis)") == "noisy"
+    assert not [name for name, _, _ in bench.targets(result(1.9, (0.0, 0.0), 0.5, 0.05)) if "single run" in name]
+
+
+def test_the_laws_and_start_up_targets():
+    """idm and ovm are held to 0.6x davis's lanes rate; the start-up, status and no-op reproduce to their seconds;
+    a value not measured (quick mode) reads n/a."""
+    row = dict(batch_one_core=6e8, batch_one_core_spread=0.0, batch_all_cores_spread=0.0)
+    res = dict(kernel=dict(simple=row, general=row), laws=dict(davis=3e8, cacc=1e8, idm=2e8, ovm=1.5e8),
+               jit=dict(help_s=0.3, list_s=0.6, laws_s=0.4, simulate_warm_s=0.8),
+               reproduce=dict(status_s=None, noop_s=4.0),
+               ratios={k: 1.0 for k in ("parallel_speedup_simple", "parallel_speedup_general",
+                                        "kernel_vs_numpy_one_platoon", "kernel_batch_vs_numpy_batch",
+                                        "kernel_batch_all_cores_vs_numpy_batch")})
+    verdicts = {name.split(" >=")[0].split(" <=")[0]: met for name, _, met in bench.targets(res)}
+    assert verdicts["idm"] is True and verdicts["ovm"] is False and "cacc" not in verdicts
+    assert verdicts["accplat --help"] is True and verdicts["accplat list"] is False
+    assert verdicts["accplat laws"] is True and verdicts["accplat simulate --json, warm"] is True
+    assert verdicts["accplat status, everything current"] is None
+    assert verdicts["accplat reproduce, everything current"] is True
 
 
 @pytest.mark.parametrize("law", sorted(bench.LAW_MODELS))

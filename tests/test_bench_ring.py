@@ -70,7 +70,8 @@ def test_the_bench_times_the_ring_beside_the_open_road(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "_single_run", lambda *a: {})
     monkeypatch.setattr(bench, "_baselines", lambda *a: dict(numpy_one_platoon=None, numpy_batch=None,
                                                              python_one_platoon=None, sumo_one_platoon=None))
-    monkeypatch.setattr(bench, "_jit", lambda *a: dict(cold_compile_s=None, help_s=None, simulate_warm_s=None))
+    monkeypatch.setattr(bench, "_jit", lambda *a: dict(cold_compile_s=None, help_s=None, list_s=None, laws_s=None,
+                                                      simulate_warm_s=None))
     small = dict(batch=8, batch_steps=STEPS, min_time=0.0, lanes_min_time=0.0)
     result = bench.run_bench(quick=True, repeats=1, results_dir=tmp_path, sizes=small)
 
