@@ -63,10 +63,14 @@ def random_law_row(rng, name, row, huge=False):
         row[kernel.PARAM_FF_STEPS] = rng.integers(0, 4)
     elif name == "idm":
         values.update(a_idm=rng.uniform(0.5, 2.0), T=rng.uniform(0.8, 2.0), s0=rng.uniform(1.0, 3.0))
+        # both of its commands, a product for an integer delta and pow otherwise; picked from a drawn value, so
+        # that the random stream (and so every other run of the batch) is as it was before idm had two
+        values.update(delta=(1.0, 2.0, 3.0, 4.0, 3.5, 4.25)[int(values["a_idm"] * 1e6) % 6])
     elif name == "ovm":
         values.update(a_ov=rng.uniform(0.5, 3.0))
-    row[kernel.PARAM_LAW] = laws.LAW_ID[name]
-    row[kernel.PARAM_C0:] = laws.coefficient_row(SimpleNamespace(law=name, **values))
+    model = SimpleNamespace(law=name, **values)
+    row[kernel.PARAM_LAW] = laws.kernel_id(model)
+    row[kernel.PARAM_C0:] = laws.coefficient_row(model)
     if huge:
         row[kernel.PARAM_C0] = 500.0
     return row
@@ -153,7 +157,7 @@ def test_lanes_match_scalar_bit_for_bit_for_every_law(case):
     a_lead = random_leader(rng, 2000)
     want = run("scalar", batch, a_lead, **options)
     assert_same(run("lanes", batch, a_lead, **options), want)
-    assert set(batch[0][:, kernel.PARAM_LAW].astype(int)) == set(laws.LAW_ID.values())
+    assert set(batch[0][:, kernel.PARAM_LAW].astype(int)) == set(laws.KERNEL_ID.values())  # every command
     assert (batch[0][:, kernel.PARAM_FF_STEPS] > 0).any()
     assert (want["status"] == kernel.STATUS_OK).any() and (want["status"] == kernel.STATUS_COLLIDED).any()
 

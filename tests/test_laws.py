@@ -146,11 +146,13 @@ def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
         np.testing.assert_allclose(amp[1:] / amp[:-1], gain, rtol=0.015, err_msg=str(omega))
 
 
-@pytest.mark.parametrize("law", laws.NAMES)
-def test_each_law_agrees_with_the_naive_platoon(law):
+@pytest.mark.parametrize("law, values", [("davis", {}), ("cacc", dict(kappa=0.8, theta=0.03)), ("idm", {}),
+                                         ("idm", dict(delta=2.0)), ("idm", dict(delta=3.5)),
+                                         ("ovm", dict(a_ov=1.5))])
+def test_each_law_agrees_with_the_naive_platoon(law, values):
     """The kernel's trajectory against tests/naive.py's independent formulas (positions as the state), with a lag,
-    a delay and feedback, and for cacc a feed-forward delay of 3 steps."""
-    values = dict(cacc=dict(kappa=0.8, theta=0.03), ovm=dict(a_ov=1.5)).get(law, {})
+    a delay and feedback, and for cacc a feed-forward delay of 3 steps; idm with both of its commands (a product
+    for the integer delta = 4 or 2, pow for 3.5)."""
     v0 = V_EQ[law]
     exp = config.resolve({"kind": "single", "model": dict(law=law, model="general", tau=0.1, td=0.05, xi=0.3,
                                                           vehicles=4, **values),
