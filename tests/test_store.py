@@ -1,3 +1,4 @@
+import json
 import os
 from pathlib import Path
 
@@ -134,3 +135,32 @@ def test_editing_one_view_redraws_that_kinds_figures_only(tmp_path, monkeypatch)
     assert any(line.startswith("fig03: recording -> ") for line in lines)
     assert any(line.startswith("fig09: recording current") for line in lines)
     assert "computed in" not in r.output
+
+
+def test_a_verdict_is_reused_until_claims_or_the_table_change(tmp_path, monkeypatch):
+    """The manifest's claim is computed once per table and claims.py source (kept in the table's stamp): a no-op
+    reproduce judges nothing again, an edited claims.py (a copy of the package with it changed) judges again."""
+    import shutil
+    from collections import Counter
+
+    from typer.testing import CliRunner
+
+    from accplat import claims, store
+    from accplat.cli import app
+
+    env, args = _fig03_folder(tmp_path)
+    assert CliRunner().invoke(app, args, env=env).exit_code == 0
+    manifest = tmp_path / "results" / "manifest.json"
+    first = manifest.read_text()
+    calls = Counter()
+    real = claims.verdict
+    monkeypatch.setattr(claims, "verdict", lambda name, *a: calls.update([name]) or real(name, *a))
+    assert CliRunner().invoke(app, args, env=env).exit_code == 0
+    assert not calls
+    assert json.loads(manifest.read_text()) == json.loads(first)  # the same entries, the verdict from the stamp
+    copy = tmp_path / "package"
+    shutil.copytree(store.PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "claims.py").write_text((copy / "claims.py").read_text() + "\n# edited\n")
+    monkeypatch.setattr(store, "PACKAGE_DIR", copy)
+    assert CliRunner().invoke(app, args, env=env).exit_code == 0
+    assert calls == Counter(fig03=1)
