@@ -25,8 +25,9 @@ Methods (docs/elementary.md has the domains, the measured errors and the special
     pow    exp(y log x) with log x and y log x in double-double (the approach of SLEEF's pow, N. Shibata):
            the same reduction as log, atanh series with its first terms in double-double.
     powi   x^n for a small integer n by binary powering (Knuth): idm's (v/v0)^delta at the published delta = 4.
-    tanh   |x| < 0.55: x + x^3 P(x^2), P a least-squares fit at Chebyshev nodes (near-minimax) of degree 10
-           against a 70-digit reference; else 1 - 2 / (exp(2|x|) + 1) (Cephes tanh), saturating at 1.
+    tanh   |x| < 0.55: x + x^3 P(x^2)/Q(x^2), a near-minimax rational of degree (2, 3) fitted against a 60-digit
+           reference; else 1 - 2 / (e^2|x| + 1) (Cephes tanh), e^2|x| = 2^n (E + zO)/(E - zO) from the [6/6] Pade
+           approximant (integer coefficients), saturating at 1; one division serves both branches.
     sin, cos, sincos
            Cody-Waite reduction by pi/2 in four parts, the reduced argument kept as a double-double
            (SLEEF's approach), Taylor polynomials on [-pi/4, pi/4] (Cephes sin.c's octant scheme with quadrants),
@@ -277,26 +278,62 @@ def powi(x, n):
 
 # --- tanh ---
 
+# The small branch, |x| < _TANH_SWITCH: tanh x = x + x t P(t)/Q(t), t = x^2, P/Q of degree (2, 3), Q monic, a
+# near-minimax rational for (tanh(x)/x - 1)/t on t in [0, 0.3025], fitted by linearised least squares (the
+# iteration of Sanathanan and Koerner, with Lawson's reweighting towards the largest errors) against a 60-digit
+# reference: with the coefficients rounded to double, its error is below 0.07 ulp of tanh. P(0)/Q(0) = -1/3.
+_TANH_P0 = -1613.3498086661584
+_TANH_P1 = -99.22292226436986
+_TANH_P2 = -0.9643737480912304
+_TANH_Q0 = 4840.049425998475
+_TANH_Q1 = 2233.688537192479
+_TANH_Q2 = 112.74148619815406
+_TANH_SWITCH = 0.55  # tanh(0.55) > 1/2: from here on the large branch's 1 - y, y <= 1/2, cancels no bits
+# 1.5 * 2^52 + 1023: v = a + _MAGIC_EXP, for 0 <= a < 1024, holds n + 1023 (n = round(a)) in its low bits, so
+# that bits(v) << 52 is the bit pattern of 2^n itself (one shift; the high bits are shifted out).
+_MAGIC_EXP = 6755399441056767.0
+_TWO_LOG2E = 2.0 * _LOG2E  # exact (a power of 2 times a double), as the halves below
+_LN2_HI_HALF = 0.5 * _LN2_HI
+_LN2_LO_HALF = 0.5 * _LN2_LO
+_SIGN_BIT = -0x8000000000000000  # the int64 with only the sign bit set
+
+
 def tanh(x):
-    """Hyperbolic tangent (float64): odd, tanh(+-0) = +-0, saturating to +-1 (exactly, for |x| > 19.06),
-    tanh(+-inf) = +-1, tanh(nan) = nan."""
+    """Hyperbolic tangent (float64): odd, tanh(+-0) = +-0, tanh(subnormal) = itself, saturating to +-1 (exactly,
+    for |x| > 19.06), tanh(+-inf) = +-1, tanh(nan) = nan. Both branches are computed in every lane, a select
+    picks one: each is a short rational, and one division serves both (divisions are cheap in the lanes loop,
+    polynomial terms are not: docs/elementary.md)."""
     ax = abs(x)
-    # |x| < 0.55: x + x^3 P(x^2), P of degree 10 fitted by weighted least squares (relative error of tanh) at
-    # 200 Chebyshev nodes against a 70-digit reference (near-minimax; approximation error below 0.02 ulp).
-    t = x * x
-    t2 = t * t
-    t4 = t2 * t2
-    p = ((-0.333333333333333 + t * 0.13333333333326547) + t2 * (-0.053968253963733205 + t * 0.021869488385349)) + t4 * (
-        ((-0.00886323259611905 + t * 0.003592091997605336) + t2 * (-0.001455542732049983 + t * 0.0005884443193579852))
-        + t4 * ((-0.00023338172884814572 + t * 8.331734257611354e-05) + t2 * -1.9495565251552225e-05))
-    small = x + x * t * p
-    small = x if ax < 1e-9 else small  # tanh x = x rounded there (keeps -0: the sum above gives +0)
-    # |x| >= 0.55 (tanh >= 0.5, so the subtraction loses nothing): 1 - 2 / (e^2|x| + 1) (Cephes); exp
-    # overflows to inf for |x| > 354.9, where this is 1 (it rounds to 1 from |x| > 19.06 on).
-    big = 1.0 - 2.0 / (_exp_dd(2.0 * ax, 0.0) + 1.0)
-    big = -big if x < 0.0 else big
-    r = small if ax < 0.55 else big
-    return x if x != x else r
+    t = ax * ax
+    p = _TANH_P0 + t * (_TANH_P1 + t * _TANH_P2)
+    q = _TANH_Q0 + t * (_TANH_Q1 + t * (_TANH_Q2 + t))
+    # |x| >= 0.55: tanh = 1 - y, y = 2 / (e^2|x| + 1) (Cephes tanh). 2|x| = n ln2 + 2z, |z| <= ln2/4 (Cody-Waite
+    # as in exp, with the halves of ln 2: z = r/2 exactly), e^2|x| = 2^n e^2z, and e^2z = (E + zO) / (E - zO)
+    # with E = 10395 + 4725 z^2 + 210 z^4 + z^6, O = 10395 + 1260 z^2 + 21 z^4: the diagonal [6/6] Pade
+    # approximant of e^r (G. A. Baker and P. Graves-Morris, "Pade Approximants": numerator coefficients
+    # (12-k)! 6! / (12! k! (6-k)!), the denominator the numerator at -r) at r = 2z, times 12!/(6! 2^6) = 10395,
+    # which makes every coefficient an integer (so exact); zO/E is also the convergent of Lambert's continued
+    # fraction for tanh z. Truncation error below 2e-19 relative. With D = E - zO,
+    # y = 2D / ((2^n + 1) D + 2^(n+1) zO): 2D and 2^(n+1) zO are exact, and the roundings of D and zO reach y
+    # damped (by at most 0.42: they are those of Cephes exp's c = 2zO/D in y = 2 / ((2^n + 1) + 2^n c)).
+    # |x| is clamped to 22 (tanh rounds to 1 from 19.06 on; n <= 63 keeps 2^n a normal double), which also maps
+    # inf to 1; nan takes the small branch (ax >= 0.55 is false) and stays nan.
+    a = 22.0 if ax > 22.0 else ax
+    v = a * _TWO_LOG2E + _MAGIC_EXP
+    fn = v - _MAGIC_EXP  # n, exactly
+    z = (a - fn * _LN2_HI_HALF) - fn * _LN2_LO_HALF
+    z2 = z * z
+    e = 10395.0 + z2 * (4725.0 + z2 * (210.0 + z2))
+    zo = z * (10395.0 + z2 * (1260.0 + z2 * 21.0))
+    d = e - zo
+    s = _as_float(_as_int(v) << 52)  # 2^n
+    big = ax >= _TANH_SWITCH
+    # one division for both: p/q (small) or y (large)
+    w = ((d + d) if big else p) / (((s + 1.0) * d + (s + s) * zo) if big else q)
+    # |x| < 0.55: ax + ax t P/Q, whose correction is at most a tenth of ax (its roundings count a tenth); zero
+    # and subnormal ax give t = 0 and ax itself.
+    r = (1.0 - w) if big else ax + ax * t * w
+    return _as_float(_as_int(r) | (_as_int(x) & _SIGN_BIT))  # the sign of x (-0 and -inf included)
 
 
 # --- sin, cos ---
