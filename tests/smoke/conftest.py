@@ -15,7 +15,7 @@ def figure_table(shipped_results):
         if key not in cache:
             exp = experiments.load_experiment(name, list(overrides))
             res = experiments.run(exp, results)
-            cache[key] = (*store.read_table(res.path), experiments.plot(exp, results))
+            cache[key] = (*store.read_table(res.path), experiments.plot(exp, results)[0])
         return cache[key]
 
     return get
