@@ -148,17 +148,23 @@ def exp(x):
 
 # --- log ---
 
-def log(x):
-    """Natural logarithm (float64). log(+-0) = -inf, log(x < 0) = nan, log(inf) = inf, log(nan) = nan;
+def _log_reduce(x):
+    """(m, k) with x = m 2^k, m in [sqrt(1/2), sqrt(2)), k an integer as a float (log's and pow's reduction);
     subnormals are scaled into the normals first."""
     tiny = x < _DBL_MIN
     xs = x * _TWO54 if tiny else x
     ix = _as_int(xs)
-    # x = m 2^k with m in [sqrt(1/2), sqrt(2)): k from the bits of x / sqrt(1/2), m by taking k from the exponent
+    # k from the bits of x / sqrt(1/2), m by taking k from the exponent
     k = (ix - _SQRT_HALF_BITS) >> 52
     m = _as_float(ix - (k << 52))
     k = k - 54 if tiny else k
-    fk = _as_float(k + _MAGIC_BITS) - _MAGIC
+    return m, _as_float(k + _MAGIC_BITS) - _MAGIC
+
+
+def log(x):
+    """Natural logarithm (float64). log(+-0) = -inf, log(x < 0) = nan, log(inf) = inf, log(nan) = nan;
+    subnormals are scaled into the normals first."""
+    m, fk = _log_reduce(x)
     f = m - 1.0  # exact (Sterbenz)
     s = f / (2.0 + f)
     z = s * s
@@ -181,13 +187,7 @@ def log(x):
 
 def _log_dd(x):
     """log x as a double-double (hi, lo), relative error about 2^-64, for finite x > 0 (normal or subnormal)."""
-    tiny = x < _DBL_MIN
-    xs = x * _TWO54 if tiny else x
-    ix = _as_int(xs)
-    k = (ix - _SQRT_HALF_BITS) >> 52
-    m = _as_float(ix - (k << 52))
-    k = k - 54 if tiny else k
-    fk = _as_float(k + _MAGIC_BITS) - _MAGIC
+    m, fk = _log_reduce(x)
     f = m - 1.0  # exact (Sterbenz)
     # s = f / (m + 1) as sh + sl: m + 1 = dh + dl exactly (fast two-sum: 1 has the larger exponent), then one
     # Newton correction of the quotient with the exact product sh * dh.
@@ -407,7 +407,7 @@ def cos(x):
 
 _PY_BIT_CASTS = (_as_int, _as_float)  # the pure-Python bit casts, to tell whether they are replaced yet
 PUBLIC = ("exp", "log", "pow", "powi", "tanh", "sin", "cos", "sincos")
-_HELPERS = ("_two_prod", "_exp_dd", "_log_dd", "_is_int", "_sincos")
+_HELPERS = ("_two_prod", "_exp_dd", "_log_reduce", "_log_dd", "_is_int", "_sincos")
 
 
 def _intrinsics():
