@@ -1,6 +1,6 @@
 """`python -m accplat`: the same command line as `accplat`."""
 
-from .cli import app
+from .cli import main
 
 if __name__ == "__main__":
-    app(prog_name="accplat")
+    main()

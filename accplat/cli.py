@@ -38,6 +38,28 @@ class ProgressStyle(str, Enum):
     none = "none"
 
 
+def main() -> None:
+    """The `accplat` console script (and `python -m accplat`): the app, then an immediate exit. Python's own
+    teardown after a command that loaded numba's compiled code took about 0.3 s of a 1 s `accplat simulate`
+    (measured: the command's work ended at 0.7 s, the process at 1.0 s; 0.75 s with this exit). By the time a
+    command returns, everything it wrote is whole and closed (atomic renames; a recording's sink disconnected),
+    its thread pools joined and its temporary folders removed (each in a `with`), so after flushing stdout and
+    stderr nothing is left for the interpreter's exit handlers to do; os._exit skips them. An uncaught exception
+    is not caught here: it ends the process as usual, with its traceback. Tests call `app` itself."""
+    try:
+        app(prog_name="accplat")
+        code = 0
+    except SystemExit as e:  # click ends every command with one
+        if e.code is None or isinstance(e.code, int):
+            code = e.code or 0
+        else:  # as the interpreter does with SystemExit("text"): the text on stderr, status 1
+            print(e.code, file=sys.stderr)
+            code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def fail(message: str, code: int = 2):
     """Print one error line and exit with `code` (2: a user mistake)."""
     typer.echo(f"error: {message}", err=True)
@@ -75,7 +97,7 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def main(results_dir: Annotated[Path, typer.Option(
+def options(results_dir: Annotated[Path, typer.Option(
         "--results-dir", help="Where tables, figures and recordings go (env ACCPLAT_RESULTS).")] = STATE["results"],
          version: Annotated[bool, typer.Option(
              "--version", callback=_version, is_eager=True,

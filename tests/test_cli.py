@@ -229,3 +229,24 @@ def test_an_edited_title_or_caption_reuses_the_table_and_the_figure_shows_it(env
     monkeypatch.setattr(VIEWS["collision_boundary"], "draw", lambda exp, *a: seen.append(exp) or real(exp, *a))
     assert invoke("plot", "tiny", "--set", "title='retitled'").exit_code == 0
     assert seen[0].title == "retitled"
+
+
+def test_the_console_script_flushes_and_keeps_the_exit_status(tmp_path):
+    """`accplat` (cli.main) ends with os._exit after the command: what it printed into a pipe (block-buffered)
+    arrives whole, and the exit status is the command's (0, or 2 for a user mistake, with its one line)."""
+    import json
+    import subprocess
+    import sys
+
+    def accplat(*args):
+        return subprocess.run([sys.executable, "-m", "accplat", "--results-dir", str(tmp_path), *args],
+                              capture_output=True, text=True, timeout=300)
+
+    r = accplat("simulate", "--duration", "5", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["collided"] is False
+    r = accplat("simulate", "--vehicles", "0")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == ["error: model.vehicles = 0 is out of range: allowed >= 1 and <= 100000"]
+    r = accplat("list")
+    assert r.returncode == 0 and r.stdout.rstrip().splitlines()[-1].startswith("shipped: ")
