@@ -43,8 +43,9 @@ def main() -> None:
     teardown after a command that loaded numba's compiled code took about 0.3 s of a 1 s `accplat simulate`
     (measured: the command's work ended at 0.7 s, the process at 1.0 s; 0.75 s with this exit). By the time a
     command returns, everything it wrote is whole and closed (atomic renames; a recording's sink disconnected),
-    its thread pools joined and its temporary folders removed (each in a `with`), so after flushing stdout and
-    stderr nothing is left for the interpreter's exit handlers to do; os._exit skips them. An uncaught exception
+    its thread pools joined and its temporary folders removed (each in a `with`), and what it printed is flushed
+    (typer.echo flushes each line; the flushes below are for anything else), so nothing is left for the
+    interpreter's exit handlers to do; os._exit skips them. An uncaught exception
     is not caught here: it ends the process as usual, with its traceback. Tests call `app` itself."""
     try:
         app(prog_name="accplat")
