@@ -52,8 +52,9 @@ LAW_CODE = """
 import json, re
 from accplat import kernel, laws
 out = {}
-for name in laws.NAMES:  # each law's lanes loop alone: a constant law id leaves the one arm
-    src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({laws.LAW_ID[name]}, lp, st, me, pme, front)\\n"
+for (law, command), law_id in laws.KERNEL_ID.items():  # each command's lanes loop alone: a constant id, one arm
+    name = law if command == "command" else f"{law}.{command}"
+    src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({law_id}, lp, st, me, pme, front)\\n"
     ns = dict(_lanes_law=kernel._lanes_law)
     exec(src, ns)
     fn = kernel.njit(**dict(kernel.JIT, cache=False))(ns["one"])
@@ -71,8 +72,9 @@ print(json.dumps(out))
 
 @pytest.mark.skipif(not _has_avx(), reason="no AVX2 or AVX-512 on this CPU: nothing packed to look for")
 def test_every_laws_lanes_loop_is_vectorised_and_calls_nothing(tmp_path):
-    """Each law's loop over the lanes, compiled alone: packed double arithmetic and no call at all, so no libm
-    function (tanh, pow, exp: scalar calls that keep LLVM from vectorising; accplat.elementary has its own)."""
+    """Each law's loop over the lanes (each of its commands: idm has two), compiled alone: packed double arithmetic
+    and no call at all, so no libm function (tanh, pow, exp: scalar calls that keep LLVM from vectorising;
+    accplat.elementary has its own)."""
     r = subprocess.run([sys.executable, "-c", LAW_CODE], capture_output=True, text=True, timeout=600,
                        cwd=Path(__file__).resolve().parents[1],
                        env={"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path), "HOME": str(tmp_path)})
@@ -80,7 +82,7 @@ def test_every_laws_lanes_loop_is_vectorised_and_calls_nothing(tmp_path):
     counts = json.loads(r.stdout.strip().splitlines()[-1])
     from accplat import laws
 
-    assert set(counts) == set(laws.NAMES)
+    assert set(counts) == set(laws.NAMES) | {"idm.command_integer_delta"}  # every law, and idm's second command
     for name, c in counts.items():
         assert c["calls"] == [], (name, c["calls"])
         assert c["packed"] >= 4, (name, c)
