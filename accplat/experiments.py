@@ -261,8 +261,8 @@ def run(exp: Experiment, results_dir: Path, force: bool = False, progress=None, 
     meta = dict(config=exp.to_dict(), hash=h, package_version=__version__, code_version=store.code_version(exp.kind),
                 git_commit=store.git_commit(), timings=dict(wall_s=wall, finished_unix=time.time()),
                 environment=store.environment(), **info)
-    meta = store.write_table(path, table, meta)  # as stored: the metadata gains its data checksum on the way
-    handle.written(*store.read_table(path))
+    store.write_table(path, table, meta)
+    handle.written(*store.read_table(path))  # as stored (the metadata gains its data checksum on the way)
     rrd = _record(exp, handle) if record else None
     return RunResult(path, h, False, wall, info.get("kernel_runs"), rrd, note, stored=handle, recorded=record)
 
