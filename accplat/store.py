@@ -218,9 +218,9 @@ def atomic_write_bytes(path: Path, write) -> None:
         os.close(fd)
 
 
-def write_table(path: Path, table: pd.DataFrame, meta: dict) -> dict:
+def write_table(path: Path, table: pd.DataFrame, meta: dict) -> None:
     """Write `table` to `path` (atomically) with `meta` and the data's checksum in the schema metadata; stamp it as
-    verified (`stamp`). Returns the metadata as stored."""
+    verified (`stamp`), with the metadata as it reads back."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -229,9 +229,7 @@ def write_table(path: Path, table: pd.DataFrame, meta: dict) -> dict:
     arrow = arrow.replace_schema_metadata({**(arrow.schema.metadata or {}),
                                            META_KEY: json.dumps(meta, sort_keys=True).encode()})
     atomic_write_bytes(path, lambda tmp: pq.write_table(arrow, tmp))
-    meta = json.loads(json.dumps(meta, sort_keys=True))  # as it reads back
-    set_stamp(path, meta=meta)
-    return meta
+    set_stamp(path, meta=json.loads(json.dumps(meta, sort_keys=True)))
 
 
 def read_meta(path: Path) -> dict:
