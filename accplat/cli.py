@@ -594,10 +594,13 @@ def simulate(
             "--after-collision", help="Run on past the first collision to the end (vehicles then pass through each "
                                       "other): the summaries and --rrd cover the whole run, not physics after the "
                                       "crash. Default: stop at the first collision.")] = False,
+        members: Annotated[int, typer.Option(
+            help="Also run this many ensemble members of the config (each its own noise: set it with --set "
+                 "noise.sigma_a=0.1 ...) and report the share that collides, with its Wilson 95 % interval.")] = 1,
         set_: Annotated[Optional[list[str]], typer.Option(
             "--set", help="Override a value of the run's config as in `run`, e.g. a mixed platoon: "
                           "--set 'vehicles=[{index=3, tau=0.5, td=0.3}]' (vehicle 3 with its own lag and "
-                          "delay).")] = None):
+                          "delay), or noise: --set noise.sigma_a=0.2 --set noise.seed=7.")] = None):
     """Run one platoon with every model parameter as an option and print what happened.
 
     The options build a `single` experiment (the same config, validation, work limit and hash as an experiment
@@ -637,13 +640,16 @@ def simulate(
         rrd = _confined(rrd, ".rrd")
         if rrd_every < 1:
             fail(f"--rrd-every = {rrd_every}: allowed >= 1")
-    experiments.check_work(exp, yes)
+    if members < 1:
+        fail(f"--members = {members}: allowed >= 1")
+    experiments.check_work(exp, yes, members)
     single = KINDS["single"]
     stop = not after_collision
     on_ring = exp.road.kind == "ring"
-    # one run gives both the summary and, where asked for, the recorded time series (a ring's readings need the
-    # rows); without them, the same run as `single.run` (one row at t = 0 and one at the end), and no pandas
-    every = rrd_every if rrd is not None or on_ring else single.summary_every(exp)
+    # one run gives both the summary and the recorded time series (the oscillation's standard deviations and a
+    # ring's readings need the rows)
+    every = rrd_every if rrd is not None or on_ring else single.SERIES_EVERY
+    ensemble = single.ensemble(exp, members, stop)[1] if members > 1 else {}
     traj = single.trajectory(exp, every=every, stop_at_collision=stop)
     table, info = single.columns(exp, traj), single.outcome(traj)
     if rrd is not None:
@@ -655,7 +661,8 @@ def simulate(
                min_headway=float(table["min_headway"].min()),
                **{name: table[col].tolist() for name, col in (
                    ("min_headway_per_vehicle", "min_headway"), ("peak_abs_acceleration", "peak_abs_a"),
-                   ("min_speed", "min_speed"), ("max_speed", "max_speed"))})
+                   ("min_speed", "min_speed"), ("max_speed", "max_speed"))},
+               **single.oscillation(traj), **ensemble)
     if on_ring:
         from .kinds import ring
 
@@ -674,6 +681,10 @@ def simulate(
     else:
         verdict = "no collision"
     typer.echo(f"{verdict}; minimum headway {out['min_headway']:.4g} m")
+    if ensemble:
+        typer.echo(f"{members} members: collision probability {ensemble['collision_probability']:.3g} "
+                   f"(95 % interval {ensemble['collision_probability_low']:.3g} to "
+                   f"{ensemble['collision_probability_high']:.3g})")
     if on_ring:
         wave = out["wave_speed_kmh"]
         typer.echo(f"ring of {exp.road.length:g} m: headway spread at the end {out['headway_spread_end']:.4g} m; "

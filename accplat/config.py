@@ -133,7 +133,52 @@ class Road:
     length: float = number(230.0, gt=0.0, le=1e7, doc="the ring's circumference [m] (kind = ring)")
 
 
-SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation, "road": Road}
+@dataclass(frozen=True)
+class Noise:
+    """Randomness for the followers (docs/model.md, "Noise and lossy links"; a scripted leader keeps its script, on
+    a ring every vehicle is a follower), a pure function of (seed, ensemble member, vehicle, step, stream) through
+    accplat.random. Every sigma 0 (the default): no noise, the deterministic numbers bit for bit. The sigmas and
+    tau_c may be set per vehicle in [[vehicles]]."""
+
+    seed: int = integer(0, ge=0, le=2**53, doc="the random numbers' seed (with the member and vehicle)")
+    sigma_a: float = number(0.0, ge=0.0, le=100.0, doc="acceleration noise sigma_a [m/s^1.5]: a Wiener process "
+                                                       "added to the applied acceleration (Euler-Maruyama)")
+    sigma_headway: float = number(0.0, ge=0.0, le=1000.0, doc="headway sensing error, stationary standard deviation "
+                                                               "[m] (Ornstein-Uhlenbeck)")
+    sigma_dv: float = number(0.0, ge=0.0, le=100.0, doc="sensing error of the speed ahead, stationary standard "
+                                                         "deviation [m/s] (Ornstein-Uhlenbeck)")
+    tau_c: float = number(0.0, ge=0.0, le=1e5, doc="the sensing errors' correlation time [s]; 0: independent "
+                                                    "each step")
+
+    @property
+    def on(self) -> bool:
+        return (self.sigma_a, self.sigma_headway, self.sigma_dv) != (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Comm:
+    """The radio link over which a law with feed-forward (cacc) hears its predecessor's acceleration (docs/model.md):
+    messages every `beacon`, each lost with probability `loss`, in bursts (a Gilbert-Elliott chain). loss = 0 at a
+    beacon of dt: a perfect link, the numbers of no link model bit for bit."""
+
+    loss: float = number(0.0, ge=0.0, le=1.0, doc="probability that a message is lost (stationary)")
+    burst: float = number(1.0, ge=1.0, le=1e6, doc="burstiness: the mean length of a loss burst in units of "
+                                                    "independent losses' 1/(1 - loss); 1: independent losses")
+    beacon: float | None = number(None, gt=0.0, le=1e4, doc="message period [s], a multiple of numerics.dt "
+                                                            "(default: dt)")
+    on_loss: str = choice("hold", choices=("hold", "degrade"),
+                          doc="hold: the last message received (its age adds to theta); degrade: kappa = 0 until "
+                              "the next message arrives (plain ACC)")
+
+    def on(self, dt: float) -> bool:
+        """Whether the link differs from a perfect one at update time dt."""
+        return self.loss > 0.0 or (self.beacon is not None and abs(self.beacon - dt) > 1e-9 * dt)
+
+
+SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbation": Perturbation, "road": Road,
+            "noise": Noise, "comm": Comm}
+# The [noise] keys a [[vehicles]] override may set for some vehicles (the seed is the run's)
+NOISE_PER_VEHICLE = ("sigma_a", "sigma_headway", "sigma_dv", "tau_c")
 
 
 @dataclass(frozen=True)
@@ -145,6 +190,16 @@ class Vehicles:
     first: int
     last: int
     values: tuple[tuple[str, float], ...]
+
+    @property
+    def model_values(self) -> dict:
+        """The [model] keys this override sets."""
+        return {k: v for k, v in self.values if k not in NOISE_PER_VEHICLE}
+
+    @property
+    def noise_values(self) -> dict:
+        """The [noise] keys this override sets."""
+        return {k: v for k, v in self.values if k in NOISE_PER_VEHICLE}
 
     def text(self) -> str:
         """One line for people, e.g. "3-5: law=idm, T=1.2"."""
@@ -166,6 +221,8 @@ class Experiment:
     perturbation: Perturbation
     sweep: Any
     road: Road = Road()
+    noise: Noise = Noise()
+    comm: Comm = Comm()
     title: str = ""
     caption: str = ""
     trace_sha256: str = ""  # content hash of a CSV leader trace, so editing the file changes the key
@@ -183,6 +240,10 @@ class Experiment:
         else:
             d.pop("leader")
             d.pop("trace_sha256")
+        if self.noise == Noise() and not any(v.noise_values for v in self.vehicles):
+            d.pop("noise")  # no noise: the config of the deterministic experiment, its hash unchanged
+        if self.comm == Comm():
+            d.pop("comm")
         return d
 
     def numeric_dict(self) -> dict:
@@ -357,9 +418,10 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     b_given = isinstance(raw.get("model"), dict) and "b_max" in raw["model"]
     overrides = parse_vehicles(raw.get("vehicles", []), model, num, b_given)
     leader, trace_sha = _resolve_trace(leader, model, base_dir)
+    check_comm(sections["comm"], model, overrides, num)
     exp = Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num, perturbation=pert, sweep=sweep,
                      title=raw.get("title", ""), caption=raw.get("caption", ""), trace_sha256=trace_sha,
-                     vehicles=overrides, road=road)
+                     vehicles=overrides, road=road, noise=sections["noise"], comm=sections["comm"])
     if road.kind == "ring":
         ring_state(exp)  # the ring holds its vehicles, and the perturbation keeps them apart
     kinds.KINDS[kind].check(exp)
@@ -378,6 +440,38 @@ def from_dict(d: dict) -> Experiment:
     return Experiment(name=d["name"], kind=d["kind"], sweep=sweep, title=d.get("title", ""),
                       caption=d.get("caption", ""), trace_sha256=d.get("trace_sha256", ""), vehicles=overrides,
                       **sections)
+
+
+def check_comm(comm: Comm, model: Model, overrides: tuple[Vehicles, ...], num: Numerics) -> None:
+    """A link needs a law that hears its predecessor (a feed-forward law, cacc), and messages on the dt grid."""
+    if comm == Comm():
+        return
+    from .laws import LAWS
+
+    names = {model.law, *(o.model_values.get("law", model.law) for o in overrides)}
+    if not any(hasattr(LAWS[n], "feedforward_delay") for n in names):
+        with_ff = ", ".join(n for n, m in LAWS.items() if hasattr(m, "feedforward_delay"))
+        raise ConfigError(f"comm: law {model.law!r} reads no message from its predecessor; [comm] applies to the laws "
+                          f"with feed-forward ({with_ff}); remove the [comm] section")
+    if comm.beacon is not None:
+        steps = comm.beacon / num.dt
+        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 1:
+            raise ConfigError(f"comm.beacon = {comm.beacon!r}: must be a multiple of numerics.dt = {num.dt!r}")
+
+
+def beacon_steps(comm: Comm, dt: float) -> int:
+    """The message period in steps."""
+    return 1 if comm.beacon is None else int(round(comm.beacon / dt))
+
+
+def noise_models(exp: Experiment) -> list[Noise]:
+    """The noise of each follower, vehicle 1 first: the experiment's [noise] with each override's keys applied."""
+    noises = [exp.noise] * exp.model.vehicles
+    for o in exp.vehicles:
+        if o.noise_values:
+            n = dataclasses.replace(exp.noise, **o.noise_values)
+            noises[o.first - 1:o.last] = [n] * (o.last - o.first + 1)
+    return noises
 
 
 def check_road(kind: str, registry: dict, road: Road) -> None:
@@ -435,7 +529,7 @@ def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) 
     default braking limit is each vehicle's own acceleration limit."""
     if not isinstance(raw, (list, tuple)):
         raise ConfigError("vehicles: must be an array of tables, e.g. [[vehicles]] index = 3  tau = 0.5")
-    allowed = ("index", "from", "to", *params.PER_VEHICLE)
+    allowed = ("index", "from", "to", *params.PER_VEHICLE, *NOISE_PER_VEHICLE)
     out: list[Vehicles] = []
     for j, item in enumerate(raw):
         where = f"vehicles[{j}]"
@@ -456,18 +550,23 @@ def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) 
         else:
             raise ConfigError(f"{where}: needs index, or from and to (1-based followers)")
         given = build_section(Model, where, {key: item[key] for key in params.PER_VEHICLE if key in item})
-        check_law_keys(where, given.law if "law" in item else model.law, item)
+        noise = build_section(Noise, where, {key: item[key] for key in NOISE_PER_VEHICLE if key in item})
+        check_law_keys(where, given.law if "law" in item else model.law, {k: item[k] for k in item
+                                                                          if k not in NOISE_PER_VEHICLE})
         values = {key: getattr(given, key) for key in params.PER_VEHICLE if key in item}
+        values.update({key: getattr(noise, key) for key in NOISE_PER_VEHICLE if key in item})
         if not values:
-            raise ConfigError(f"{where}: sets no model key; allowed keys are {', '.join(params.PER_VEHICLE)}")
+            raise ConfigError(f"{where}: sets no model key (nor a noise key); allowed keys are "
+                              f"{', '.join((*params.PER_VEHICLE, *NOISE_PER_VEHICLE))}")
         if not b_given and "a_max" in values and "b_max" not in values:
             values = dict(values, b_max=values["a_max"])
         for i, other in enumerate(out):
             if first <= other.last and other.first <= last:
                 raise ConfigError(f"{where}: vehicles {first}-{last} overlap vehicles[{i}] ({other.first}-"
                                   f"{other.last}); each vehicle is overridden at most once")
-        entry = Vehicles(first, last, tuple((key, values[key]) for key in params.PER_VEHICLE if key in values))
-        check_vehicle(where, dataclasses.replace(model, **values), num)
+        entry = Vehicles(first, last, tuple((key, values[key]) for key in (*params.PER_VEHICLE, *NOISE_PER_VEHICLE)
+                                            if key in values))
+        check_vehicle(where, dataclasses.replace(model, **entry.model_values), num)
         out.append(entry)
     return tuple(out)
 
@@ -486,7 +585,7 @@ def vehicle_models(model: Model, overrides: tuple[Vehicles, ...]) -> list[Model]
     """The model of each follower, vehicle 1 first: the platoon's `model` with each override applied."""
     models = [model] * model.vehicles
     for o in overrides:
-        m = dataclasses.replace(model, **dict(o.values))
+        m = dataclasses.replace(model, **o.model_values)
         models[o.first - 1:o.last] = [m] * (o.last - o.first + 1)
     return models
 
@@ -569,7 +668,7 @@ def check_corners(exp: Experiment, corners: list[dict]) -> None:
             check_timing(m.tau, m.td, num.dt, "round")
             check_feedforward(m, num, num.delay_rounding)
             for j, o in enumerate(exp.vehicles):
-                check_vehicle(f"vehicles[{j}]", dataclasses.replace(m, **dict(o.values)), num, "round")
+                check_vehicle(f"vehicles[{j}]", dataclasses.replace(m, **o.model_values), num, "round")
         except ConfigError as e:
             raise ConfigError(f"sweep reaches {where}: {e}") from None
 

@@ -215,13 +215,14 @@ def planned_vehicle_steps(exp: Experiment) -> int:
     return KINDS[exp.kind].planned_runs(exp) * exp.model.vehicles * round(exp.numerics.duration / exp.numerics.dt)
 
 
-def check_work(exp: Experiment, yes: bool) -> None:
-    """Refuse (ConfigError) work above WORK_LIMIT unless `yes`."""
+def check_work(exp: Experiment, yes: bool, members: int = 1) -> None:
+    """Refuse (ConfigError) work above WORK_LIMIT unless `yes` (for `members` copies of the experiment's work: an
+    ensemble of one platoon, as `accplat simulate --members` runs)."""
     from .kinds import KINDS
 
-    work = planned_vehicle_steps(exp)
+    work = planned_vehicle_steps(exp) * members
     if work > WORK_LIMIT and not yes:
-        raise ConfigError(f"{exp.name}: about {KINDS[exp.kind].planned_runs(exp)} kernel runs ({work:.2g} "
+        raise ConfigError(f"{exp.name}: about {KINDS[exp.kind].planned_runs(exp) * members} kernel runs ({work:.2g} "
                           "vehicle-steps) exceeds the "
                           f"limit of {WORK_LIMIT:.0e} without --yes (at ~2e8 vehicle-steps/s: "
                           f"~{work / 2e8 / 60:.0f} min)")

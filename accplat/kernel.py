@@ -46,6 +46,7 @@ import numpy as np
 from numba import njit
 
 from . import elementary, laws
+from . import random as rng
 from .laws import N_COEF
 
 # The parameter matrix's columns: per vehicle, its law (an id of accplat.laws, as a float), the feed-forward delay
@@ -53,13 +54,24 @@ from .laws import N_COEF
 # N_COEF coefficients (accplat.laws: `coefficients`). Integers held as floats are exact (well below 2^53).
 PARAM_LAW, PARAM_FF_STEPS, PARAM_A_MAX, PARAM_B_MAX, PARAM_TAU, PARAM_XI = range(6)
 PARAM_C0 = 6
-N_PARAMS = PARAM_C0 + N_COEF
+# Then the noise (docs/model.md, "Noise and lossy links"), each a pure function of the random numbers of
+# accplat.random: the run's seed and ensemble member (the same in every vehicle of a run; integers held as floats);
+# the acceleration noise's sigma_a sqrt(dt) (Euler-Maruyama); the sensing errors' Ornstein-Uhlenbeck coefficients,
+# rho = exp(-dt / tau_c) and the stationary standard deviation sigma and innovation sigma sqrt(1 - rho^2), for the
+# headway and for the speed difference; the link from the vehicle ahead: the beacon period in steps (0: no link
+# model, the law reads the predecessor's acceleration directly), whether a lost message degrades the law (1) or is
+# held (0), and the Gilbert-Elliott chain's loss probabilities: of the first message (the stationary loss), after a
+# lost one and after a received one.
+(PARAM_SEED, PARAM_MEMBER, PARAM_Q_A, PARAM_RHO, PARAM_SIGMA_H, PARAM_Q_H, PARAM_SIGMA_DV, PARAM_Q_DV, PARAM_BEACON,
+ PARAM_DEGRADE, PARAM_LOSS, PARAM_LOSS_BB, PARAM_LOSS_GB) = range(PARAM_C0 + N_COEF, PARAM_C0 + N_COEF + 13)
+N_PARAMS = PARAM_LOSS_GB + 1
 
 # numba's cache (cache=True) is keyed by this file's timestamp only, and the laws' commands are compiled into the
 # loops below: an edit of a law alone would leave a stale kernel in the cache. So the cache lives in a directory
 # named by the hash of the sources the compiled code depends on (under $NUMBA_CACHE_DIR where it is set, else in
 # accplat/__pycache__), and a changed law is a fresh compile.
-_SOURCES = [Path(__file__), Path(elementary.__file__)] + sorted(Path(laws.__file__).parent.glob("*.py"))
+_SOURCES = [Path(__file__), Path(elementary.__file__), Path(rng.__file__),
+            *sorted(Path(laws.__file__).parent.glob("*.py"))]
 _KEY = hashlib.sha256(b"".join(p.read_bytes() for p in _SOURCES)).hexdigest()[:16]
 _CACHE_ROOT = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).parent / "__pycache__")
 _previous_cache_dir = numba.config.CACHE_DIR
@@ -105,6 +117,7 @@ INLINE = dict(inline="always", nogil=True, error_model="numpy")  # the laws' com
 # called function when it compiles the caller. error_model="numpy" matters to them: numba's "python" model checks
 # every division for zero, and log, tanh and pow would not vectorise.
 elementary.compile_functions(njit(**INLINE))
+rng.compile_functions(njit(**INLINE))  # after elementary: the Gaussian deviates call its log and sincos
 laws.compile_commands(njit(**INLINE))
 # One id per (law, command): a law's variants (laws.VARIANTS) are laws of their own to the kernel.
 _LAW_IDS = tuple(range(len(laws.KERNEL_COMMANDS)))
@@ -115,6 +128,31 @@ _command = njit(**INLINE)(_generated(
     "_command", f"def _command(law, {_COMMAND_ARGS}):\n" + "".join(
         f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS})\n" for i in _LAW_IDS) + "    return np.nan\n",
     dict(_COMMANDS, np=np)))
+
+
+@njit(**JIT)
+def _normals(step, stream, k0, k1, member, z):
+    """z[n] = the standard normal deviate of vehicle n at `step` in `stream` (accplat.random's counter layout:
+    vehicle pair n // 2, output n % 2), for every vehicle."""
+    n = z.shape[0]
+    for j in range((n + 1) // 2):
+        z0, z1 = rng.normal_pair(np.uint64(step), np.uint64(j), member, np.uint64(stream), k0, k1)
+        z[2 * j] = z0
+        if 2 * j + 1 < n:
+            z[2 * j + 1] = z1
+
+
+@njit(**JIT)
+def _noise_flags(p):
+    """Which noise a platoon has (p: (vehicles, columns)): acceleration noise, headway errors, speed-difference
+    errors, a modelled link. Each is off (and then not computed at all) unless some vehicle has it."""
+    accel = headway = speed = link = False
+    for i in range(p.shape[0]):
+        accel = accel or p[i, PARAM_Q_A] != 0.0
+        headway = headway or p[i, PARAM_SIGMA_H] != 0.0
+        speed = speed or p[i, PARAM_SIGMA_DV] != 0.0
+        link = link or p[i, PARAM_BEACON] > 0.0
+    return accel, headway, speed, link
 
 
 @njit(**JIT)
@@ -153,6 +191,20 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     dt_tau = dt / tau if lag else 0.0
     n_veh = H.shape[0]
     n_steps = a_lead.shape[0]
+    # The noise (docs/model.md): each deviate a pure function of (seed, member, vehicle, step, stream), so that
+    # this loop and the lanes draw the same numbers. Sensing errors start from their stationary law.
+    accel_noise, headway_noise, speed_noise, link = _noise_flags(p)
+    k0, k1 = rng.key(np.uint64(int(p[0, PARAM_SEED])))
+    member = np.uint64(int(p[0, PARAM_MEMBER]))
+    z_a, z_h, z_dv = np.zeros(n_veh), np.zeros(n_veh), np.zeros(n_veh)
+    e_h, e_dv = np.zeros(n_veh), np.zeros(n_veh)
+    if headway_noise or speed_noise:
+        for i in range(n_veh):
+            z0, z1 = rng.normal_pair(np.uint64(0), np.uint64(i), member, np.uint64(rng.STREAM_INITIAL), k0, k1)
+            e_h[i], e_dv[i] = p[i, PARAM_SIGMA_H] * z0, p[i, PARAM_SIGMA_DV] * z1
+    heard = np.zeros(n_veh)  # the predecessor's acceleration as the link last delivered it
+    msg = np.zeros(n_veh)  # the last message received
+    p_next = p[:, PARAM_LOSS].copy()  # the probability that the next message is lost (Gilbert-Elliott)
     nd_i = nd[0]  # the delay steps of the vehicle at hand (vehicle 0's in a uniform platoon)
     n_ring = nd.max() + 1
     ring = np.zeros((n_ring, n_veh))  # delay line of commands a_d; zero history = equilibrium
@@ -194,6 +246,16 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
             v_front = v_lead
             a_front = a_lead[step] if step < n_steps else 0.0
         record = every > 0 and step % every == 0  # this step's state goes into row `row` of the out_* arrays
+        if accel_noise:
+            _normals(step, rng.STREAM_ACCELERATION, k0, k1, member, z_a)
+        if headway_noise and step > 0:  # Ornstein-Uhlenbeck, exact discretisation: e <- rho e + sigma sqrt(1-rho^2) z
+            _normals(step, rng.STREAM_HEADWAY, k0, k1, member, z_h)
+            for i in range(n_veh):
+                e_h[i] = p[i, PARAM_RHO] * e_h[i] + p[i, PARAM_Q_H] * z_h[i]
+        if speed_noise and step > 0:
+            _normals(step, rng.STREAM_SPEED_DIFFERENCE, k0, k1, member, z_dv)
+            for i in range(n_veh):
+                e_dv[i] = p[i, PARAM_RHO] * e_dv[i] + p[i, PARAM_Q_DV] * z_dv[i]
         for i in range(n_veh):
             if mixed:  # vehicle i's own parameters and delay line slot
                 law, ff = int(p[i, PARAM_LAW]), int(p[i, PARAM_FF_STEPS])
@@ -209,8 +271,24 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                     read += n_ring
             if ff > 0:  # what vehicle i - 1 applied during the step that began ff steps ago
                 a_front = acc_ring[(step - ff) % n_acc, i]
+            a_heard = a_front
+            beacon = int(p[i, PARAM_BEACON])
+            sent = step - ff  # the step whose acceleration arrives now; before t = 0 the history is heard as it is
+            if beacon > 0 and sent >= 0:
+                if sent % beacon == 0:  # a message: lost or received (Gilbert-Elliott)
+                    u0, u1 = rng.uniform_pair(np.uint64(sent), np.uint64(i // 2), member,
+                                              np.uint64(rng.STREAM_LOSS), k0, k1)
+                    lost = (u1 if i % 2 else u0) < p_next[i]
+                    p_next[i] = p[i, PARAM_LOSS_BB] if lost else p[i, PARAM_LOSS_GB]
+                    if not lost:
+                        msg[i] = a_front
+                    # hold: the last message received; degrade: nothing (kappa = 0) until the next one arrives
+                    heard[i] = 0.0 if lost and p[i, PARAM_DEGRADE] != 0.0 else msg[i]
+                a_heard = heard[i]
             v_i = v[i]
-            A = _command(law, c0, c1, c2, c3, c4, c5, c6, c7, H[i], v_i, v_front, a_front)
+            h_seen = H[i] + e_h[i] if headway_noise else H[i]  # the law reads H + e_H and v_front + e_dv
+            v_seen = v_front + e_dv[i] if speed_noise else v_front
+            A = _command(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen, a_heard)
             v_front = v_i
             if not lag and nd_i == 0:
                 # a = clip(A - xi a) solved exactly: a = clip(A / (1 + xi)); xi = 0 is Eq. 2.1.
@@ -263,6 +341,8 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         for i in range(n_veh):
             v_old = v[i]
             v_new = v_old + acting[i] * dt
+            if accel_noise:  # Euler-Maruyama: v + a dt + sigma_a sqrt(dt) xi
+                v_new += p[i, PARAM_Q_A] * z_a[i]
             if speed_floor and v_new < 0.0:
                 v_new = 0.0
             # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
@@ -371,7 +451,9 @@ MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
 # coefficients; a law's command reads those it uses, and LLVM drops the loads of the others.
 LP_A_MAX, LP_B_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(6)
 LP_C0 = 6
-N_LANE_PARAMS = LP_C0 + N_COEF
+# then the noise's coefficients (PARAM_Q_A ...): sigma_a sqrt(dt), rho, the two innovations, the chain's losses
+LP_Q_A, LP_RHO, LP_Q_H, LP_Q_DV, LP_LOSS_BB, LP_LOSS_GB = range(LP_C0 + N_COEF, LP_C0 + N_COEF + 6)
+N_LANE_PARAMS = LP_LOSS_GB + 1
 PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only; on a ring
 # a copy of vehicle N's, made at the start of each step), 1..N the followers; F_V_OLD is the speed at t once F_V
@@ -391,6 +473,18 @@ _H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC = (
     _U(f * LANES) for f in range(N_FIELDS))
 _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(LP_C0))
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = (_U((LP_C0 + j) * LANES) for j in range(N_COEF))
+_Q_A, _RHO, _Q_H, _Q_DV, _LOSS_BB, _LOSS_GB = (_U(f * LANES) for f in range(LP_Q_A, N_LANE_PARAMS))
+# The noise's state, nz[(vehicle * NZ_FIELDS + field) * LANES + lane] in st's memory after acc_ring, present only in
+# a chunk with noise (so a noiseless chunk's footprint is what it was), one block per follower and a last one that
+# takes the unused deviate of an odd vehicle count: this step's deviates of the acceleration noise and of the two
+# sensing errors (NZ_Z_*), the errors themselves (NZ_E_*), what the law reads (NZ_H_SEEN = H + e_H, NZ_VF_SEEN =
+# v_front + e_dv, NZ_HEARD: the predecessor's acceleration as the link delivers it), the last message received and
+# the probability that the next one is lost.
+NZ_Z_A, NZ_Z_H, NZ_Z_DV, NZ_E_H, NZ_E_DV, NZ_H_SEEN, NZ_VF_SEEN, NZ_HEARD, NZ_MSG, NZ_P_NEXT = range(10)
+NZ_FIELDS = 10
+NZ_BLOCK = NZ_FIELDS * LANES
+_NZ_BLOCK = _U(NZ_BLOCK)
+_Z_A, _Z_H, _Z_DV, _E_H, _E_DV, _H_SEEN, _VF_SEEN, _HEARD, _MSG, _P_NEXT = (_U(f * LANES) for f in range(NZ_FIELDS))
 
 
 def run_mode(tau, nd):
@@ -401,28 +495,31 @@ def run_mode(tau, nd):
 
 
 @njit(inline="always", **JIT)
-def _lanes_command(command, lp, st, me, pme, front):
+def _lanes_command(command, lp, st, me, pme, h_at, vf_at, front):
     """One follower's law, one step, every lane: its command A from the state at t into F_COMMAND. `me` is the
-    follower's offset in st (the vehicle ahead is the block before; its F_V_OLD is its speed at t, as it has been
-    advanced already), `pme` the offset of its parameters in lp, `front` the offset of the predecessor's
-    acceleration it reads (the block ahead's F_ACC, or its slot of acc_ring), all np.uint64. Inlined with a constant
-    law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and per actuator
-    branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast (measured: with
+    follower's offset in st, `pme` the offset of its parameters in lp, and what the law reads is at the offsets
+    `h_at` (the headway: its F_H, or NZ_H_SEEN with a headway error), `vf_at` (the speed ahead at t: the block
+    ahead's F_V_OLD, as it has been advanced already, or NZ_VF_SEEN) and `front` (the predecessor's acceleration:
+    the block ahead's F_ACC, its slot of acc_ring, or NZ_HEARD through a modelled link), all np.uint64. Inlined
+    with a constant law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and
+    per actuator branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast
+    (measured: with
     the 16 fused (law, branch) loops of four laws in one chunk, davis's ran 35 % slower than before there were
     laws; split, 20 %, the cost of the extra loop and of A's store and load)."""
-    ahead = me - _BLOCK
     for ln in range(_LANES):
         st[me + _COMMAND + ln] = command(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln],
                                        lp[pme + _C3 + ln], lp[pme + _C4 + ln], lp[pme + _C5 + ln],
-                                       lp[pme + _C6 + ln], lp[pme + _C7 + ln], st[me + _H + ln], st[me + _V + ln],
-                                       st[ahead + _V_OLD + ln], st[front + ln])
+                                       lp[pme + _C6 + ln], lp[pme + _C7 + ln], st[h_at + ln], st[me + _V + ln],
+                                       st[vf_at + ln], st[front + ln])
 
 
 @njit(inline="always", **JIT)
-def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
+def _lanes_vehicle(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme):
     """One follower, one step, every lane: `_run_one`'s actuator (Eqs. 5.1-5.2) on the law's command in F_COMMAND,
-    kinematics and summaries fused in one loop over lanes (`me`, `pme` as for `_lanes_command`). The summaries are
-    updated even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run through it.
+    kinematics and summaries fused in one loop over lanes (`me`, `pme` as for `_lanes_command`); `noisy`: the
+    acceleration noise sigma_a sqrt(dt) z is added to the speed, z from the follower's noise block at `nzme`. The
+    summaries are updated even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run
+    through it.
     Returns the number of lanes with an event (a non-finite state, or H <= threshold), which the caller sorts out.
     Inlined with a constant `mode`, so each branch compiles to its own loop."""
     ahead = me - _BLOCK
@@ -450,6 +547,8 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
         st[me + _A + ln] = a_next
         st[me + _ACC + ln] = a_i
         v_new = v_i + a_i * dt
+        if noisy:  # Euler-Maruyama, as _run_one
+            v_new += lp[pme + _Q_A + ln] * st[nzme + _Z_A + ln]
         if speed_floor and v_new < 0.0:
             v_new = 0.0
         # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
@@ -467,12 +566,69 @@ def _lanes_vehicle(mode, semi_implicit, speed_floor, dt, lp, st, me, pme):
     return events
 
 
+@njit(inline="always", **JIT)
+def _lanes_actuator(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme):
+    """`_lanes_vehicle` for a runtime mode (MODE_*), each arm a call with constant mode and noise, so that each
+    branch compiles to its own loop."""
+    if mode == MODE_INSTANT:
+        return _lanes_vehicle(MODE_INSTANT, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+    if mode == MODE_DELAY:
+        return _lanes_vehicle(MODE_DELAY, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+    if mode == MODE_LAG:
+        return _lanes_vehicle(MODE_LAG, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+    return _lanes_vehicle(MODE_LAG_NO_DELAY, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+
+
 # One follower's law for a runtime law id, generated from the registry of laws: each arm a call with a constant
 # law, so that each law's loop is its own.
 _lanes_law = njit(**INLINE)(_generated(
-    "_lanes_law", "def _lanes_law(law, lp, st, me, pme, front):\n" + "".join(
-        f"    {'if' if j == 0 else 'elif'} law == {i}:\n        _lanes_command(law_{i}, lp, st, me, pme, front)\n"
+    "_lanes_law", "def _lanes_law(law, lp, st, me, pme, h_at, vf_at, front):\n" + "".join(
+        f"    {'if' if j == 0 else 'elif'} law == {i}:\n"
+        f"        _lanes_command(law_{i}, lp, st, me, pme, h_at, vf_at, front)\n"
         for j, i in enumerate(_LAW_IDS)), dict(_COMMANDS, _lanes_command=_lanes_command)))
+
+
+@njit(inline="always", **JIT)
+def _lanes_normals(step, pair, stream, keys, st, out0, out1):
+    """The standard normal deviates of a vehicle pair at `step` in `stream`, every lane (accplat.random's counter
+    layout; `keys` (3, LANES) np.uint64: each lane's key words and member): the even vehicle's into st[out0 ...],
+    the odd one's into st[out1 ...]."""
+    c0, c1, c3 = _U(step), _U(pair), _U(stream)
+    for ln in range(_LANES):
+        z0, z1 = rng.normal_pair(c0, c1, keys[2, ln], c3, keys[0, ln], keys[1, ln])
+        st[out0 + ln] = z0
+        st[out1 + ln] = z1
+
+
+@njit(inline="always", **JIT)
+def _lanes_ou(lp, st, e_at, z_at, q_at, pme):
+    """An Ornstein-Uhlenbeck error one step on, every lane, as _run_one: e <- rho e + q z."""
+    for ln in range(_LANES):
+        st[e_at + ln] = lp[pme + _RHO + ln] * st[e_at + ln] + lp[q_at + ln] * st[z_at + ln]
+
+
+@njit(inline="always", **JIT)
+def _lanes_add(st, dst, a, b):
+    """st[dst ...] = st[a ...] + st[b ...] over the lanes: a reading plus its error."""
+    for ln in range(_LANES):
+        st[dst + ln] = st[a + ln] + st[b + ln]
+
+
+@njit(inline="always", **JIT)
+def _lanes_link(sent, vehicle, degrade, keys, lp, st, pme, nzme, front):
+    """A message from the vehicle ahead, sent at step `sent`, every lane, as _run_one: lost with the probability
+    in NZ_P_NEXT (then the chain's next probability is its loss after a loss, else after a reception); NZ_HEARD
+    becomes the message (st[front ...]) when it arrives, and when it is lost the last message (hold) or 0
+    (degrade)."""
+    c0, c1, c3 = _U(sent), _U(vehicle // 2), _U(rng.STREAM_LOSS)
+    odd = vehicle % 2 == 1
+    for ln in range(_LANES):
+        u0, u1 = rng.uniform_pair(c0, c1, keys[2, ln], c3, keys[0, ln], keys[1, ln])
+        lost = (u1 if odd else u0) < st[nzme + _P_NEXT + ln]
+        st[nzme + _P_NEXT + ln] = lp[pme + _LOSS_BB + ln] if lost else lp[pme + _LOSS_GB + ln]
+        message = st[nzme + _MSG + ln] if lost else st[front + ln]
+        st[nzme + _MSG + ln] = message
+        st[nzme + _HEARD + ln] = 0.0 if lost and degrade else message
 
 
 @njit(inline="always", **JIT)
@@ -521,11 +677,21 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     modes = np.empty(n_veh, dtype=np.int64)
     law = np.empty(n_veh, dtype=np.int64)
     ff = np.empty(n_veh, dtype=np.int64)
+    beacon = np.empty(n_veh, dtype=np.int64)  # the link's period in steps (0: none), the same in every lane
+    degrade = np.empty(n_veh, dtype=np.bool_)
     for i in range(n_veh):
         lag = params[runs[0], i, PARAM_TAU] > 0.0
         modes[i] = (MODE_LAG if nd[i] > 0 else MODE_LAG_NO_DELAY) if lag else (MODE_DELAY if nd[i] > 0 else
                                                                                 MODE_INSTANT)
         law[i], ff[i] = int(params[runs[0], i, PARAM_LAW]), int(params[runs[0], i, PARAM_FF_STEPS])
+        beacon[i] = int(params[runs[0], i, PARAM_BEACON])
+        degrade[i] = params[runs[0], i, PARAM_DEGRADE] != 0.0
+    accel_noise = headway_noise = speed_noise = link = False  # what noise any run of the chunk has
+    for j in range(n_real):
+        a_j, h_j, s_j, l_j = _noise_flags(params[runs[j]])
+        accel_noise, headway_noise, speed_noise, link = (accel_noise or a_j, headway_noise or h_j,
+                                                         speed_noise or s_j, link or l_j)
+    noisy = accel_noise or headway_noise or speed_noise or link
     mixed = False  # a run whose vehicles differ in a parameter: one lp block per vehicle
     for j in range(n_real):
         mixed = mixed or _is_mixed(params[runs[j]], nd)
@@ -535,15 +701,20 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     ff_max = ff.max()
     n_acc = ff_max + 1
     lp_flat = np.empty(n_blocks * PBLOCK)
-    n_st = (n_veh + 1) * BLOCK  # the vehicle blocks; acc_ring follows them in the same memory
-    st_flat = np.zeros(n_st + n_acc * n_veh * LANES)
+    n_st = (n_veh + 1) * BLOCK  # the vehicle blocks; acc_ring follows them in the same memory, then the noise's
+    n_acc_ring = n_acc * n_veh * LANES
+    n_nz = n_veh + 1 if noisy else 0
+    st_flat = np.zeros(n_st + n_acc_ring + n_nz * NZ_BLOCK)
     lp = lp_flat.reshape((n_blocks, N_LANE_PARAMS, LANES))  # the same memory, by block, row and lane
     st = st_flat[:n_st].reshape((n_veh + 1, N_FIELDS, LANES))
     ring_flat = np.zeros(n_ring * n_veh * LANES)  # delay line of commands a_d; zero history = equilibrium
     ring = ring_flat.reshape((n_ring, n_veh, LANES))  # the same memory, by slot, follower and lane
     # applied accelerations of the vehicle ahead, by slot, follower and lane; zero before t = 0
-    acc_ring = st_flat[n_st:].reshape((n_acc, n_veh, LANES))
+    acc_ring = st_flat[n_st:n_st + n_acc_ring].reshape((n_acc, n_veh, LANES))
     acc0 = _U(n_st)
+    nz0 = _U(n_st + n_acc_ring)
+    nz = st_flat[n_st + n_acc_ring:].reshape((n_nz, NZ_FIELDS, LANES))
+    keys = np.zeros((3, LANES), dtype=np.uint64)  # each lane's key words and ensemble member (accplat.random)
     lane_status = np.full(LANES, STATUS_OK)
     lane_t = np.full(LANES, -1.0)
     lane_n = np.full(LANES, -1)
@@ -560,6 +731,17 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             q[LP_INV_1XI, ln] = 1.0 / (1.0 + p[PARAM_XI])
             # tau > 0 for this vehicle in every lane of the chunk or in none
             q[LP_DT_TAU, ln] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
+            q[LP_Q_A, ln], q[LP_RHO, ln], q[LP_Q_H, ln] = p[PARAM_Q_A], p[PARAM_RHO], p[PARAM_Q_H]
+            q[LP_Q_DV, ln], q[LP_LOSS_BB, ln], q[LP_LOSS_GB, ln] = p[PARAM_Q_DV], p[PARAM_LOSS_BB], p[PARAM_LOSS_GB]
+        keys[0, ln], keys[1, ln] = rng.key(np.uint64(int(params[r, 0, PARAM_SEED])))
+        keys[2, ln] = np.uint64(int(params[r, 0, PARAM_MEMBER]))
+        if noisy:  # as _run_one: the sensing errors from their stationary law, the chain from its stationary loss
+            for i in range(n_veh):
+                z0, z1 = rng.normal_pair(_U(0), _U(i), keys[2, ln], _U(rng.STREAM_INITIAL), keys[0, ln],
+                                         keys[1, ln])
+                nz[i, NZ_E_H, ln] = params[r, i, PARAM_SIGMA_H] * z0 if headway_noise else 0.0
+                nz[i, NZ_E_DV, ln] = params[r, i, PARAM_SIGMA_DV] * z1 if speed_noise else 0.0
+                nz[i, NZ_P_NEXT, ln] = params[r, i, PARAM_LOSS]
         st[0, F_V, ln] = v_lead0[r]
         v_front, a_front = (v0[r, n_veh - 1] if on_ring else v_lead0[r]), 0.0
         for i in range(n_veh):
@@ -595,6 +777,7 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                         for j in range(N_COEF):
                             lp[b, LP_C0 + j, ln] = 0.0
                         lp[b, LP_A_MAX, ln], lp[b, LP_B_MAX, ln] = 0.0, 0.0
+                        lp[b, LP_Q_A, ln] = 0.0  # no acceleration noise either
                     lp[0, LP_THR, ln] = -np.inf
                     st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 1.0, 0.0, 0.0, 0.0
                     acc_ring[:, :, ln] = 0.0
@@ -621,22 +804,48 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 st[0, F_V_OLD, ln] = st[0, F_V, ln]
                 st[0, F_V, ln] = new_lead
                 st[0, F_ACC, ln] = a_lead[step]
+        if noisy:  # this step's deviates and sensing errors, vehicle pair by pair, as _run_one draws them
+            for j in range((n_veh + 1) // 2):
+                even = nz0 + _U(2 * j) * _NZ_BLOCK
+                odd = even + _NZ_BLOCK  # the spare block past the last follower when n_veh is odd
+                if accel_noise:
+                    _lanes_normals(step, j, rng.STREAM_ACCELERATION, keys, st_flat, even + _Z_A, odd + _Z_A)
+                if headway_noise and step > 0:
+                    _lanes_normals(step, j, rng.STREAM_HEADWAY, keys, st_flat, even + _Z_H, odd + _Z_H)
+                if speed_noise and step > 0:
+                    _lanes_normals(step, j, rng.STREAM_SPEED_DIFFERENCE, keys, st_flat, even + _Z_DV, odd + _Z_DV)
+            for i in range(n_veh):
+                nzme, me = nz0 + _U(i) * _NZ_BLOCK, _U(i + 1) * _BLOCK
+                pme = _U(i) * _PBLOCK if mixed else _U(0)
+                if headway_noise:
+                    if step > 0:
+                        _lanes_ou(lp_flat, st_flat, nzme + _E_H, nzme + _Z_H, pme + _Q_H, pme)
+                    _lanes_add(st_flat, nzme + _H_SEEN, me + _H, nzme + _E_H)
+                if speed_noise:
+                    if step > 0:
+                        _lanes_ou(lp_flat, st_flat, nzme + _E_DV, nzme + _Z_DV, pme + _Q_DV, pme)
+                    # the speed ahead at t: the leader's block has been advanced already, a follower's not yet
+                    _lanes_add(st_flat, nzme + _VF_SEEN, me - _BLOCK + (_V_OLD if i == 0 else _V), nzme + _E_DV)
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
+            nzme = nz0 + _U(i) * _NZ_BLOCK
             # what the vehicle ahead applied during this step, or during the step that began ff steps ago
             front = (acc0 + _U(_ring_back(acc_slot, ff[i], n_acc) * n_veh + i) * _LANES if ff[i] > 0 else
                      me - _BLOCK + _ACC)
-            _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
+            sent = step - ff[i]  # the step whose acceleration arrives now (before t = 0: the history, as it is)
+            if beacon[i] > 0 and sent >= 0:
+                if sent % beacon[i] == 0:
+                    _lanes_link(sent, i, degrade[i], keys, lp_flat, st_flat, pme, nzme, front)
+                front = nzme + _HEARD
+            h_at = nzme + _H_SEEN if headway_noise else me + _H
+            vf_at = nzme + _VF_SEEN if speed_noise else me - _BLOCK + _V_OLD
+            _lanes_law(law[i], lp_flat, st_flat, me, pme, h_at, vf_at, front)
             mode = modes[i]
-            if mode == MODE_INSTANT:
-                events = _lanes_vehicle(MODE_INSTANT, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
-            elif mode == MODE_DELAY:
-                events = _lanes_vehicle(MODE_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
-            elif mode == MODE_LAG:
-                events = _lanes_vehicle(MODE_LAG, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
+            if accel_noise:
+                events = _lanes_actuator(mode, True, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, nzme)
             else:
-                events = _lanes_vehicle(MODE_LAG_NO_DELAY, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme)
+                events = _lanes_actuator(mode, False, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, nzme)
             if events == 0:
                 continue
             s = st[i + 1]
@@ -698,7 +907,7 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
 
 
 def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Group runs by their vehicles' (law, nd, ff, mode) and cut each group into chunks of at most `lanes` runs.
+    """Group runs by their vehicles' (law, nd, ff, mode, link) and cut each group into chunks of at most `lanes` runs.
 
     `params` is (runs, vehicles, N_PARAMS) and `delay_steps` (runs, vehicles). Returns (order, lo, hi): chunk c is
     the runs order[lo[c]:hi[c]], which share law, delay steps, feed-forward steps and branch vehicle by vehicle.
@@ -711,7 +920,8 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
         return empty, empty, empty
     mode = run_mode(params[:, :, PARAM_TAU], nd)
     key = np.concatenate([nd, mode, params[:, :, PARAM_LAW].astype(np.int64),
-                          params[:, :, PARAM_FF_STEPS].astype(np.int64)], axis=1)
+                          params[:, :, PARAM_FF_STEPS].astype(np.int64), params[:, :, PARAM_BEACON].astype(np.int64),
+                          params[:, :, PARAM_DEGRADE].astype(np.int64)], axis=1)
     _, group = np.unique(key, axis=0, return_inverse=True)
     group = group.reshape(-1)
     order = np.argsort(group, kind="stable").astype(np.int64)

@@ -5,14 +5,15 @@ Casting here (float64 / int64, C-contiguous) means numba compiles each kernel on
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import kernel
 from . import laws
-from .config import (Experiment, Model, Numerics, Perturbation, check_feedforward, check_timing, law_of, ring_state,
-                     vehicle_models, with_b_max)
+from .config import (Comm, Experiment, Model, Noise, Numerics, Perturbation, beacon_steps, check_feedforward,
+                     check_timing, law_of, noise_models, ring_state, vehicle_models, with_b_max)
 from .leaders import leader_arrays, n_steps
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
@@ -22,13 +23,33 @@ BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "m
 SWEEP_FIELDS = ("min_headway", "peak_abs_a", "final_speed", "final_headway")
 
 
-def param_row(model: Model, num: Numerics) -> np.ndarray:
+def param_row(model: Model, num: Numerics, noise: Noise = Noise(), comm: Comm = Comm(), member: int = 0) -> np.ndarray:
     """One row of the kernel's parameter matrix (kernel.PARAM_*): the law's id and feed-forward delay in steps,
-    the actuator's a_max, b_max (unset: a_max, the symmetric limit), tau, xi, and the law's coefficients."""
+    the actuator's a_max, b_max (unset: a_max, the symmetric limit), tau, xi, the law's coefficients, and the
+    noise's columns (`noise_columns`) for ensemble member `member`."""
     model = with_b_max(model)
     ff = check_feedforward(model, num, "round")
     return np.array([laws.kernel_id(model), ff, model.a_max, model.b_max, model.tau, model.xi,
-                     *laws.coefficient_row(model)], dtype=np.float64)
+                     *laws.coefficient_row(model), *noise_columns(model, num, noise, comm, member)], dtype=np.float64)
+
+
+def noise_columns(model: Model, num: Numerics, noise: Noise, comm: Comm, member: int) -> tuple[float, ...]:
+    """The kernel's noise columns (kernel.PARAM_SEED ... PARAM_LOSS_GB; docs/model.md):
+    seed, member; sigma_a sqrt(dt) (Euler-Maruyama); the sensing errors' rho = exp(-dt / tau_c) (0 at tau_c = 0:
+    independent each step), and for the headway and the speed difference the stationary sigma and the innovation
+    sigma sqrt(1 - rho^2) of the exact discretisation of the Ornstein-Uhlenbeck process; the link (for a law with
+    feed-forward, when it is not perfect): the beacon in steps, degrade, and the Gilbert-Elliott chain's loss
+    probabilities of the first message (the stationary loss p), after a loss (1 - (1 - p) / burst) and after a
+    reception (p / burst), whose stationary loss is p and mean burst length burst / (1 - p)."""
+    dt = num.dt
+    rho = math.exp(-dt / noise.tau_c) if noise.tau_c > 0.0 else 0.0
+    innovation = math.sqrt(1.0 - rho * rho)
+    link = hasattr(law_of(model), "feedforward_delay") and comm.on(dt)
+    p = comm.loss
+    return (float(noise.seed), float(member), noise.sigma_a * math.sqrt(dt), rho,
+            noise.sigma_headway, noise.sigma_headway * innovation, noise.sigma_dv, noise.sigma_dv * innovation,
+            float(beacon_steps(comm, dt)) if link else 0.0, float(comm.on_loss == "degrade"),
+            p, 1.0 - (1.0 - p) / comm.burst, p / comm.burst)
 
 
 def equilibrium(models: list[Model], v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -74,9 +95,11 @@ class Platoon:
         return self.vehicle_params, self.vehicle_delay_steps
 
 
-def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None) -> Platoon:
+def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None,
+            member: int = 0) -> Platoon:
     """One kernel run of the experiment: its (or the given) model with the experiment's [[vehicles]] overrides
-    applied on top, and its (or the given) perturbation, from equilibrium."""
+    applied on top, and its (or the given) perturbation, from equilibrium; its noise that of ensemble member
+    `member` (docs/model.md)."""
     model = model or exp.model
     perturbation = perturbation or exp.perturbation
     num = exp.numerics
@@ -85,14 +108,15 @@ def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbat
     models = [model] * model.vehicles
     if exp.vehicles:
         models = vehicle_models(model, exp.vehicles)
-        rows = np.array([param_row(m, num) for m in models])
+        rows = np.array([param_row(m, num, n, exp.comm, member) for m, n in zip(models, noise_models(exp))])
         delays = np.array([check_timing(m.tau, m.td, num.dt, num.delay_rounding) for m in models], dtype=np.int64)
+    row = param_row(model, num, exp.noise, exp.comm, member)
     if exp.road.kind == "ring":  # the uniform flow that fills the ring, perturbed (accplat.road)
         H, v = ring_state(exp, model, perturbation)
-        return Platoon(param_row(model, num), nd, H, v, np.zeros(H.size), 0.0, rows, delays, exp.road.length)
+        return Platoon(row, nd, H, v, np.zeros(H.size), 0.0, rows, delays, exp.road.length)
     H, v, a = equilibrium(models, exp.leader.v0)
     H, v = perturb(H, v, perturbation)
-    return Platoon(param_row(model, num), nd, H, v, a, exp.leader.v0, rows, delays)
+    return Platoon(row, nd, H, v, a, exp.leader.v0, rows, delays)
 
 
 def leader(exp: Experiment) -> tuple[float, np.ndarray]:

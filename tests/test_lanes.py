@@ -70,7 +70,7 @@ def random_law_row(rng, name, row, huge=False):
         values.update(a_ov=rng.uniform(0.5, 3.0))
     model = SimpleNamespace(law=name, **values)
     row[kernel.PARAM_LAW] = laws.kernel_id(model)
-    row[kernel.PARAM_C0:] = laws.coefficient_row(model)
+    row[kernel.PARAM_C0:kernel.PARAM_C0 + laws.N_COEF] = laws.coefficient_row(model)
     if huge:
         row[kernel.PARAM_C0] = 500.0
     return row
@@ -160,6 +160,49 @@ def test_lanes_match_scalar_bit_for_bit_for_every_law(case):
     assert set(batch[0][:, kernel.PARAM_LAW].astype(int)) == set(laws.KERNEL_ID.values())  # every command
     assert (batch[0][:, kernel.PARAM_FF_STEPS] > 0).any()
     assert (want["status"] == kernel.STATUS_OK).any() and (want["status"] == kernel.STATUS_COLLIDED).any()
+
+
+def with_noise(rng, params, share=0.7, dt=0.01):
+    """A copy of a batch's params with the noise columns (accplat.simulate.noise_columns) drawn for a `share` of the
+    runs: seed, member, acceleration noise, sensing errors (white and correlated), and for the runs of a law with
+    feed-forward a lossy link (beacon of 1-3 steps, hold or degrade, independent or bursty losses)."""
+    params = params.copy()
+    R = params.shape[0]
+    on = rng.random(R) < share
+    params[:, kernel.PARAM_SEED] = rng.integers(0, 2**40, R)
+    params[:, kernel.PARAM_MEMBER] = rng.integers(0, 1000, R)
+    params[on, kernel.PARAM_Q_A] = rng.choice([0.0, 0.1, 0.5], on.sum()) * np.sqrt(dt)
+    rho = np.where(rng.random(R) < 0.5, 0.0, np.exp(-dt / 0.5))
+    sigma_h, sigma_dv = rng.choice([0.0, 0.3], R) * on, rng.choice([0.0, 0.2], R) * on
+    params[:, kernel.PARAM_RHO] = rho
+    params[:, kernel.PARAM_SIGMA_H], params[:, kernel.PARAM_Q_H] = sigma_h, sigma_h * np.sqrt(1 - rho**2)
+    params[:, kernel.PARAM_SIGMA_DV], params[:, kernel.PARAM_Q_DV] = sigma_dv, sigma_dv * np.sqrt(1 - rho**2)
+    link = on & (params[:, kernel.PARAM_LAW] == laws.KERNEL_ID[("cacc", "command")])
+    loss, burst = rng.choice([0.0, 0.3, 0.8, 1.0], R), rng.choice([1.0, 4.0], R)
+    params[link, kernel.PARAM_BEACON] = rng.integers(1, 4, link.sum())
+    params[link, kernel.PARAM_DEGRADE] = rng.integers(0, 2, link.sum())
+    params[:, kernel.PARAM_LOSS] = loss
+    params[:, kernel.PARAM_LOSS_BB], params[:, kernel.PARAM_LOSS_GB] = 1 - (1 - loss) / burst, loss / burst
+    return params
+
+
+@pytest.mark.parametrize("case", [0, 1, 3, 5], ids=lambda c: ",".join(f"{k}={v}" for k, v in OPTIONS[c].items())
+                         or "defaults")
+def test_lanes_match_scalar_bit_for_bit_with_noise(case):
+    """Random batches of every law with acceleration noise, sensing errors and lossy links on most runs (each
+    from its own seed and member): the lanes path draws the scalar loop's random numbers and gives its every
+    output, bit for bit."""
+    options = OPTIONS[case]
+    rng = np.random.default_rng(2000 + case)
+    params, *rest = random_batch(rng, 160, general=True, huge_gain_share=0.05, bad_start_share=0.02,
+                                 law_names=laws.NAMES)
+    batch = (with_noise(rng, params), *rest)
+    a_lead = random_leader(rng, 2000)
+    want = run("scalar", batch, a_lead, **options)
+    assert_same(run("lanes", batch, a_lead, **options), want)
+    quiet = run("scalar", (params, *rest), a_lead, **options)  # the noise changes the numbers where it is on
+    assert not np.array_equal(quiet["min_headway"], want["min_headway"], equal_nan=True)
+    assert (batch[0][:, kernel.PARAM_BEACON] > 0).any() and (batch[0][:, kernel.PARAM_Q_A] > 0).any()
 
 
 def test_stop_at_collision_freezes_only_the_collided_lanes():

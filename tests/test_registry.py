@@ -44,11 +44,12 @@ def test_the_registry_finds_every_kind_module():
     assert {"collision_boundary", "stability_map", "single"} <= set(KINDS)
 
 
-@pytest.mark.parametrize("edited", ["laws/ovm.py", "elementary.py"])
+@pytest.mark.parametrize("edited", ["laws/ovm.py", "elementary.py", "random.py"])
 def test_numbas_cache_is_keyed_by_the_kernel_and_law_sources(tmp_path, edited):
     """numba's cache watches the decorated function's own file only, and the laws' commands and the elementary
     functions they call are compiled into the kernel's loops: the cache directory is named by a hash of kernel.py,
-    elementary.py and every law module, so an edit of a law or of an elementary function alone is a fresh compile
+    elementary.py, random.py and every law module, so an edit of a law or of an elementary function alone is a
+    fresh compile
     (here: the key of a copy of the package with one of them edited differs)."""
     import hashlib
     import shutil
@@ -57,7 +58,7 @@ def test_numbas_cache_is_keyed_by_the_kernel_and_law_sources(tmp_path, edited):
     from accplat import kernel, laws
 
     here = Path(kernel.__file__).parent
-    sources = [here / "kernel.py", here / "elementary.py", *sorted((here / "laws").glob("*.py"))]
+    sources = [here / "kernel.py", here / "elementary.py", here / "random.py", *sorted((here / "laws").glob("*.py"))]
     assert kernel._KEY == hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()[:16]
     assert kernel._KEY in kernel._run_one._cache._cache_path
     copy = tmp_path / "accplat"

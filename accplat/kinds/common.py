@@ -9,9 +9,35 @@ from typing import Callable
 import numpy as np
 
 from .. import params
-from ..config import Experiment, choice, integer, legal_value, number
+from ..config import Comm, ConfigError, Experiment, Noise, choice, integer, legal_value, number
 
 Progress = Callable[[int, int], None]  # (runs done, runs planned)
+
+
+@dataclass(frozen=True)
+class Ensemble:
+    """The [sweep] key of the kinds with a collision verdict that run ensembles (accplat.ensemble): M members,
+    each with its own noise (the same in every cell: common random numbers)."""
+
+    members: int = integer(1, ge=1, le=100000, doc="ensemble members per cell (1: one run, the deterministic "
+                                                   "answer where there is no noise)")
+
+
+def check_members(exp: Experiment, members: int | None = None, where: str = "sweep.members") -> None:
+    """Members (the sweep's, or `members`) need something random to differ in: noise or a lossy link."""
+    m = exp.sweep.members if members is None else members
+    if m > 1 and not (exp.noise.on or exp.comm.on(exp.numerics.dt) or any(o.noise_values for o in exp.vehicles)):
+        raise ConfigError(f"{where} = {m}: the experiment has no noise (every [noise] sigma is 0 and there is "
+                          "no lossy [comm]), so every member would be the same run; allowed 1, or add noise")
+
+
+def deterministic(exp: Experiment) -> Experiment:
+    """The experiment without its noise and with a perfect link: what an ensemble is drawn around."""
+    vehicles = tuple(dataclasses.replace(o, values=tuple((k, v) for k, v in o.values if k in o.model_values))
+                     for o in exp.vehicles)
+    vehicles = tuple(o for o in vehicles if o.values)
+    return dataclasses.replace(exp, noise=Noise(), comm=Comm(), vehicles=vehicles,
+                               sweep=dataclasses.replace(exp.sweep, members=1))
 
 
 @dataclass(frozen=True)
@@ -43,14 +69,17 @@ def snap(param: str, values, dt: float) -> np.ndarray:
     return np.array([legal_value(param, float(v), dt) for v in np.atleast_1d(values)])
 
 
-def run_models(exp: Experiment, values: dict[str, np.ndarray], a_lead: np.ndarray, stop_at_collision: bool) -> dict:
-    """One batch: run i is the experiment's model with parameter p set to values[p][i]."""
+def run_models(exp: Experiment, values: dict[str, np.ndarray], a_lead: np.ndarray, stop_at_collision: bool,
+               members: np.ndarray | None = None) -> dict:
+    """One batch: run i is the experiment's model with parameter p set to values[p][i], and the noise of ensemble
+    member members[i] (default: member 0 throughout)."""
     from .. import executors, simulate  # the numba kernel: loaded when a run starts
 
     n = len(next(iter(values.values())))
+    members = np.zeros(n, dtype=np.int64) if members is None else np.asarray(members)
     models = [dataclasses.replace(exp.model, **{p: float(v[i]) for p, v in values.items()}) for i in range(n)]
-    return executors.run_batch([simulate.platoon(exp, m) for m in models], a_lead, exp.numerics,
-                               stop_at_collision=stop_at_collision)
+    return executors.run_batch([simulate.platoon(exp, m, member=int(j)) for m, j in zip(models, members)], a_lead,
+                               exp.numerics, stop_at_collision=stop_at_collision)
 
 
 def unsafe(result: dict) -> np.ndarray:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import Experiment
-from .common import Progress, no_progress
+from .common import Progress, check_members, no_progress
 
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
     import pandas as pd
@@ -83,3 +83,38 @@ def run(exp: Experiment, progress: Progress = no_progress,
     table, info = summary(exp, trajectory(exp, every=summary_every(exp), stop_at_collision=stop_at_collision))
     progress(1, 1)
     return table, info
+
+
+# `accplat simulate` records its rows every this many steps where it is not told otherwise (--rrd-every): the rows
+# the oscillation's standard deviations are taken over
+SERIES_EVERY = 10
+
+
+def oscillation(traj: dict) -> dict:
+    """Each follower's standard deviation of speed and of headway over the second half of the recorded run (the
+    rows with t >= t_end / 2; population standard deviation, ddof = 0): the measure of how oscillations grow down
+    a platoon (Jiang et al. 2014). Sampled at the trajectory's rows."""
+    t = traj["t"]
+    late = t >= t[-1] / 2
+    return dict(speed_std_per_vehicle=traj["v"][late].std(axis=0).tolist(),
+                headway_std_per_vehicle=traj["H"][late].std(axis=0).tolist())
+
+
+def ensemble(exp: Experiment, members: int, stop_at_collision: bool) -> tuple[pd.DataFrame, dict]:
+    """Members 0 .. members-1 of the platoon, one batch (accplat.ensemble): a table with one row per member (its
+    outcome and smallest headway) and the share of members that collided or diverged, with its Wilson 95 %
+    interval."""
+    import pandas as pd
+
+    from .. import ensemble as ens, executors, simulate  # the numba kernel: loaded when a run starts
+
+    check_members(exp, members, "members")
+    _, a_lead = simulate.leader(exp)
+    res = executors.run_batch([simulate.platoon(exp, member=m) for m in range(members)], a_lead, exp.numerics,
+                              stop_at_collision=stop_at_collision)
+    unsafe = res["collided"] | res["diverged"]
+    table = pd.DataFrame({"member": np.arange(members), "collided": res["collided"], "diverged": res["diverged"],
+                          "collision_time": res["collision_time"], "collision_vehicle": res["collision_vehicle"],
+                          "min_headway": res["min_headway"].min(axis=1)})
+    p = ens.probability_columns(unsafe[None, :])
+    return table, dict(members=members, **{k: float(v[0]) for k, v in p.items()})
