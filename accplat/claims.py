@@ -434,6 +434,90 @@ CLAIMS.update(ext06=_ext06, ext07_ovm=_ext07_ovm, ext07_idm=_ext07_idm, ext08=_e
 REFERENCES = {"fig08": ("fig07",)}
 
 
+# --- ext10-ext13: noise and ensembles (docs/results.md) -----------------------------------------------------
+
+
+def _ext10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext10: radar noise moves Fig. 2's collision boundary up (more collisions above the string line): at every
+    alpha >= 0.5 with a deterministic boundary, even the members' 5 % boundary lies above it (or every member
+    collides up to row_max), and the shift grows with alpha."""
+    cols = t[(t["alpha"] >= 0.5) & (t["status"] == "boundary")]
+    all_top = cols["members_colliding_to_row_max"] == cols["members"]
+    q05 = cols["boundary_q05"].where(~all_top, e.sweep.row_max)
+    above = bool((q05 > cols["k_safe"]).all()) and len(cols) > 0
+    q50 = cols["boundary_q50"].where(~all_top, e.sweep.row_max)
+    shift = (q50 - cols["boundary"]).to_numpy()
+    grows = bool(len(shift) > 1 and shift[-1] > shift[0])
+    return dict(claim="radar noise moves the collision boundary up: above the noiseless one for at least 95 % of "
+                      "the members (their 5 % quantile), the more the larger alpha",
+                holds=above and grows,
+                evidence=f"{int((q05 > cols['k_safe']).sum())} of {len(cols)} columns (alpha >= 0.5) with the 5 % "
+                         f"boundary above the noiseless one; median shift in k from {shift[0]:+.3f} at alpha = "
+                         f"{cols['alpha'].iloc[0]:g} to {shift[-1]:+.3f} at alpha = {cols['alpha'].iloc[-1]:g}; "
+                         f"members colliding up to k = {e.sweep.row_max:g}: "
+                         f"{t['members_colliding_to_row_max'].tolist()}" if len(cols) else "no column to compare")
+
+
+def _ext12(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext12: behind a constant-speed leader, noisy IDM drivers' speed standard deviation grows along the platoon,
+    concavely (the first half of the platoon adds more than the second), as Jiang et al. measured; Davis's ACC law
+    holds it within 20 % of its 5th vehicle's all the way down. Differences are judged against 2 standard errors."""
+    idm, other = (t[t["law"] == law].set_index("vehicle") for law in (e.model.law, e.sweep.compare_law))
+    n = len(idm)
+    s, se = idm["speed_std"], idm["speed_std_se"]
+    mid = (n + 1) // 2
+    first, second = s[mid] - s[1], s[n] - s[mid]
+    grows = first + second > 2 * np.hypot(se[1], se[n])
+    concave = first - second > 2 * np.sqrt(se[1] ** 2 + 4 * se[mid] ** 2 + se[n] ** 2)
+    b = float(np.polyfit(np.log(idm.index.to_numpy(float)), np.log(s.to_numpy()), 1)[0])
+    flat = bool(other["speed_std"].iloc[-1] < 1.2 * other["speed_std"].iloc[min(4, len(other) - 1)])
+    return dict(claim=f"noisy {e.model.law} drivers: the speed standard deviation grows along the platoon, concavely "
+                      f"(Jiang et al. 2014); {e.sweep.compare_law}: it levels off within a few vehicles",
+                holds=bool(grows and concave and flat),
+                evidence=f"{e.model.law}: {s[1]:.3f} m/s (vehicle 1), {s[mid]:.3f} ({mid}), {s[n]:.3f} ({n}); the "
+                         f"first half adds {first:.3f}, the second {second:.3f}; power-law exponent {b:.2f} "
+                         f"(< 1: concave); {e.sweep.compare_law}: {other['speed_std'].iloc[0]:.3f}, vehicle 5 "
+                         f"{other['speed_std'].iloc[min(4, len(other) - 1)]:.3f}, last "
+                         f"{other['speed_std'].iloc[-1]:.3f} m/s")
+
+
+def _jam_onset(e: Experiment, t: pd.DataFrame) -> float:
+    """The first time the speeds around the ring spread by more than the jam threshold (NaN if never)."""
+    spread = t.groupby("t")["v"].agg(lambda s: s.max() - s.min())
+    late = spread.to_numpy() > e.sweep.jam_speed_spread
+    return float(spread.index[np.argmax(late)]) if late.any() else float("nan")
+
+
+def _ext13(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
+    """ext13: from the exactly uniform flow, noise alone forms Sugiyama's jam, sooner than ext07b's kick does, and it
+    travels backwards within 25 % of the kicked jam's speed; open (holds None) where ext07b's table is not given."""
+    onset, wave = _jam_onset(e, t), meta["wave_speed_kmh"]
+    jammed = bool(meta["jam"] and not meta["collided"] and wave is not None and wave < 0)
+    ref = others.get("ext07_idm")
+    if ref is None:
+        holds, versus = None, " (compare with ext07b in the README)"
+    else:
+        kicked, ref_wave = _jam_onset(config_of(ref[1]), ref[0]), ref[1]["wave_speed_kmh"]
+        holds = jammed and onset < kicked and abs(wave - ref_wave) < 0.25 * abs(ref_wave)
+        versus = f"; ext07b (kicked): spread from t = {kicked:g} s, wave {ref_wave:+.1f} km/h"
+    return dict(claim="noise alone jams the uniform flow: sooner than a kick does, with a backward wave of the "
+                      "kicked jam's speed", holds=holds,
+                evidence=f"jam without collision: {jammed}; speeds spread by more than {e.sweep.jam_speed_spread:g} "
+                         f"m/s from t = {onset:g} s; wave {wave if wave is not None else float('nan'):+.1f} km/h, "
+                         f"{meta['stops']} stops in the last {e.sweep.window:g} s" + versus)
+
+
+def config_of(meta: dict) -> Experiment:
+    """The typed experiment of a stored table's metadata."""
+    from .config import from_dict
+
+    return from_dict(meta["config"])
+
+
+CLAIMS.update(ext10=_ext10, ext12=_ext12, ext13=_ext13)
+REFERENCES["ext13"] = ("ext07_idm",)
+
+
 def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict, others: dict | None = None) -> dict | None:
     """The claim behind a shipped figure, checked on its table; None for an experiment that is not one.
     `others` maps experiment names to their stored (table, meta), for the claims in REFERENCES (without the

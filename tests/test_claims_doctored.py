@@ -457,3 +457,72 @@ def test_ext09_the_limits_holding_most_waves_fails(stored):
     unstable = t.index[(t["linear_growth"] > 0) & (t["outcome"] == "collision")]
     t.loc[unstable[: len(unstable) // 2], "outcome"] = "stop_and_go"
     assert_fails("ext09", t, meta)
+
+
+# --- ext10, ext13: noise --------------------------------------------------------------------------------------
+
+def test_ext10_holds(stored):
+    assert_holds("ext10", *stored("ext10"))
+
+
+def test_ext10_a_member_quantile_below_the_noiseless_boundary_fails(stored):
+    t, meta = stored("ext10")
+    i = t.index[(t["alpha"] >= 0.5) & (t["status"] == "boundary") & (t["members_colliding_to_row_max"] == 0)][0]
+    t.loc[i, "boundary_q05"] = t.loc[i, "k_safe"] - 0.01  # 5 % of the members with a boundary below the noiseless
+    assert_fails("ext10", t, meta)
+
+
+def test_ext10_a_shift_that_shrinks_with_alpha_fails(stored):
+    t, meta = stored("ext10")
+    cols = t.index[(t["alpha"] >= 0.5) & (t["status"] == "boundary")]
+    first = cols[0]
+    t.loc[cols[-1], "members_colliding_to_row_max"] = 0  # the last column's members back at a shift below the first's
+    t.loc[cols[-1], ["boundary_q05", "boundary_q50"]] = t.loc[cols[-1], "k_safe"] + 0.5 * (
+        t.loc[first, "boundary_q50"] - t.loc[first, "boundary"])
+    assert_fails("ext10", t, meta)
+
+
+def test_ext13_holds(stored):
+    assert_holds("ext13", *stored("ext13"), {"ext07_idm": stored("ext07_idm")})
+
+
+def test_ext13_without_the_kicked_jam_is_open(stored):
+    assert holds("ext13", *stored("ext13"))[0] is None
+
+
+def test_ext13_a_jam_later_than_the_kicked_one_fails(stored):
+    t, meta = stored("ext13")
+    ref = stored("ext07_idm")
+    late = t[t["t"] >= ref[0]["t"].max() * 0.9]  # only the last tenth of the run kept: the spread starts late
+    assert_fails("ext13", late.reset_index(drop=True), meta, {"ext07_idm": ref})
+
+
+def test_ext13_a_wave_of_another_speed_fails(stored):
+    t, meta = stored("ext13")
+    assert_fails("ext13", t, {**meta, "wave_speed_kmh": 2 * meta["wave_speed_kmh"]}, {"ext07_idm": stored("ext07_idm")})
+
+
+def test_ext12_holds(stored):
+    assert_holds("ext12", *stored("ext12"))
+
+
+def test_ext12_linear_growth_fails(stored):
+    t, meta = stored("ext12")
+    idm = t["law"] == "idm"
+    v = t.loc[idm, "vehicle"]
+    t.loc[idm, "speed_std"] = 0.1 + 0.01 * v  # straight growth: no concavity
+    assert_fails("ext12", t, meta)
+
+
+def test_ext12_no_growth_fails(stored):
+    t, meta = stored("ext12")
+    idm = t["law"] == "idm"
+    t.loc[idm, "speed_std"] = t.loc[idm, "speed_std"].iloc[0]
+    assert_fails("ext12", t, meta)
+
+
+def test_ext12_davis_growing_fails(stored):
+    t, meta = stored("ext12")
+    davis = t["law"] == "davis"
+    t.loc[davis, "speed_std"] = 0.04 + 0.01 * t.loc[davis, "vehicle"]
+    assert_fails("ext12", t, meta)

@@ -30,7 +30,16 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     ax.fill_between(x, lo, top, color="#f4b6b6", step=None, label="collision (H ≤ threshold)")
     ax.fill_between(x, top, hi, color="0.85", label="no collision")
     ok = status == "boundary"
-    ax.plot(x[ok], b[ok], "s", color="tab:red", ms=4, label=f"simulated boundary (±{sw.resolution / 2:g} in {row})")
+    if "boundary_q50" in table:  # an ensemble: its members' boundaries (a member colliding to row_max counts there)
+        top_q = {q: table[f"boundary_{q}"].to_numpy() for q in ("q05", "q50", "q95")}
+        all_top = table["members_colliding_to_row_max"].to_numpy() == table["members"].to_numpy()
+        for q in top_q:
+            top_q[q] = np.where(all_top, hi, top_q[q])
+        ax.fill_between(x, top_q["q05"], top_q["q95"], color="tab:orange", alpha=0.35, lw=0,
+                        label=f"members' boundaries, 5-95 % ({int(table['members'].iloc[0])} members)")
+        ax.plot(x, top_q["q50"], "-o", color="tab:orange", ms=3, lw=1.2, label="members' median boundary")
+    label_b = "deterministic boundary (no noise)" if "boundary_q50" in table else "simulated boundary"
+    ax.plot(x[ok], b[ok], "s", color="tab:red", ms=4, label=f"{label_b} (±{sw.resolution / 2:g} in {row})")
     if (col, row) == ("alpha", "k"):
         alpha = np.linspace(x.min(), x.max(), 400)
         ax.plot(alpha, (2 * (1 + model.xi) / model.h - alpha) / 2, color="tab:blue", lw=1.5,
