@@ -43,6 +43,16 @@ def test_local_cluster_gives_the_in_process_table_bit_for_bit(client):
     assert table_hash(exp, executors.DaskExecutor(client, chunk=64)) == here
 
 
+@pytest.mark.slow
+def test_local_cluster_gives_a_noisy_ensembles_table_bit_for_bit(client):
+    """Every random number is a function of (seed, member, vehicle, step, stream): workers elsewhere, chunked
+    otherwise, draw the same noise."""
+    exp = config.resolve({**RAW, "noise": {"seed": 5, "sigma_a": 0.2, "sigma_headway": 0.3, "tau_c": 0.5},
+                          "sweep": {**RAW["sweep"], "members": 3}}, "dask")
+    here = table_hash(exp)
+    assert table_hash(exp, executors.DaskExecutor(client, chunk=7)) == here
+
+
 def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(client):
     exp = config.resolve(RAW, "dask")
     here = table_hash(exp)
