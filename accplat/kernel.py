@@ -464,27 +464,30 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # blocks in st's memory (copied from F_ACC after each step), and a follower with feed-forward ff > 0 steps late
 # reads its slot there directly. Within a step F_COMMAND first holds the law's command A, from the law's own loop
 # (`_lanes_command`), which the actuator's loop (`_lanes_vehicle`) reads and replaces by the delayed command a_d.
-F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC = range(9)
-N_FIELDS = 9
+# F_Z_A holds this step's deviate of the acceleration noise (when there is noise): in the vehicle's own block, at a
+# constant offset from the fields the actuator's loop writes, so that LLVM proves they do not overlap and keeps
+# the loop vectorised (from a separate block, at a run-time offset, it did not: the noisy loop ran scalar).
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC, F_Z_A = range(10)
+N_FIELDS = 10
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
 _LANES, _BLOCK, _PBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK)
-_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC = (
+_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC, _Z_A = (
     _U(f * LANES) for f in range(N_FIELDS))
 _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(LP_C0))
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = (_U((LP_C0 + j) * LANES) for j in range(N_COEF))
 _Q_A, _RHO, _Q_H, _Q_DV, _LOSS_BB, _LOSS_GB = (_U(f * LANES) for f in range(LP_Q_A, N_LANE_PARAMS))
 # The noise's state, nz[(vehicle * NZ_FIELDS + field) * LANES + lane] in st's memory after acc_ring, present only in
-# a chunk with noise (so a noiseless chunk's footprint is what it was), one block per follower and a last one that
-# takes the unused deviate of an odd vehicle count: this step's deviates of the acceleration noise and of the two
-# sensing errors (NZ_Z_*), the errors themselves (NZ_E_*), what the law reads (NZ_H_SEEN = H + e_H, NZ_VF_SEEN =
-# v_front + e_dv, NZ_HEARD: the predecessor's acceleration as the link delivers it), the last message received and
-# the probability that the next one is lost.
-NZ_Z_A, NZ_Z_H, NZ_Z_DV, NZ_E_H, NZ_E_DV, NZ_H_SEEN, NZ_VF_SEEN, NZ_HEARD, NZ_MSG, NZ_P_NEXT = range(10)
-NZ_FIELDS = 10
+# a chunk with noise, one block per follower and a last one that takes the unused deviate of an odd vehicle count:
+# this step's deviates of the two sensing errors (NZ_Z_*; the acceleration noise's is the vehicle block's F_Z_A),
+# the errors themselves (NZ_E_*), what the law reads (NZ_H_SEEN = H + e_H, NZ_VF_SEEN = v_front + e_dv, NZ_HEARD:
+# the predecessor's acceleration as the link delivers it), the last message received and the probability that the
+# next one is lost.
+NZ_Z_H, NZ_Z_DV, NZ_E_H, NZ_E_DV, NZ_H_SEEN, NZ_VF_SEEN, NZ_HEARD, NZ_MSG, NZ_P_NEXT = range(9)
+NZ_FIELDS = 9
 NZ_BLOCK = NZ_FIELDS * LANES
 _NZ_BLOCK = _U(NZ_BLOCK)
-_Z_A, _Z_H, _Z_DV, _E_H, _E_DV, _H_SEEN, _VF_SEEN, _HEARD, _MSG, _P_NEXT = (_U(f * LANES) for f in range(NZ_FIELDS))
+_Z_H, _Z_DV, _E_H, _E_DV, _H_SEEN, _VF_SEEN, _HEARD, _MSG, _P_NEXT = (_U(f * LANES) for f in range(NZ_FIELDS))
 
 
 def run_mode(tau, nd):
@@ -548,7 +551,7 @@ def _lanes_vehicle(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme,
         st[me + _ACC + ln] = a_i
         v_new = v_i + a_i * dt
         if noisy:  # Euler-Maruyama, as _run_one
-            v_new += lp[pme + _Q_A + ln] * st[nzme + _Z_A + ln]
+            v_new += lp[pme + _Q_A + ln] * st[me + _Z_A + ln]
         if speed_floor and v_new < 0.0:
             v_new = 0.0
         # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
@@ -809,7 +812,10 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 even = nz0 + _U(2 * j) * _NZ_BLOCK
                 odd = even + _NZ_BLOCK  # the spare block past the last follower when n_veh is odd
                 if accel_noise:
-                    _lanes_normals(step, j, rng.STREAM_ACCELERATION, keys, st_flat, even + _Z_A, odd + _Z_A)
+                    # into the followers' own blocks (an odd count's spare deviate into the spare noise block)
+                    spare = nz0 + _U(n_veh) * _NZ_BLOCK + _Z_H if 2 * j + 1 == n_veh else _U(2 * j + 2) * _BLOCK + _Z_A
+                    _lanes_normals(step, j, rng.STREAM_ACCELERATION, keys, st_flat, _U(2 * j + 1) * _BLOCK + _Z_A,
+                                   spare)
                 if headway_noise and step > 0:
                     _lanes_normals(step, j, rng.STREAM_HEADWAY, keys, st_flat, even + _Z_H, odd + _Z_H)
                 if speed_noise and step > 0:
