@@ -54,12 +54,13 @@ from accplat import kernel, laws
 out = {}
 for (law, command), law_id in laws.KERNEL_ID.items():  # each command's lanes loop alone: a constant id, one arm
     name = law if command == "command" else f"{law}.{command}"
-    src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({law_id}, lp, st, me, pme, front)\\n"
+    src = (f"def one(lp, st, me, pme, h_at, vf_at, front):\\n"
+           f"    _lanes_law({law_id}, lp, st, me, pme, h_at, vf_at, front)\\n")
     ns = dict(_lanes_law=kernel._lanes_law)
     exec(src, ns)
     fn = kernel.njit(**dict(kernel.JIT, cache=False))(ns["one"])
     u = kernel.numba.types.uint64
-    sig = (kernel.numba.types.float64[::1],) * 2 + (u, u, u)
+    sig = (kernel.numba.types.float64[::1],) * 2 + (u,) * 5
     fn.compile(sig)
     # the compiled function itself: its block up to the next symbol (the CPython wrapper, which calls the NRT)
     asm = fn.inspect_asm(sig).split("\\t.globl\\t")[1]
@@ -83,6 +84,55 @@ def test_every_laws_lanes_loop_is_vectorised_and_calls_nothing(tmp_path):
     from accplat import laws
 
     assert set(counts) == set(laws.NAMES) | {"idm.command_integer_delta"}  # every law, and idm's second command
+    for name, c in counts.items():
+        assert c["calls"] == [], (name, c["calls"])
+        assert c["packed"] >= 4, (name, c)
+
+
+NOISE_CODE = """
+import json, re
+from accplat import kernel
+import numba
+f64, u = numba.types.float64[::1], numba.types.uint64
+pieces = {
+    "normals": ("def one(keys, st, out0, out1):\\n    _lanes_normals(7, 3, 1, keys, st, out0, out1)\\n",
+                (numba.types.uint64[:, ::1], f64, u, u)),
+    "link": ("def one(keys, lp, st, pme, nzme, front):\\n"
+             "    _lanes_link(7, 3, True, keys, lp, st, pme, nzme, front)\\n",
+             (numba.types.uint64[:, ::1], f64, f64, u, u, u)),
+    "ou": ("def one(lp, st, e_at, z_at, q_at, pme):\\n    _lanes_ou(lp, st, e_at, z_at, q_at, pme)\\n",
+           (f64, f64, u, u, u, u)),
+}
+for mode in ("MODE_INSTANT", "MODE_DELAY", "MODE_LAG", "MODE_LAG_NO_DELAY"):
+    pieces[f"noisy actuator {mode}"] = (
+        f"def one(lp, st, me, pme, nzme):\\n"
+        f"    _lanes_vehicle({mode}, True, False, True, 0.01, lp, st, me, pme, nzme)\\n",
+        (f64, f64, u, u, u))
+out = {}
+for name, (src, sig) in pieces.items():
+    ns = dict(vars(kernel))
+    exec(src, ns)
+    fn = kernel.njit(**dict(kernel.JIT, cache=False))(ns["one"])
+    fn.compile(sig)
+    asm = fn.inspect_asm(sig).split("\\t.globl\\t")[1]
+    # packed double arithmetic, or Philox's packed 32 x 32 -> 64 bit products
+    ops = r"(?:v(?:mul|add|sub|div|max|min|sqrt|fmadd\\w*)pd|vpmuludq)"
+    out[name] = dict(packed=len(re.findall(ops + r"\\s+[^\\n]*%[yz]mm", asm)),
+                     calls=re.findall(r"\\bcall[lq]?\\s+([^\\n]*)", asm))
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(not _has_avx(), reason="no AVX2 or AVX-512 on this CPU: nothing packed to look for")
+def test_the_noise_loops_are_vectorised_and_call_nothing(tmp_path):
+    """The Gaussian deviates (Philox, Box-Muller through accplat.elementary's log and sincos), the lossy link, the
+    OU errors and the actuator with acceleration noise, each loop over the lanes compiled alone: packed double
+    arithmetic and no call at all (no libm in the time loop)."""
+    r = subprocess.run([sys.executable, "-c", NOISE_CODE], capture_output=True, text=True, timeout=600,
+                       cwd=Path(__file__).resolve().parents[1],
+                       env={"PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path), "HOME": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    counts = json.loads(r.stdout.strip().splitlines()[-1])
     for name, c in counts.items():
         assert c["calls"] == [], (name, c["calls"])
         assert c["packed"] >= 4, (name, c)
