@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from . import stability
+from . import ensemble, stability
 from .config import Experiment
 
 
@@ -442,11 +442,9 @@ def _ext10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     alpha >= 0.5 with a deterministic boundary, even the members' 5 % boundary lies above it (or every member
     collides up to row_max), and the shift grows with alpha."""
     cols = t[(t["alpha"] >= 0.5) & (t["status"] == "boundary")]
-    all_top = cols["members_colliding_to_row_max"] == cols["members"]
-    q05 = cols["boundary_q05"].where(~all_top, e.sweep.row_max)
+    q05 = ensemble.member_boundary(cols, "q05", e.sweep.row_max)
     above = bool((q05 > cols["k_safe"]).all()) and len(cols) > 0
-    q50 = cols["boundary_q50"].where(~all_top, e.sweep.row_max)
-    shift = (q50 - cols["boundary"]).to_numpy()
+    shift = ensemble.member_boundary(cols, "q50", e.sweep.row_max) - cols["boundary"].to_numpy()
     grows = bool(len(shift) > 1 and shift[-1] > shift[0])
     return dict(claim="radar noise moves the collision boundary up: above the noiseless one for at least 95 % of "
                       "the members (their 5 % quantile), the more the larger alpha",
@@ -456,6 +454,41 @@ def _ext10(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                          f"{cols['alpha'].iloc[0]:g} to {shift[-1]:+.3f} at alpha = {cols['alpha'].iloc[-1]:g}; "
                          f"members colliding up to k = {e.sweep.row_max:g}: "
                          f"{t['members_colliding_to_row_max'].tolist()}" if len(cols) else "no column to compare")
+
+
+def _loss_areas(e: Experiment, t: pd.DataFrame) -> dict[float, float]:
+    """Per loss: the area [1/s^2] under the members' median collision boundary (a column without a collision adds
+    nothing), the trapezoid rule over the columns."""
+    out = {}
+    for loss, sub in t.groupby("loss", sort=True):
+        top = np.nan_to_num(ensemble.member_boundary(sub, "q50", e.sweep.row_max), nan=e.sweep.row_min)
+        x = sub[e.sweep.column].to_numpy()
+        out[float(loss)] = float(np.sum((top[1:] + top[:-1]) / 2 * np.diff(x)) - e.sweep.row_min * (x[-1] - x[0]))
+    return out
+
+
+def _ext11_hold(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext11h: holding the last message keeps cacc's collision region within 25 % of the perfect link's up to 80 %
+    loss; only a dead link (loss 1: Davis's law) gives up the feed-forward's gain."""
+    a = _loss_areas(e, t)
+    kept = all(a[x] <= 1.25 * a[0.0] for x in a if x < 1.0)
+    return dict(claim="(beyond the paper) holding the last message: cacc keeps its safe region up to 80 % loss; "
+                      "only a dead link is plain ACC",
+                holds=bool(kept and a[1.0] > 2 * a[0.0]),
+                evidence="collision area [1/s^2] per loss: " + ", ".join(f"{x:g}: {v:.3f}" for x, v in a.items()))
+
+
+def _ext11_degrade(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext11d: falling back to plain ACC at each lost message costs more than the link is worth: from 20 % loss
+    the collision region is at least plain ACC's (loss 1: Davis's law, kappa = 0)."""
+    a = _loss_areas(e, t)
+    worse = [x for x in a if 0.0 < x < 1.0 and a[x] >= a[1.0]]
+    first = min((x for x in a if x > 0.0 and a[x] >= 0.9 * a[1.0]), default=None)
+    return dict(claim="(beyond the paper) degrading to plain ACC on each lost message: from 20 % loss the "
+                      "collision region is as large as plain ACC's or larger",
+                holds=bool(a[1.0] > 2 * a[0.0] and all(a[x] >= a[1.0] for x in a if 0.2 <= x < 1.0)),
+                evidence="collision area [1/s^2] per loss: " + ", ".join(f"{x:g}: {v:.3f}" for x, v in a.items())
+                         + f"; at least plain ACC's at loss {worse}; CACC's gain 90 % gone from loss {first}")
 
 
 def _ext12(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
@@ -514,7 +547,8 @@ def config_of(meta: dict) -> Experiment:
     return from_dict(meta["config"])
 
 
-CLAIMS.update(ext10=_ext10, ext12=_ext12, ext13=_ext13)
+CLAIMS.update(ext10=_ext10, ext11_hold=_ext11_hold, ext11_degrade=_ext11_degrade, ext12=_ext12,
+              ext13=_ext13)
 REFERENCES["ext13"] = ("ext07_idm",)
 
 

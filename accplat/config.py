@@ -281,6 +281,8 @@ def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
     m = f.metadata
     where = f"{section}.{f.name}" if section else f.name
     kind = m["kind"]
+    if value is None and f.default is None:  # unset where unset is a value (comm.beacon: dt), as stored
+        return None
     if kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} = {value!r}: must be a number")

@@ -57,3 +57,11 @@ def quantile_columns(name: str, values: np.ndarray) -> dict[str, np.ndarray]:
                 col[ok] = np.nanquantile(values[ok], q, axis=1)
         out[f"{name}_{quantile_suffix(q)}"] = col
     return out
+
+
+def member_boundary(table, q: str, row_max: float) -> np.ndarray:
+    """A boundary kind's quantile `q` ('q05', 'q50', 'q95') of its members' boundaries per column, with the columns
+    where every member collides up to row_max at row_max (they have no boundary below it) and NaN where no member
+    has one."""
+    all_top = table["members_colliding_to_row_max"].to_numpy() == table["members"].to_numpy()
+    return np.where(all_top, row_max, table[f"boundary_{q}"].to_numpy())

@@ -526,3 +526,38 @@ def test_ext12_davis_growing_fails(stored):
     davis = t["law"] == "davis"
     t.loc[davis, "speed_std"] = 0.04 + 0.01 * t.loc[davis, "vehicle"]
     assert_fails("ext12", t, meta)
+
+
+# --- ext11: cacc over a lossy link ----------------------------------------------------------------------------
+
+def _raise_loss(t, loss, by):
+    """The members' median (and 5 %) boundary of one loss raised by `by` in every column where it has one."""
+    at = np.isclose(t["loss"], loss) & t["boundary_q50"].notna()
+    t.loc[at, ["boundary_q05", "boundary_q50"]] += by
+    return t
+
+
+def test_ext11_hold_holds(stored):
+    assert_holds("ext11_hold", *stored("ext11_hold"))
+
+
+def test_ext11_hold_a_region_lost_at_half_loss_fails(stored):
+    t, meta = stored("ext11_hold")
+    assert_fails("ext11_hold", _raise_loss(t, 0.5, 0.3), meta)
+
+
+def test_ext11_hold_a_dead_link_as_good_as_a_perfect_one_fails(stored):
+    t, meta = stored("ext11_hold")
+    perfect = t[np.isclose(t["loss"], 0.0)]
+    t.loc[np.isclose(t["loss"], 1.0), ["boundary_q50", "members_colliding_to_row_max", "members"]] = \
+        perfect[["boundary_q50", "members_colliding_to_row_max", "members"]].to_numpy()
+    assert_fails("ext11_hold", t, meta)
+
+
+def test_ext11_degrade_holds(stored):
+    assert_holds("ext11_degrade", *stored("ext11_degrade"))
+
+
+def test_ext11_degrade_better_than_plain_acc_at_half_loss_fails(stored):
+    t, meta = stored("ext11_degrade")
+    assert_fails("ext11_degrade", _raise_loss(t, 0.5, -0.6), meta)

@@ -22,7 +22,8 @@ from .common import Progress, no_progress, run_models, snap, stack
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
     import pandas as pd
 
-FAMILIES = ("b_max", "vehicles", "kappa", "theta")  # model fields a family may vary (kappa, theta: law cacc)
+FAMILIES = ("b_max", "vehicles", "kappa", "theta", "loss")  # model fields a family may vary (kappa, theta: law cacc),
+COMM_FAMILIES = ("loss",)  # and [comm] fields (loss: the link's, ext11)
 
 
 @dataclass(frozen=True)
@@ -39,14 +40,31 @@ def member(exp: Experiment, value: float) -> Experiment:
     inner = collision_boundary.Sweep(**{f.name: getattr(sw, f.name)
                                         for f in dataclasses.fields(collision_boundary.Sweep)})
     value = int(value) if sw.family == "vehicles" else float(value)
+    if sw.family in COMM_FAMILIES:
+        return dataclasses.replace(exp, kind="collision_boundary", sweep=inner,
+                                   comm=dataclasses.replace(exp.comm, **{sw.family: value}))
     return dataclasses.replace(exp, kind="collision_boundary", sweep=inner,
                                model=dataclasses.replace(exp.model, **{sw.family: value}))
+
+
+def family_value(m: Experiment, family: str) -> float:
+    """A member's value of the family parameter."""
+    return getattr(m.comm if family in COMM_FAMILIES else m.model, family)
 
 
 def check(exp: Experiment) -> None:
     """collision_boundary's checks; distinct family values; whole platoon lengths that hold every override."""
     sw: Sweep = exp.sweep
-    collision_boundary.check(exp)
+    if sw.family in COMM_FAMILIES:  # the family's own values may be what makes the members differ
+        from .common import check_members
+
+        if sw.family == "loss" and max(sw.family_values) > 1.0:
+            raise ConfigError(f"sweep.family_values = {list(sw.family_values)}: a loss is a probability, allowed "
+                              ">= 0 and <= 1")
+        check_members(member(exp, max(sw.family_values)))
+        collision_boundary.check(dataclasses.replace(exp, sweep=dataclasses.replace(exp.sweep, members=1)))
+    else:
+        collision_boundary.check(exp)
     if len(set(sw.family_values)) != len(sw.family_values):
         raise ConfigError(f"sweep.family_values = {list(sw.family_values)}: values must differ")
     if sw.family == "vehicles":
@@ -63,6 +81,8 @@ def corners(exp: Experiment) -> list[dict]:
     """collision_boundary's corners at each family value."""
     sw: Sweep = exp.sweep
     value = (lambda v: int(v)) if sw.family == "vehicles" else float
+    if sw.family in COMM_FAMILIES:  # not a model field: the corners of the one plane
+        return collision_boundary.corners(exp)
     return [dict(c, **{sw.family: value(v)}) for v in sw.family_values for c in collision_boundary.corners(exp)]
 
 
@@ -98,7 +118,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
                                  sw.row: snap(sw.row, table[f"{sw.row}_collision"].to_numpy()[hit], exp.numerics.dt)},
                              a_lead, stop_at_collision=True)
             vehicle[hit], when[hit] = res["collision_vehicle"], res["collision_time"]
-        table.insert(0, sw.family, getattr(m.model, sw.family))
+        table.insert(0, sw.family, family_value(m, sw.family))
         table["first_collision_vehicle"] = vehicle  # at the highest colliding row value; 0: no collision there
         table["first_collision_time"] = when
         tables.append(table)

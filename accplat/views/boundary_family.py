@@ -8,15 +8,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import stability
+from .. import ensemble, stability
 from ..config import Experiment
+from ..kinds.boundary_family import COMM_FAMILIES
 from .common import Recorded, finish, label, new_figure
 
 if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
     import pandas as pd
 
 COLOURS = ("tab:red", "tab:orange", "tab:green", "tab:blue", "tab:purple", "tab:brown")
-NAMES = {"b_max": "b_max = {:g} m/s²", "vehicles": "N = {:g}", "kappa": "κ = {:g}", "theta": "θ = {:g} s"}
+NAMES = {"b_max": "b_max = {:g} m/s²", "vehicles": "N = {:g}", "kappa": "κ = {:g}", "theta": "θ = {:g} s",
+         "loss": "loss = {:g}"}
 PER_MEMBER_LINE = ("kappa", "theta")  # families whose members have their own string-stability line
 
 
@@ -30,6 +32,11 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         x, b, status = sub[col].to_numpy(), sub["boundary"].to_numpy(), sub["status"].to_numpy()
         # a column with no collision has no point: the curve ends where the member's collisions end
         top = np.where(status == "collides_to_row_max", sw.row_max, np.where(status == "no_collision", np.nan, b))
+        if "boundary_q50" in sub:  # an ensemble: its members' median boundary, and their 5-95 % band
+            top = ensemble.member_boundary(sub, "q50", sw.row_max)
+            ax.fill_between(x, ensemble.member_boundary(sub, "q05", sw.row_max),
+                            ensemble.member_boundary(sub, "q95", sw.row_max), color=COLOURS[i % len(COLOURS)],
+                            alpha=0.2, lw=0)
         ax.plot(x, top, "-s", ms=3, lw=1.2, color=COLOURS[i % len(COLOURS)], label=NAMES[sw.family].format(value))
     x = table[col].to_numpy()
     if sw.family in PER_MEMBER_LINE:  # each member's line, from its law's linear analysis on a fine grid
@@ -39,7 +46,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
             line = stability.string_line(m, col, cols, row, np.linspace(sw.row_min, sw.row_max, 81), exp.leader.v0)
             ax.plot(cols, line, color=COLOURS[i % len(COLOURS)], lw=1, ls="--")
         ax.plot([], [], color="k", lw=1, ls="--", label="string stability (dashed, each member's colour)")
-    elif (col, row) == ("alpha", "k"):
+    elif (col, row) == ("alpha", "k") and model.law == "davis":  # Davis's line (cacc's: ext04's own lines)
         alpha = np.linspace(x.min(), x.max(), 400)
         ax.plot(alpha, (2 * (1 + model.xi) / model.h - alpha) / 2, color="k", lw=1, ls="--",
                 label=r"string stability $\alpha + 2k = 2(1+\xi)/h$")
@@ -62,7 +69,7 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
     ok = table[table["status"] == "boundary"]
     spread_by_col = ok.groupby(sw.column)["boundary"].agg(lambda b: b.max() - b.min())
     runs = []
-    if len(spread_by_col):
+    if len(spread_by_col) and sw.family not in COMM_FAMILIES:  # a [comm] family: its runs are the members' own
         at = float(spread_by_col.idxmax())
         for value, sub in ok[np.isclose(ok[sw.column], at)].groupby(sw.family, sort=True):
             r = sub.iloc[0]

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import stability
+from .. import ensemble, stability
 from ..config import Experiment
 from .common import Recorded, finish, label, new_figure, spread
 
@@ -31,10 +31,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     ax.fill_between(x, top, hi, color="0.85", label="no collision")
     ok = status == "boundary"
     if "boundary_q50" in table:  # an ensemble: its members' boundaries (a member colliding to row_max counts there)
-        top_q = {q: table[f"boundary_{q}"].to_numpy() for q in ("q05", "q50", "q95")}
-        all_top = table["members_colliding_to_row_max"].to_numpy() == table["members"].to_numpy()
-        for q in top_q:
-            top_q[q] = np.where(all_top, hi, top_q[q])
+        top_q = {q: ensemble.member_boundary(table, q, hi) for q in ("q05", "q50", "q95")}
         ax.fill_between(x, top_q["q05"], top_q["q95"], color="tab:orange", alpha=0.35, lw=0,
                         label=f"members' boundaries, 5-95 % ({int(table['members'].iloc[0])} members)")
         ax.plot(x, top_q["q50"], "-o", color="tab:orange", ms=3, lw=1.2, label="members' median boundary")

@@ -37,3 +37,16 @@ def test_ext12_oscillations_grow_concavely_for_idm(figure_table):
     assert v["holds"], v["evidence"]
     assert list(table["law"].unique()) == ["idm", "davis"] and (table.groupby("law").size() == 25).all()
     assert meta["runs_collided"] == 0 and meta["members"] == 20
+
+
+def test_ext11_hold_and_degrade(figure_table):
+    for name in ("ext11_hold", "ext11_degrade"):
+        table, meta, png = figure_table(name)
+        assert png.stat().st_size > 10_000
+        v = claims.verdict(name, config.from_dict(meta["config"]), table, meta)
+        assert v["holds"], (name, v["evidence"])
+        assert sorted(table["loss"].unique()) == [0.0, 0.2, 0.5, 0.8, 1.0]
+        perfect, dead = (table[np.isclose(table["loss"], x)] for x in (0.0, 1.0))
+        # a perfect link's members are all the noiseless boundary; a dead one's all one boundary (Davis's law)
+        assert np.array_equal(perfect["boundary_q05"].dropna(), perfect["boundary"].dropna())
+        assert np.array_equal(dead["boundary_q05"].to_numpy(), dead["boundary_q95"].to_numpy(), equal_nan=True)
