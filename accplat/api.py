@@ -209,6 +209,9 @@ class Trajectory:
     hash: str = ""  # its cache key, as an experiment file of the same config would have
     stopped_at_collision: bool = False  # the run stopped at its first collision (the default)
     ring: dict | None = None  # a ring run's readings (accplat.kinds.ring.simulate_readings), else None
+    oscillation: dict = field(default_factory=dict)  # speed_std_per_vehicle, headway_std_per_vehicle (second half)
+    members: Any = None  # with members > 1: one row per ensemble member (pandas.DataFrame), else None
+    ensemble: dict = field(default_factory=dict)  # with members > 1: members, collision_probability (+ _low, _high)
 
     def summary(self) -> dict:
         """What `accplat simulate --json` prints, as a dict."""
@@ -218,7 +221,7 @@ class Trajectory:
                     min_headway_per_vehicle=pv["min_headway"].tolist(),
                     peak_abs_acceleration=pv["peak_abs_a"].tolist(),
                     min_speed=pv["min_speed"].tolist(), max_speed=pv["max_speed"].tolist(),
-                    stopped_at_collision=self.stopped_at_collision,
+                    stopped_at_collision=self.stopped_at_collision, **self.oscillation, **self.ensemble,
                     **(dict(road="ring", ring_length=self.config["road"]["length"], **self.ring) if self.ring else {}))
 
     def __repr__(self) -> str:
@@ -251,10 +254,11 @@ def _simulate_raw(law, vehicles, duration, leader, model, v0, period, trace, per
     for key, value in options.items():
         if "__" in key:  # section__key, as in `run`
             section, _, name = key.partition("__")
-            if section not in ("model", "leader", "numerics", "perturbation") or not name or "__" in name:
+            if section not in ("model", "leader", "numerics", "perturbation", "noise", "comm") or not name or \
+                    "__" in name:
                 raise ConfigError(f"{key}: unknown keyword; section__key takes a section of model, leader, "
-                                  "numerics, perturbation")
-            raw[section][name] = value
+                                  "numerics, perturbation, noise, comm")
+            raw.setdefault(section, {})[name] = value
         elif key in numerics:
             raw["numerics"][key] = value
         elif key in perturbation:
@@ -270,7 +274,8 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
              period: float = Leader.period, trace: str = "",
              perturb_vehicle: int = 1, perturb_dx: float = 0.0, perturb_dv: float = 0.0,
              per_vehicle: list[dict] | None = None, every: int = 10, yes: bool = False,
-             after_collision: bool = False, ring: float | None = None, **model_and_numerics: Any) -> Trajectory:
+             after_collision: bool = False, ring: float | None = None, members: int = 1,
+             **model_and_numerics: Any) -> Trajectory:
     """One platoon, as `accplat simulate` runs it: the same `single` config, validation and work limit.
 
     `law`, `vehicles` (followers), `duration` [s], `leader` (square-wave, brake-to-stop, steady, csv with
@@ -286,7 +291,10 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
     `after_collision=True` runs on, vehicles passing through each other. `ring`: a ring road of that
     circumference [m] instead of the open road (`accplat simulate --ring`): `vehicles` on the circuit, vehicle 1
     following vehicle N, no leader (its arguments must keep their defaults); the table's positions are then
-    around the ring, in [0, ring), and it has no leader's rows.
+    around the ring, in [0, ring), and it has no leader's rows. Noise: noise__sigma_a=0.1, noise__seed=3, ...
+    (docs/model.md); `members` > 1 also runs that many ensemble members (the table is member 0's) and returns
+    their outcomes in `.members` and the collision probability with its Wilson interval in `.ensemble`. The
+    oscillation's standard deviations (`.oscillation`) are over the second half of the rows, every `every` steps.
     """
     import numpy as np
     import pandas as pd
@@ -296,6 +304,8 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
 
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
         raise ConfigError(f"every = {every!r}: allowed an integer >= 1")
+    if isinstance(members, bool) or not isinstance(members, int) or members < 1:
+        raise ConfigError(f"members = {members!r}: allowed an integer >= 1")
     raw = _simulate_raw(law, vehicles, duration, leader, model, v0, period, trace, perturb_vehicle, perturb_dx,
                         perturb_dv, per_vehicle, model_and_numerics)
     if ring is not None:  # the leader's arguments, or leader__key, must be left at their defaults
@@ -311,8 +321,9 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
         lagged = any(t.get(key) not in (None, 0, 0.0) for t in tables for key in ("tau", "td", "xi"))
         raw["model"]["model"] = "general" if lagged else "simple"
     exp = config.resolve(raw, "simulate", base_dir=Path.cwd())
-    experiments.check_work(exp, yes)
+    experiments.check_work(exp, yes, members)
     single = KINDS["single"]
+    members_table, ensemble = single.ensemble(exp, members, not after_collision) if members > 1 else (None, {})
     traj = single.trajectory(exp, every=every, stop_at_collision=not after_collision)
     per_vehicle_table, info = single.summary(exp, traj)
 
@@ -341,7 +352,8 @@ def simulate(law: str = "davis", vehicles: int = 10, duration: float = Numerics.
         readings = ring_kind.simulate_readings(exp, traj)
     return Trajectory(series, per_vehicle_table, info["collided"], info["diverged"], info["collision_time"],
                       info["collision_vehicle"], float(per_vehicle_table["min_headway"].min()), exp.to_dict(),
-                      experiments.key(exp), bool(info["collided"] and not after_collision), readings)
+                      experiments.key(exp), bool(info["collided"] and not after_collision), readings,
+                      single.oscillation(traj), members_table, ensemble)
 
 
 # ---------------------------------------------------------------------------------------------- stability

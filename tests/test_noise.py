@@ -210,3 +210,21 @@ def test_members_of_one_config_share_the_cells_noise():
     ps = [simulate.platoon(exp, member=0), simulate.platoon(exp, near, member=0), simulate.platoon(exp, member=1)]
     v = simulate.run_batch(ps, a_lead, exp.numerics)["final_speed"] - 16.0
     assert np.abs(v[0] - v[1]).max() < 1e-6 * np.abs(v[0]).max() < np.abs(v[0] - v[2]).max()
+
+
+def test_api_simulate_members_table_and_the_clis_numbers():
+    import accplat
+
+    args = ("--vehicles", "4", "--duration", "60", "--members", "12", "--json", "--set", "noise.sigma_headway=2.0",
+            "--set", "noise.tau_c=1.0", "--alpha", "2.5", "--k", "0.2")
+    t = accplat.api.simulate(vehicles=4, duration=60, members=12, noise__sigma_headway=2.0, noise__tau_c=1.0,
+                             alpha=2.5, k=0.2)
+    assert list(t.members["member"]) == list(range(12))
+    s = t.summary()
+    assert s["collision_probability"] == (t.members["collided"] | t.members["diverged"]).mean()
+    out = json.loads(cli("simulate", *args).stdout)
+    for key in ("members", "collision_probability", "collision_probability_low", "collision_probability_high",
+                "speed_std_per_vehicle", "headway_std_per_vehicle"):
+        assert s[key] == out[key], key
+    with pytest.raises(config.ConfigError, match="members = 0: allowed an integer >= 1"):
+        accplat.api.simulate(members=0)
