@@ -144,11 +144,18 @@ def recording_path(table: Path) -> Path:
 RECORDED_VEHICLE_ROWS = 360_000  # per recording: ~18 MB
 
 
+# An ensemble's recording: its first run's speed band over this many members (at most), and this many members
+# (member 0 included) as runs of their own
+BAND_MEMBERS, SHOWN_MEMBERS = 50, 3
+
+
 def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = None) -> tuple[list, dict | None]:
     """The runs the kind's view records (accplat.recording.Run: the full trajectory every `every`-th step, its
     label, its parameters and its first collision, from the kernel), and the map behind the figure. `known` maps
     a run's label to a trajectory already computed at this `every`, which is then not simulated again."""
     import dataclasses
+
+    import numpy as np
 
     from . import recording, simulate
     from .recording import Run
@@ -161,6 +168,8 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
     # long or many platoons at a coarser step (ext02's 100-vehicle runs: every 40th step).
     # Trajectories passed in (`known`, e.g. simulate --rrd-every) keep the step they were recorded at.
     vehicle_steps = sum(model.vehicles for _, model, *_ in runs) * a_lead.size
+    if getattr(exp.sweep, "members", 1) > 1:  # the first run's other members shown, and its band (half a run)
+        vehicle_steps += (min(exp.sweep.members, SHOWN_MEMBERS) - 0.5) * runs[0][1].vehicles * a_lead.size
     every = spec.every or every
     if not known:
         every = max(every, math.ceil(vehicle_steps / RECORDED_VEHICLE_ROWS))
@@ -179,8 +188,19 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
                   "perturbed vehicle": pert.vehicle, "dx": pert.dx, "dv": pert.dv, "dt": exp.numerics.dt,
                   "recorded every": f"{every * exp.numerics.dt:g} s",
                   "collision threshold": exp.numerics.collision_threshold}
-        out.append(Run(label, traj, params, recording.kernel_collision(traj),
-                       a_max=model.a_max, D=exp.model.D, saturation=spec.saturation, ring_length=ring))
+        members = getattr(exp.sweep, "members", 1)
+        band, extra = None, []
+        if members > 1 and not out:  # an ensemble: the first run's members, a few of them as runs of their own
+            trajs = [simulate.run_trajectory(simulate.platoon(variant, model, pert, member=m), a_lead, exp.numerics,
+                                             every=every, D=exp.model.D) for m in range(min(members, BAND_MEMBERS))]
+            speeds = np.array([tr["v"] for tr in trajs])
+            band = dict(q05=np.quantile(speeds, 0.05, axis=0), q95=np.quantile(speeds, 0.95, axis=0),
+                        members=len(trajs))
+            extra = [(f"{label} (member {m})", tr, m) for m, tr in enumerate(trajs[1:SHOWN_MEMBERS], start=1)]
+        for text, tr, m in [(label, traj, 0), *extra]:
+            out.append(Run(text, tr, {**params, "ensemble member": m} if members > 1 else params,
+                           recording.kernel_collision(tr), a_max=model.a_max, D=exp.model.D,
+                           saturation=spec.saturation, ring_length=ring, band=band if tr is traj else None))
     return out, spec.points
 
 

@@ -8,6 +8,8 @@ unescaped, see `entity_label`; the original labels are kept in the properties):
     runs/<label>/headway          H   (T, N)
     runs/<label>/position         x   (T, N)
     runs/<label>/leader_velocity  v_lead (T,) one series, "leader" (open road only: a ring has no leader)
+    runs/<label>/velocity_q05     an ensemble's run (Run.band): the 5 % and 95 % quantiles of each vehicle's speed
+    runs/<label>/velocity_q95     over its members at each time (T, N), drawn in the velocity plot
     runs/<label>/headway_zero     the line H = 0 (Eq. 3.1's collision level) across the run
     runs/<label>/road/vehicles    Boxes2D: vehicle n spans [x_n - D, x_n] relative to the leader's front,
                                   coloured by acceleration (diverging, saturating at +-a_max), labelled n
@@ -112,6 +114,7 @@ class Run:
     D: float
     saturation: bool = False
     ring_length: float = 0.0  # the ring's circumference [m]; 0: the open road behind a leader
+    band: dict | None = None  # an ensemble's speed quantiles at traj["t"]: {"q05", "q95": (T, N), "members": M}
 
 
 def kernel_collision(traj: dict) -> Collision | None:
@@ -183,6 +186,8 @@ def _checked_runs(runs: list[Run]) -> list[tuple[Run, str, np.ndarray, int]]:
             raise ValueError(f"run {run.label!r}: a_max = {run.a_max}, D = {run.D}: need a_max > 0, D >= 0")
         if not (np.isfinite(run.ring_length) and run.ring_length >= 0):
             raise ValueError(f"run {run.label!r}: ring_length = {run.ring_length}: need a finite length >= 0")
+        if run.band is not None and any(np.shape(run.band[q]) != (t.size, n) for q in ("q05", "q95")):
+            raise ValueError(f"run {run.label!r}: its band's quantiles must have shape {(t.size, n)}")
         c = run.collision
         if c is not None and not (1 <= c.vehicle <= n and t[0] <= c.time <= t[-1]):
             raise ValueError(f"run {run.label!r}: collision {c} outside vehicles 1..{n} or times "
@@ -359,6 +364,8 @@ def _run_tab(run: Run, part: str):
     whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
     extra = {"velocity": [] if ring else [f"{base}/leader_velocity"], "acceleration": [f"{base}/saturation"],
              "headway": [f"{base}/headway_zero"]}
+    if run.band is not None:
+        extra["velocity"] += [f"{base}/velocity_q05", f"{base}/velocity_q95"]
     titles = {q: title for q, _, title in QUANTITIES}
     t = np.asarray(run.traj["t"], dtype=np.float64)
     # the data range (time_ranges) and the x axis (view_range) both span the run, start to end
@@ -578,6 +585,11 @@ def _write(tmp: Path, checked, *, name: str, config_json: str, config_hash: str,
                 names = [f"vehicle {i}" for i in range(1, n + 1)]
                 for quantity, key, _ in QUANTITIES:
                     _send_series(rec, f"{base}/{quantity}", t, run.traj[key], names)
+                if run.band is not None:  # the members' 5-95 % range of each vehicle's speed
+                    for q in ("q05", "q95"):
+                        _send_series(rec, f"{base}/velocity_{q}", t, run.band[q],
+                                     [f"vehicle {i} {q[1:]} % of {run.band['members']} members" for i in
+                                      range(1, n + 1)], rr.SeriesLines(widths=[0.5] * n))
                 if run.ring_length == 0:  # a ring has no leader: vehicle 1's speed is in velocity already
                     _send_series(rec, f"{base}/leader_velocity", t, run.traj["v_lead"], ["leader"])
                 _send_series(rec, f"{base}/headway_zero", t[[0, -1]], np.zeros(2), [], rr.SeriesLines(
@@ -616,7 +628,8 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
     # The file's uncompressed size: per run and sample, 4 quantities x n vehicles + the leader as float64, and
     # per entity a time (8 bytes) and a row id (16 bytes); the map's points with their hover labels; headroom.
     # A ring run's boxes are arcs: ARC_POINTS float32 points per vehicle and sample.
-    nbytes = sum(t.size * ((4 * n + 1) * 8 + 5 * 24 + (n * ARC_POINTS * 8 if run.ring_length > 0 else 0))
+    nbytes = sum(t.size * ((4 * n + 1) * 8 + 5 * 24 + (n * ARC_POINTS * 8 if run.ring_length > 0 else 0)
+                          + (2 * (n * 8 + 24) if run.band is not None else 0))
                  for run, _, t, n in checked) + len(config_json) + (1 << 16)
     if map_points is not None:
         nbytes += 128 * np.size(map_points["x"])

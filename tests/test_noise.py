@@ -228,3 +228,23 @@ def test_api_simulate_members_table_and_the_clis_numbers():
         assert s[key] == out[key], key
     with pytest.raises(config.ConfigError, match="members = 0: allowed an integer >= 1"):
         accplat.api.simulate(members=0)
+
+
+def test_an_ensembles_recording_shows_members_and_the_speed_band(tmp_path):
+    from accplat import experiments, recording
+
+    raw = dict(kind="oscillation_growth", model=dict(law="idm", vehicles=4, a_max=3.0, b_max=9.0),
+               leader=dict(profile="steady", v0=13.9), numerics=dict(duration=60.0), noise=dict(sigma_a=0.3),
+               sweep=dict(members=30))
+    exp = config.resolve(raw, "band")
+    res = experiments.run(exp, tmp_path)
+    props = recording.read_properties(res.recording)
+    assert [r["label"] for r in props["runs"]] == ["idm", "idm (member 1)", "idm (member 2)"]
+    _, low = recording.read_series(res.recording, "runs/idm/velocity_q05")
+    _, high = recording.read_series(res.recording, "runs/idm/velocity_q95")
+    _, v = recording.read_series(res.recording, "runs/idm/velocity")
+    _, v1 = recording.read_series(res.recording, "runs/idm_member_1/velocity")
+    assert (low <= high).all() and (low < high)[1:].all()  # members start together, then spread
+    assert not np.array_equal(v, v1)
+    inside = ((low <= v) & (v <= high))[1:].mean()
+    assert 0.75 < inside < 1.0  # member 0 is one of the 30: inside its 5-95 % band most, not all, of the time

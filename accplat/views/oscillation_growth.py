@@ -27,4 +27,4 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
 
 def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
     """Member 0 of the experiment's platoon."""
-    return Recorded([("member 0", exp.model, None)])
+    return Recorded([(exp.model.law, exp.model, None)])
