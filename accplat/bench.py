@@ -33,6 +33,7 @@ the per-core, two-core and single-run figures, and a target missed with a spread
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -96,7 +97,11 @@ SUMO_LABEL = "speed reference only: a different control law"
 
 TARGETS = dict(simple_per_core=5e8, general_per_core=3e8, parallel_2_cores=1.8, law_vs_davis=0.6,
                numpy_one_platoon=100.0, numpy_batch=5.0, help_s=0.5, list_s=0.5, laws_s=0.5, simulate_s=0.8,
-               status_s=1.0, noop_reproduce_s=5.0)
+               status_s=1.0, noop_reproduce_s=5.0, noise_vs_noiseless=1.5)
+# The noise cases of the lanes set (docs/model.md): davis, simple actuator, every run its own member. The target
+# is held by "acceleration" (sigma_a alone); the others are reported.
+NOISE_CASES = {"acceleration": dict(sigma_a=0.05), "sensing": dict(sigma_headway=0.3, tau_c=0.5),
+               "all": dict(sigma_a=0.05, sigma_headway=0.3, sigma_dv=0.1, tau_c=0.5)}
 # Laws held to TARGETS["law_vs_davis"] (the human-driver laws, whose tanh and pow are accplat.elementary's).
 LAWS_HELD_TO_DAVIS = ("idm", "ovm")
 # Reported, no longer targets: the single-run path against the plain loop (its milliseconds hide behind the start-up
@@ -162,6 +167,11 @@ def _lanes_one_core(sizes: dict, repeats: int) -> dict:
         exp = experiment(law)
         if exp != experiment("simple"):
             cases[law] = (batch_platoons(exp, sizes["batch"]), a_batch, exp.numerics)
+    for name, noise in NOISE_CASES.items():
+        exp = dataclasses.replace(experiment("simple"), noise=config.Noise(seed=1, **noise))
+        cases[f"noise {name}"] = ([simulate.platoon(exp, perturbation=Perturbation(dx=float(x)), member=m)
+                                   for m, x in enumerate(np.linspace(0.0, 1.0, sizes["batch"]))], a_batch,
+                                  exp.numerics)
     fns = {key: (lambda plats=plats, a=a, num=num: simulate.run_batch(plats, a, num))
            for key, (plats, a, num) in cases.items()}
     with _threads(1):
@@ -763,6 +773,8 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
         kernel_rows["ring"] = {model: dict(batch_one_core=lanes[f"ring {model}"][0],
                                            batch_one_core_spread=lanes[f"ring {model}"][1]) for model in MODELS}
         law_rows = {law: lanes.get(law, lanes["simple"])[0] for law in LAW_MODELS}
+        noise_rows = {name: dict(rate=lanes[f"noise {name}"][0], spread=lanes[f"noise {name}"][1],
+                                 cost=_ratio(lanes["simple"][0], lanes[f"noise {name}"][0])) for name in NOISE_CASES}
         with _threads(1):
             single = _single_run(size, repeats, notes)
         base = _baselines(size, repeats, notes)
@@ -800,8 +812,8 @@ def run_bench(quick: bool = False, repeats: int = 3, results_dir: Path | None = 
     machine = _machine(load_at_start)
     machine.update(load_average_at_end=list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
                    other_processes_cpus=others_cpus)
-    result = _finite(dict(kernel=kernel_rows, laws=law_rows, single_run=single, baselines=base, ratios=ratios,
-                          jit=jit, reproduce=rep, machine=machine, notes=notes))
+    result = _finite(dict(kernel=kernel_rows, laws=law_rows, noise=noise_rows, single_run=single, baselines=base,
+                          ratios=ratios, jit=jit, reproduce=rep, machine=machine, notes=notes))
     _write_atomic(Path("results") / "bench.json" if results_dir is None else Path(results_dir) / "bench.json",
                   result)
     return result
@@ -849,6 +861,11 @@ def targets(result: dict) -> list[tuple[str, str, bool | str | None]]:
             met = "noisy"
         rows.append((f"batch speed-up on 2 cores >= {TARGETS['parallel_2_cores']}x ({model})",
                      _num(s, "x"), met))
+    for name, row in (result.get("noise") or {}).items():
+        rows.append((f"noise ({name}) <= {TARGETS['noise_vs_noiseless']}x the noiseless lanes time (davis, simple"
+                     ", 1 core)" if name == "acceleration" else f"noise ({name}): times the noiseless lanes time",
+                     _num(row["cost"], "x"), None if row["cost"] is None or name != "acceleration" else
+                     row["cost"] <= TARGETS["noise_vs_noiseless"]))
     laws_row = result.get("laws") or {}
     for law in LAWS_HELD_TO_DAVIS:
         ratio = _ratio(laws_row.get(law), laws_row.get("davis"))

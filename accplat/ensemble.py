@@ -32,7 +32,10 @@ def wilson(successes, trials, z: float = Z_95) -> tuple[np.ndarray, np.ndarray]:
     z2 = z * z
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+    # at k = 0 (k = n) the end is 0 (1) exactly; the closed form leaves a rounding error of ~1e-17 there
+    low = np.where(k == 0, 0.0, np.clip(centre - half, 0.0, 1.0))
+    high = np.where(k == n, 1.0, np.clip(centre + half, 0.0, 1.0))
+    return low, high
 
 
 def probability_columns(unsafe: np.ndarray, prefix: str = "collision") -> dict[str, np.ndarray]:

@@ -112,13 +112,14 @@ def _wilson_by_root(k, n, z=ensemble.Z_95):
     return (0.0 if k == 0 else towards(0.0)), (1.0 if k == n else towards(1.0))
 
 
-@pytest.mark.parametrize("k,n", [(0, 10), (1, 10), (5, 10), (10, 10), (3, 200), (81, 263)])
+@pytest.mark.parametrize("k,n", [(0, 10), (0, 12), (12, 12), (1, 10), (5, 10), (10, 10), (3, 200), (81, 263)])
 def test_wilson_interval(k, n):
     low, high = ensemble.wilson(k, n)
     ref_low, ref_high = _wilson_by_root(k, n)
     assert low == pytest.approx(ref_low, abs=1e-12) and high == pytest.approx(ref_high, abs=1e-12)
-    if k == 0:  # the textbook value: 0 of 10 gives [0, 0.2775]
-        assert low == 0.0 and round(float(high), 4) == 0.2775
+    assert (low == 0.0) == (k == 0) and (high == 1.0) == (k == n)  # exactly the ends, and only there
+    if (k, n) == (0, 10):  # the textbook value: 0 of 10 gives [0, 0.2775]
+        assert round(float(high), 4) == 0.2775
 
 
 def test_wilson_interval_covers_at_its_level():
@@ -248,3 +249,30 @@ def test_an_ensembles_recording_shows_members_and_the_speed_band(tmp_path):
     assert not np.array_equal(v, v1)
     inside = ((low <= v) & (v <= high))[1:].mean()
     assert 0.75 < inside < 1.0  # member 0 is one of the 30: inside its 5-95 % band most, not all, of the time
+
+
+@pytest.mark.parametrize("kind,sweep", [
+    ("collision_map", dict(x_num=3, y_num=3)),
+    ("ring_map", dict(x_num=3, y_num=2)),
+    ("collision_boundary", dict(column_num=3, scan_step=0.25, resolution=0.1)),
+])
+def test_an_ensemble_keeps_the_noiseless_answer_beside_its_members(kind, sweep):
+    """With members the kind's own columns are the noiseless experiment's, bit for bit, and the members' columns
+    are added: probabilities inside their Wilson intervals, quantiles in order."""
+    raw = dict(kind=kind, model=dict(vehicles=5), numerics=dict(duration=60.0), sweep=sweep)
+    if kind == "ring_map":
+        raw.update(road=dict(kind="ring", length=105.0), perturbation=dict(dx=-0.5))
+    clean, _ = KINDS[kind].run(config.resolve(raw, "clean"))
+    noisy = {**raw, "noise": dict(seed=4, sigma_a=0.3, sigma_headway=0.5, tau_c=0.5),
+             "sweep": {**sweep, "members": 12}}
+    ens, info = KINDS[kind].run(config.resolve(noisy, "ens"))
+    for name in clean:
+        assert ens[name].equals(clean[name]), name
+    if kind == "collision_boundary":
+        q = ens[["boundary_q05", "boundary_q50", "boundary_q95"]].dropna()
+        assert (q.diff(axis=1).iloc[:, 1:] >= 0).all().all()
+    else:
+        p = ens["collision_probability"]
+        assert ((ens["collision_probability_low"] <= p) & (p <= ens["collision_probability_high"])).all()
+        assert (ens["min_headway_q05"] <= ens["min_headway_q95"]).all()
+    assert info["kernel_runs"] == KINDS[kind].planned_runs(config.resolve(noisy, "ens")) or kind == "collision_boundary"

@@ -20,10 +20,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import road
+from .. import ensemble, road
 from ..config import (ConfigError, Experiment, box_corners, integer, number, numbers, ring_state,
                       vehicle_models)
-from .common import AlphaKGrid, Progress, axis, no_progress, snap, stack, unsafe
+from .common import (AlphaKGrid, Ensemble, Progress, axis, check_members, deterministic, no_progress, snap, stack,
+                     unsafe)
 from .ring import linear_growth
 
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
@@ -34,7 +35,7 @@ OUTCOMES = ("decays", "stop_and_go", "collision")  # the classes, in the order t
 
 
 @dataclass(frozen=True)
-class Sweep(AlphaKGrid):
+class Sweep(Ensemble, AlphaKGrid):
     """A grid over x (and y, when y_num > 1), each cell a ring run; optionally for several ring sizes."""
 
     y_num: int = integer(1, ge=1, le=2000, doc="1: a one-parameter sweep over x (y keeps the model's value)")
@@ -70,6 +71,7 @@ def check(exp: Experiment) -> None:
         raise ConfigError(f"sweep.vehicles = {list(sw.vehicles)!r}: ring sizes are whole numbers")
     if sw.vehicles and exp.vehicles:
         raise ConfigError("sweep.vehicles: a [[vehicles]] override numbers the vehicles of one ring; map one size")
+    check_members(exp)
     p = exp.perturbation
     if p.dx == 0.0 and p.dv == 0.0:
         raise ConfigError("perturbation: a ring map needs a disturbance (perturbation.dx or dv), else every cell "
@@ -90,8 +92,10 @@ def corners(exp: Experiment) -> list[dict]:
 
 
 def planned_runs(exp: Experiment) -> int:
-    """Every cell twice (to half time and to the end), for every ring size."""
-    return 2 * exp.sweep.x_num * exp.sweep.y_num * len(sizes(exp))
+    """Every cell twice (to half time and to the end), for every ring size; with members, every member of every
+    cell to the end as well."""
+    m = exp.sweep.members
+    return (2 + (m if m > 1 else 0)) * exp.sweep.x_num * exp.sweep.y_num * len(sizes(exp))
 
 
 def _cells(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
@@ -137,8 +141,10 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     xs, ys = _cells(exp)
     total = planned_runs(exp)
     rings = []  # per ring size: its experiment, platoons, leader array, uniform-flow headways, initial disturbance
+    members = sw.members
     for n in sizes(exp):
-        ring = ring_of(exp, n)
+        noisy = ring_of(exp, n)
+        ring = deterministic(noisy) if members > 1 else noisy  # an ensemble is drawn around the noiseless ring
         models = [dataclasses.replace(ring.model, **{sw.x: float(a), sw.y: float(b)}) for a, b in zip(xs, ys)]
         platoons = [simulate.platoon(ring, m) for m in models]
         _, a_lead = simulate.leader(ring)
@@ -148,8 +154,12 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         rings.append((n, ring, models, platoons, a_lead, H_e, size0))
     # every ring to half time and to the end, all batches at once (each ring size is a small batch of its own)
     batches = []
-    for _, ring, _, platoons, a_lead, _, _ in rings:
+    for _, ring, models, platoons, a_lead, _, _ in rings:
         batches += [(platoons, a_lead[:a_lead.size // 2], ring.numerics), (platoons, a_lead, ring.numerics)]
+        if members > 1:  # every member of every cell, cell by cell, to the end
+            noisy = ring_of(exp, int(platoons[0].H0.size))
+            batches.append(([simulate.platoon(noisy, m, member=j) for m in models for j in range(members)], a_lead,
+                            ring.numerics))
     done = 0
 
     def finished(i):
@@ -160,8 +170,19 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
 
     ran = executors.run_batches(batches, stop_at_collision=True, on_done=finished)
     tables = []
+    per_ring = 2 + (members > 1)
     for j, (n, ring, models, platoons, a_lead, H_e, size0) in enumerate(rings):
-        mid, end = ran[2 * j], ran[2 * j + 1]
+        mid, end = ran[per_ring * j], ran[per_ring * j + 1]
+        spread = {}
+        if members > 1:  # the members' outcomes: the share that collides (Wilson), and that keeps a wave
+            ens = ran[per_ring * j + 2]
+            cells = lambda a: a.reshape(xs.size, members)  # noqa: E731
+            ens_bad = cells(unsafe(ens))
+            ens_size = cells(np.abs(ens["final_headway"] - np.repeat(H_e, members, axis=0)).max(axis=1))
+            waves = ~ens_bad & (ens_size > sw.decay_fraction * np.repeat(size0, members).reshape(xs.size, members))
+            spread = dict(members=members, **ensemble.probability_columns(ens_bad),
+                          **ensemble.probability_columns(waves, "stop_and_go"),
+                          **ensemble.quantile_columns("min_headway", cells(ens["min_headway"].min(axis=1))))
         half = a_lead.size // 2
         bad = unsafe(end)
         size_mid = np.where(unsafe(mid), np.nan, np.abs(mid["final_headway"] - H_e).max(axis=1))
@@ -183,5 +204,5 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
             "speed_spread_end": np.where(bad, np.nan, road.spread(end["final_speed"])),
             "measured_growth": measured, "linear_growth": [_growth(ring, m) for m in models],
             "ring_critical": [line[float(b)] for b in ys],  # per y: where the ring's linear growth changes sign
-            "chain_string_stable": np.asarray(chain["string_stable"], dtype=bool)}))
+            "chain_string_stable": np.asarray(chain["string_stable"], dtype=bool), **spread}))
     return stack(tables), dict(kernel_runs=int(total), cells=int(xs.size * len(sizes(exp))))
