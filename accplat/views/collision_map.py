@@ -60,7 +60,15 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
                 for i, xv in enumerate(xs):
                     if (xv, yv) in key:
                         classes[j, i] = 2
-        ax.pcolormesh(xs, ys, classes, cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=2.5, shading="nearest")
+        if "collision_probability" in sub:  # an ensemble: the members' share that collides, the noiseless edge
+            _, _, prob = grid(sub, sw.x, sw.y, "collision_probability")
+            mesh = ax.pcolormesh(xs, ys, prob, cmap="Reds", vmin=0.0, vmax=1.0, shading="nearest")
+            fig.colorbar(mesh, ax=ax, fraction=0.05, pad=0.02).set_label(
+                f"collision probability ({int(sub['members'].iloc[0])} members)", fontsize=8)
+            if 0 < unsafe.astype(float).mean() < 1:
+                ax.contour(xs, ys, unsafe.astype(float), levels=[0.5], colors="k", linewidths=1.0)
+        else:
+            ax.pcolormesh(xs, ys, classes, cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=2.5, shading="nearest")
         _, _, stable = grid(sub, sw.x, sw.y, "internally_stable")
         if 0 < stable.astype(float).mean() < 1:
             ax.contour(xs, ys, stable.astype(float), levels=[0.5], colors="tab:blue", linewidths=1.2)
@@ -71,7 +79,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         ax.set_xlabel(label(sw.x))
         ax.set_ylabel(label(sw.y))
         n_unsafe = int(sub["unsafe"].sum())
-        ax.set_title(f"{name}: {n_unsafe} of {len(sub)} cells collide", fontsize=9)
+        noiseless = " without noise (black: their edge)" if "collision_probability" in sub else ""
+        ax.set_title(f"{name}: {n_unsafe} of {len(sub)} cells collide{noiseless}", fontsize=9)
     handles = [Patch(color=c, label=t) for c, t in zip(COLOURS, CLASSES)]
     handles += [Line2D([], [], color="tab:blue", label="edge of internal stability (every vehicle's loop)"),
                 Line2D([], [], color="k", ls="--", label="uniform string-stability line")]
