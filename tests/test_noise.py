@@ -276,3 +276,36 @@ def test_an_ensemble_keeps_the_noiseless_answer_beside_its_members(kind, sweep):
         assert ((ens["collision_probability_low"] <= p) & (p <= ens["collision_probability_high"])).all()
         assert (ens["min_headway_q05"] <= ens["min_headway_q95"]).all()
     assert info["kernel_runs"] == KINDS[kind].planned_runs(config.resolve(noisy, "ens")) or kind == "collision_boundary"
+
+
+def _shipped_raw(name, **sections):
+    """A shipped experiment's TOML data with sections updated (each a dict merged into the file's)."""
+    import tomllib
+    from pathlib import Path
+
+    raw = tomllib.loads((Path(__file__).resolve().parents[1] / "experiments" / f"{name}.toml").read_text())
+    for key, value in sections.items():
+        raw[key] = {**raw.get(key, {}), **value}
+    return raw
+
+
+@pytest.mark.parametrize("name,sweep,quantile", [
+    ("fig06", dict(x_num=3, y_num=4), "min_headway_q50"),
+    ("fig11", dict(rays=4, scan_points=4, resolution=0.05, variant_tau=[0.0], variant_td=[0.0], variant_xi=[0.0]),
+     "r_safe_q50"),
+])
+def test_stability_map_and_perturbation_region_ensembles(name, sweep, quantile):
+    raw = _shipped_raw(name, numerics=dict(duration=60.0), sweep=sweep)
+    kind = raw["kind"]
+    clean, _ = KINDS[kind].run(config.resolve(raw, "clean"))
+    noisy = _shipped_raw(name, numerics=dict(duration=60.0), sweep={**sweep, "members": 6},
+                         noise=dict(seed=2, sigma_a=0.2, sigma_headway=0.3, tau_c=0.5))
+    ens, info = KINDS[kind].run(config.resolve(noisy, "ens"))
+    for column in clean:
+        assert ens[column].equals(clean[column]), column
+    assert ens[quantile].notna().any() and (ens["members"] == 6).all() and info["members"] == 6
+    if kind == "stability_map":
+        p = ens["collision_probability"]
+        assert ((ens["collision_probability_low"] <= p) & (p <= ens["collision_probability_high"])).all()
+        with pytest.raises(config.ConfigError, match="allowed with method = 'grid' only"):
+            config.resolve({**noisy, "sweep": {**noisy["sweep"], "method": "adaptive"}}, "adaptive")

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import params, search, stability
+from .. import ensemble, params, search, stability
 from ..config import ConfigError, Experiment, box_corners, choice, flag, integer, number, numbers
-from .common import Progress, axis, no_progress, run_models, snap, unsafe
+from .common import Ensemble, Progress, axis, check_members, deterministic, no_progress, run_models, snap, unsafe
 
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
     import pandas as pd
@@ -21,7 +21,7 @@ LINEAR_COLUMNS = ("string_stable", "internally_stable", "low_frequency_stable", 
 
 
 @dataclass(frozen=True)
-class Sweep:
+class Sweep(Ensemble):
     """A 2-D map (x columns, y rows) per panel: string stability from G (every cell) and collisions from the
     kernel (every cell; with method "adaptive", the cells a refined coarse grid needs), plus per column the
     smallest y with a collision, bisected to `boundary_resolution`."""
@@ -55,6 +55,10 @@ def check(exp: Experiment) -> None:
         raise ConfigError("sweep.x_stop / sweep.y_stop: allowed > x_start / y_start")
     if exp.model.model != "general":
         raise ConfigError("model.model: a stability_map needs model = 'general'")
+    check_members(exp)
+    if sw.members > 1 and sw.method != "grid":
+        raise ConfigError(f"sweep.members = {sw.members}: an ensemble maps every cell; allowed with method = 'grid' "
+                          "only")
 
 
 def corners(exp: Experiment) -> list[dict]:
@@ -74,10 +78,11 @@ def _bisection_steps(exp: Experiment, y_step: float) -> int:
 
 
 def planned_runs(exp: Experiment) -> int:
-    """Every cell, and per panel and column the halvings of one y step."""
+    """Every cell, and per panel and column the halvings of one y step; with members, every member of every cell."""
     sw: Sweep = exp.sweep
     panels = len(sw.panel_values) + len(sw.outline)
-    return panels * sw.x_num * (sw.y_num + _bisection_steps(exp, (sw.y_stop - sw.y_start) / (sw.y_num - 1)))
+    ens = panels * sw.x_num * sw.y_num * sw.members if sw.members > 1 else 0
+    return ens + panels * sw.x_num * (sw.y_num + _bisection_steps(exp, (sw.y_stop - sw.y_start) / (sw.y_num - 1)))
 
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
@@ -87,6 +92,20 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     from .. import simulate  # the numba kernel: loaded when a run starts
 
     sw: Sweep = exp.sweep
+    if sw.members > 1:  # the noiseless map, then every member of every cell beside it
+        table, info = run(deterministic(exp), progress)
+        from .. import simulate
+
+        _, a_lead = simulate.leader(exp)
+        names = [sw.panel, sw.x, sw.y] if sw.panel else [sw.x, sw.y]
+        per_run = {name: np.repeat(table[name].to_numpy(), sw.members) for name in names}
+        ens = run_models(exp, per_run, a_lead, exp.numerics.collision_threshold <= 0,
+                         np.tile(np.arange(sw.members), len(table)))
+        cells = lambda a: a.reshape(len(table), sw.members)  # noqa: E731
+        for name, col in {"members": sw.members, **ensemble.probability_columns(cells(unsafe(ens))),
+                          **ensemble.quantile_columns("min_headway", cells(ens["min_headway"].min(axis=1)))}.items():
+            table[name] = col
+        return table, dict(info, kernel_runs=info["kernel_runs"] + len(table) * sw.members, members=sw.members)
     m, dt = exp.model, exp.numerics.dt
     xs = snap(sw.x, axis(sw.x_start, sw.x_stop, sw.x_num), dt)
     ys = snap(sw.y, axis(sw.y_start, sw.y_stop, sw.y_num), dt)
