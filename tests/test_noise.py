@@ -184,6 +184,8 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path):
         r.stderr, r.stderr
     r = cli("--results-dir", str(tmp_path), "run", "ext10", "--set", "sweep.members=1000000")
     assert r.returncode == 2 and "sweep.members = 1000000 is out of range" in r.stderr, r.stderr
+    r = cli("--results-dir", str(tmp_path), "run", "ext10", "--set", "sweep.members=5000")  # above the work limit
+    assert r.returncode == 2 and "exceeds the limit" in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
     r = cli("simulate", "--members", "4", "--json")  # no noise: every member the same run
     assert r.returncode == 2 and "members = 4: the experiment has no noise" in r.stderr, r.stderr
     assert not list(tmp_path.rglob("*.parquet"))
