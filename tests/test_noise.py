@@ -311,3 +311,43 @@ def test_stability_map_and_perturbation_region_ensembles(name, sweep, quantile):
         assert ((ens["collision_probability_low"] <= p) & (p <= ens["collision_probability_high"])).all()
         with pytest.raises(config.ConfigError, match="allowed with method = 'grid' only"):
             config.resolve({**noisy, "sweep": {**noisy["sweep"], "method": "adaptive"}}, "adaptive")
+
+
+@pytest.mark.parametrize("loss,burst", [(0.3, 1.0), (0.3, 4.0), (0.6, 2.0)])
+def test_the_links_losses_have_the_chains_rate_and_burst_length(loss, burst):
+    """Each lost message read back from the follower's applied acceleration (degrade: it hears 0, so its command
+    is Davis's alone; received: Davis's plus kappa times the leader's +-1 m/s^2): the share lost is the stationary
+    loss p, and the mean burst is burst / (1 - p) messages (Gilbert-Elliott with P(loss | loss) = 1 - (1 - p)/burst,
+    P(loss | received) = p/burst), each within 4 standard errors (the chain's lag-one correlation 1 - 1/burst
+    inflates the share's variance by (2 - 1/burst) / (1/burst); bursts are geometric)."""
+    from accplat.laws import davis
+
+    raw = dict(kind="single", model=dict(law="cacc", vehicles=1, kappa=1.0, theta=0.0),
+               vehicles=[dict(index=1, a_max=20.0, b_max=20.0)], leader=dict(profile="square-wave", v0=16.0),
+               numerics=dict(duration=40.0), comm=dict(loss=loss, burst=burst, on_loss="degrade"),
+               noise=dict(seed=11))
+    exp = config.resolve(raw, "link")
+    _, a_lead = simulate.leader(exp)
+    m = exp.model
+    lost = []
+    for member in range(40):
+        tr = simulate.run_trajectory(simulate.platoon(exp, member=member), a_lead, exp.numerics, every=1)
+        H, v, a, v_lead = tr["H"][:-1, 0], tr["v"][:-1, 0], tr["a"][:-1, 0], tr["v_lead"][:-1]
+        own = np.array([davis.command(m.alpha, m.k, 1 / m.h, m.v_max, 0, 0, 0, 0, *x, 0.0) for x in zip(H, v, v_lead)])
+        heard = a - own  # kappa = 1
+        assert np.all((np.abs(heard) < 1e-9) | (np.abs(np.abs(heard) - 1.0) < 1e-9))
+        lost.append(np.abs(heard) < 0.5)
+    lost = np.array(lost)
+    n = lost.size
+    share_se = np.sqrt(loss * (1 - loss) / n * (2 - 1 / burst) / (1 / burst))
+    assert abs(lost.mean() - loss) < 4 * share_se, (lost.mean(), loss, share_se)
+    bursts = []
+    for row in lost:  # lengths of the runs of losses, ignoring those cut by the end of a run
+        edges = np.flatnonzero(np.diff(np.r_[0, row.astype(int), 0]))
+        starts, ends = edges[::2], edges[1::2]
+        keep = ends < row.size
+        bursts += list((ends - starts)[keep])
+    bursts = np.array(bursts)
+    p_bb = 1 - (1 - loss) / burst
+    mean, se = 1 / (1 - p_bb), np.sqrt(p_bb) / (1 - p_bb) / np.sqrt(bursts.size)
+    assert abs(bursts.mean() - mean) < 4 * se, (bursts.mean(), mean, se)
