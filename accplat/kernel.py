@@ -482,12 +482,13 @@ _Q_A, _RHO, _Q_H, _Q_DV, _LOSS_BB, _LOSS_GB = (_U(f * LANES) for f in range(LP_Q
 # this step's deviates of the two sensing errors (NZ_Z_*; the acceleration noise's is the vehicle block's F_Z_A),
 # the errors themselves (NZ_E_*), what the law reads (NZ_H_SEEN = H + e_H, NZ_VF_SEEN = v_front + e_dv, NZ_HEARD:
 # the predecessor's acceleration as the link delivers it), the last message received and the probability that the
-# next one is lost.
-NZ_Z_H, NZ_Z_DV, NZ_E_H, NZ_E_DV, NZ_H_SEEN, NZ_VF_SEEN, NZ_HEARD, NZ_MSG, NZ_P_NEXT = range(9)
-NZ_FIELDS = 9
+# next one is lost; NZ_H_TRUE and NZ_VF_TRUE keep the true values while the law reads the perceived ones.
+NZ_Z_H, NZ_Z_DV, NZ_E_H, NZ_E_DV, NZ_H_SEEN, NZ_VF_SEEN, NZ_HEARD, NZ_MSG, NZ_P_NEXT, NZ_H_TRUE, NZ_VF_TRUE = range(11)
+NZ_FIELDS = 11
 NZ_BLOCK = NZ_FIELDS * LANES
 _NZ_BLOCK = _U(NZ_BLOCK)
-_Z_H, _Z_DV, _E_H, _E_DV, _H_SEEN, _VF_SEEN, _HEARD, _MSG, _P_NEXT = (_U(f * LANES) for f in range(NZ_FIELDS))
+_Z_H, _Z_DV, _E_H, _E_DV, _H_SEEN, _VF_SEEN, _HEARD, _MSG, _P_NEXT, _H_TRUE, _VF_TRUE = (
+    _U(f * LANES) for f in range(NZ_FIELDS))
 
 
 def run_mode(tau, nd):
@@ -498,22 +499,25 @@ def run_mode(tau, nd):
 
 
 @njit(inline="always", **JIT)
-def _lanes_command(command, lp, st, me, pme, h_at, vf_at, front):
+def _lanes_command(command, lp, st, me, pme, front):
     """One follower's law, one step, every lane: its command A from the state at t into F_COMMAND. `me` is the
-    follower's offset in st, `pme` the offset of its parameters in lp, and what the law reads is at the offsets
-    `h_at` (the headway: its F_H, or NZ_H_SEEN with a headway error), `vf_at` (the speed ahead at t: the block
-    ahead's F_V_OLD, as it has been advanced already, or NZ_VF_SEEN) and `front` (the predecessor's acceleration:
-    the block ahead's F_ACC, its slot of acc_ring, or NZ_HEARD through a modelled link), all np.uint64. Inlined
+    follower's offset in st (the vehicle ahead is the block before; its F_V_OLD is its speed at t, as it has been
+    advanced already), `pme` the offset of its parameters in lp, `front` the offset of the predecessor's
+    acceleration it reads (the block ahead's F_ACC, its slot of acc_ring, or NZ_HEARD through a modelled link), all
+    np.uint64. With sensing errors the caller puts what the law perceives into F_H and the block ahead's F_V_OLD for
+    this loop and the true values back after it, so that the loop reads at constant offsets from `me` (from run-time
+    offsets the noiseless loop ran about 10 % slower: the store must then be checked against each load). Inlined
     with a constant law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and
     per actuator branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast
     (measured: with
     the 16 fused (law, branch) loops of four laws in one chunk, davis's ran 35 % slower than before there were
     laws; split, 20 %, the cost of the extra loop and of A's store and load)."""
+    ahead = me - _BLOCK
     for ln in range(_LANES):
         st[me + _COMMAND + ln] = command(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln],
                                        lp[pme + _C3 + ln], lp[pme + _C4 + ln], lp[pme + _C5 + ln],
-                                       lp[pme + _C6 + ln], lp[pme + _C7 + ln], st[h_at + ln], st[me + _V + ln],
-                                       st[vf_at + ln], st[front + ln])
+                                       lp[pme + _C6 + ln], lp[pme + _C7 + ln], st[me + _H + ln], st[me + _V + ln],
+                                       st[ahead + _V_OLD + ln], st[front + ln])
 
 
 @njit(inline="always", **JIT)
@@ -585,9 +589,8 @@ def _lanes_actuator(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme
 # One follower's law for a runtime law id, generated from the registry of laws: each arm a call with a constant
 # law, so that each law's loop is its own.
 _lanes_law = njit(**INLINE)(_generated(
-    "_lanes_law", "def _lanes_law(law, lp, st, me, pme, h_at, vf_at, front):\n" + "".join(
-        f"    {'if' if j == 0 else 'elif'} law == {i}:\n"
-        f"        _lanes_command(law_{i}, lp, st, me, pme, h_at, vf_at, front)\n"
+    "_lanes_law", "def _lanes_law(law, lp, st, me, pme, front):\n" + "".join(
+        f"    {'if' if j == 0 else 'elif'} law == {i}:\n        _lanes_command(law_{i}, lp, st, me, pme, front)\n"
         for j, i in enumerate(_LAW_IDS)), dict(_COMMANDS, _lanes_command=_lanes_command)))
 
 
@@ -844,9 +847,18 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 if sent % beacon[i] == 0:
                     _lanes_link(sent, i, degrade[i], keys, lp_flat, st_flat, pme, nzme, front)
                 front = nzme + _HEARD
-            h_at = nzme + _H_SEEN if headway_noise else me + _H
-            vf_at = nzme + _VF_SEEN if speed_noise else me - _BLOCK + _V_OLD
-            _lanes_law(law[i], lp_flat, st_flat, me, pme, h_at, vf_at, front)
+            # the law reads what it perceives, in place of the true values (`_lanes_command`), for its loop only
+            if headway_noise:
+                _lanes_copy(st_flat, nzme + _H_TRUE, st_flat, me + _H)
+                _lanes_copy(st_flat, me + _H, st_flat, nzme + _H_SEEN)
+            if speed_noise:
+                _lanes_copy(st_flat, nzme + _VF_TRUE, st_flat, me - _BLOCK + _V_OLD)
+                _lanes_copy(st_flat, me - _BLOCK + _V_OLD, st_flat, nzme + _VF_SEEN)
+            _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
+            if headway_noise:
+                _lanes_copy(st_flat, me + _H, st_flat, nzme + _H_TRUE)
+            if speed_noise:
+                _lanes_copy(st_flat, me - _BLOCK + _V_OLD, st_flat, nzme + _VF_TRUE)
             mode = modes[i]
             if accel_noise:
                 events = _lanes_actuator(mode, True, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, nzme)

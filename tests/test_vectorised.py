@@ -54,13 +54,12 @@ from accplat import kernel, laws
 out = {}
 for (law, command), law_id in laws.KERNEL_ID.items():  # each command's lanes loop alone: a constant id, one arm
     name = law if command == "command" else f"{law}.{command}"
-    src = (f"def one(lp, st, me, pme, h_at, vf_at, front):\\n"
-           f"    _lanes_law({law_id}, lp, st, me, pme, h_at, vf_at, front)\\n")
+    src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({law_id}, lp, st, me, pme, front)\\n"
     ns = dict(_lanes_law=kernel._lanes_law)
     exec(src, ns)
     fn = kernel.njit(**dict(kernel.JIT, cache=False))(ns["one"])
     u = kernel.numba.types.uint64
-    sig = (kernel.numba.types.float64[::1],) * 2 + (u,) * 5
+    sig = (kernel.numba.types.float64[::1],) * 2 + (u, u, u)
     fn.compile(sig)
     # the compiled function itself: its block up to the next symbol (the CPython wrapper, which calls the NRT)
     asm = fn.inspect_asm(sig).split("\\t.globl\\t")[1]
