@@ -451,10 +451,18 @@ MODE_INSTANT, MODE_DELAY, MODE_LAG, MODE_LAG_NO_DELAY = 0, 1, 2, 3
 # coefficients; a law's command reads those it uses, and LLVM drops the loads of the others.
 LP_A_MAX, LP_B_MAX, LP_XI, LP_INV_1XI, LP_DT_TAU, LP_THR = range(6)
 LP_C0 = 6
-# then the noise's coefficients (PARAM_Q_A ...): sigma_a sqrt(dt), rho, the two innovations, the chain's losses
-LP_Q_A, LP_RHO, LP_Q_H, LP_Q_DV, LP_LOSS_BB, LP_LOSS_GB = range(LP_C0 + N_COEF, LP_C0 + N_COEF + 6)
-N_LANE_PARAMS = LP_LOSS_GB + 1
+N_LANE_PARAMS = LP_C0 + N_COEF
 PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
+# The noise's coefficients (PARAM_Q_A ...: sigma_a sqrt(dt), rho, the two innovations, the chain's losses) in an
+# array of their own, nlp[(block * N_NOISE_PARAMS + row) * LANES + lane], blocks as lp's, and the acceleration
+# noise's increments sigma_a sqrt(dt) z of this step in another, za[vehicle * LANES + lane] (a spare row past the
+# last follower): a noiseless chunk's lp and st are the size they were (a larger st block cost the noiseless loop
+# about as much as the L1 cache holds), and the noisy actuator's loop reads za, a separate array, where LLVM needs
+# one run-time check against st's stores to keep it vectorised (a run-time offset into st itself needed more, and it
+# left the loop scalar).
+NP_Q_A, NP_RHO, NP_Q_H, NP_Q_DV, NP_LOSS_BB, NP_LOSS_GB = range(6)
+N_NOISE_PARAMS = 6
+NPBLOCK = N_NOISE_PARAMS * LANES
 # st[(vehicle * N_FIELDS + field) * LANES + lane]: vehicle 0 is the leader (F_V, F_V_OLD and F_ACC only; on a ring
 # a copy of vehicle N's, made at the start of each step), 1..N the followers; F_V_OLD is the speed at t once F_V
 # holds the speed at t + dt, F_ACC the acceleration the vehicle applies during the step (what a follower with
@@ -464,22 +472,19 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # blocks in st's memory (copied from F_ACC after each step), and a follower with feed-forward ff > 0 steps late
 # reads its slot there directly. Within a step F_COMMAND first holds the law's command A, from the law's own loop
 # (`_lanes_command`), which the actuator's loop (`_lanes_vehicle`) reads and replaces by the delayed command a_d.
-# F_Z_A holds this step's deviate of the acceleration noise (when there is noise): in the vehicle's own block, at a
-# constant offset from the fields the actuator's loop writes, so that LLVM proves they do not overlap and keeps
-# the loop vectorised (from a separate block, at a run-time offset, it did not: the noisy loop ran scalar).
-F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC, F_Z_A = range(10)
-N_FIELDS = 10
+F_H, F_V, F_V_OLD, F_A, F_MIN_H, F_PEAK_A, F_DELAYED, F_COMMAND, F_ACC = range(9)
+N_FIELDS = 9
 BLOCK = N_FIELDS * LANES  # one vehicle's fields
 _U = np.uint64
-_LANES, _BLOCK, _PBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK)
-_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC, _Z_A = (
+_LANES, _BLOCK, _PBLOCK, _NPBLOCK = _U(LANES), _U(BLOCK), _U(PBLOCK), _U(NPBLOCK)
+_H, _V, _V_OLD, _A, _MIN_H, _PEAK_A, _DELAYED, _COMMAND, _ACC = (
     _U(f * LANES) for f in range(N_FIELDS))
 _A_MAX, _B_MAX, _XI, _INV_1XI, _DT_TAU, _THR = (_U(f * LANES) for f in range(LP_C0))
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = (_U((LP_C0 + j) * LANES) for j in range(N_COEF))
-_Q_A, _RHO, _Q_H, _Q_DV, _LOSS_BB, _LOSS_GB = (_U(f * LANES) for f in range(LP_Q_A, N_LANE_PARAMS))
+_Q_A, _RHO, _Q_H, _Q_DV, _LOSS_BB, _LOSS_GB = (_U(f * LANES) for f in range(N_NOISE_PARAMS))
 # The noise's state, nz[(vehicle * NZ_FIELDS + field) * LANES + lane] in st's memory after acc_ring, present only in
 # a chunk with noise, one block per follower and a last one that takes the unused deviate of an odd vehicle count:
-# this step's deviates of the two sensing errors (NZ_Z_*; the acceleration noise's is the vehicle block's F_Z_A),
+# this step's deviates of the two sensing errors (NZ_Z_*; the acceleration noise's are in za),
 # the errors themselves (NZ_E_*), what the law reads (NZ_H_SEEN = H + e_H, NZ_VF_SEEN = v_front + e_dv, NZ_HEARD:
 # the predecessor's acceleration as the link delivers it), the last message received and the probability that the
 # next one is lost; NZ_H_TRUE and NZ_VF_TRUE keep the true values while the law reads the perceived ones.
@@ -521,10 +526,10 @@ def _lanes_command(command, lp, st, me, pme, front):
 
 
 @njit(inline="always", **JIT)
-def _lanes_vehicle(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme):
+def _lanes_vehicle(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme):
     """One follower, one step, every lane: `_run_one`'s actuator (Eqs. 5.1-5.2) on the law's command in F_COMMAND,
     kinematics and summaries fused in one loop over lanes (`me`, `pme` as for `_lanes_command`); `noisy`: the
-    acceleration noise sigma_a sqrt(dt) z is added to the speed, z from the follower's noise block at `nzme`. The
+    acceleration noise's increment za[zme ...] (sigma_a sqrt(dt) z) is added to the speed. The
     summaries are updated even from a non-finite state, where `_run_one` stops first: the caller re-runs such a run
     through it.
     Returns the number of lanes with an event (a non-finite state, or H <= threshold), which the caller sorts out.
@@ -555,7 +560,7 @@ def _lanes_vehicle(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme,
         st[me + _ACC + ln] = a_i
         v_new = v_i + a_i * dt
         if noisy:  # Euler-Maruyama, as _run_one
-            v_new += lp[pme + _Q_A + ln] * st[me + _Z_A + ln]
+            v_new += za[zme + ln]
         if speed_floor and v_new < 0.0:
             v_new = 0.0
         # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
@@ -574,16 +579,29 @@ def _lanes_vehicle(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme,
 
 
 @njit(inline="always", **JIT)
-def _lanes_actuator(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme):
+def _lanes_actuator(mode, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme):
     """`_lanes_vehicle` for a runtime mode (MODE_*), each arm a call with constant mode and noise, so that each
     branch compiles to its own loop."""
     if mode == MODE_INSTANT:
-        return _lanes_vehicle(MODE_INSTANT, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+        return _lanes_vehicle(MODE_INSTANT, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme)
     if mode == MODE_DELAY:
-        return _lanes_vehicle(MODE_DELAY, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+        return _lanes_vehicle(MODE_DELAY, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme)
     if mode == MODE_LAG:
-        return _lanes_vehicle(MODE_LAG, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
-    return _lanes_vehicle(MODE_LAG_NO_DELAY, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, nzme)
+        return _lanes_vehicle(MODE_LAG, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme)
+    return _lanes_vehicle(MODE_LAG_NO_DELAY, noisy, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme)
+
+
+@njit(**JIT)
+def _lanes_noisy_actuator(mode, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme):
+    """`_lanes_actuator` with acceleration noise, a function of its own (not inlined into the chunk, as
+    `_lanes_noise`)."""
+    return _lanes_actuator(mode, True, semi_implicit, speed_floor, dt, lp, st, me, pme, za, zme)
+
+
+@njit(**JIT)
+def _lanes_link_step(sent, vehicle, degrade, keys, nlp, st, npme, nzme, front):
+    """`_lanes_link`, a function of its own (not inlined into the chunk, as `_lanes_noise`)."""
+    _lanes_link(sent, vehicle, degrade, keys, nlp, st, npme, nzme, front)
 
 
 # One follower's law for a runtime law id, generated from the registry of laws: each arm a call with a constant
@@ -595,22 +613,35 @@ _lanes_law = njit(**INLINE)(_generated(
 
 
 @njit(inline="always", **JIT)
-def _lanes_normals(step, pair, stream, keys, st, out0, out1):
+def _lanes_normals(step, pair, stream, keys, out, out0, out1):
     """The standard normal deviates of a vehicle pair at `step` in `stream`, every lane (accplat.random's counter
-    layout; `keys` (3, LANES) np.uint64: each lane's key words and member): the even vehicle's into st[out0 ...],
-    the odd one's into st[out1 ...]."""
+    layout; `keys` (3, LANES) np.uint64: each lane's key words and member): the even vehicle's into out[out0 ...],
+    the odd one's into out[out1 ...]."""
     c0, c1, c3 = _U(step), _U(pair), _U(stream)
     for ln in range(_LANES):
         z0, z1 = rng.normal_pair(c0, c1, keys[2, ln], c3, keys[0, ln], keys[1, ln])
-        st[out0 + ln] = z0
-        st[out1 + ln] = z1
+        out[out0 + ln] = z0
+        out[out1 + ln] = z1
 
 
 @njit(inline="always", **JIT)
-def _lanes_ou(lp, st, e_at, z_at, q_at, pme):
+def _lanes_ou(nlp, st, e_at, z_at, q_at, npme):
     """An Ornstein-Uhlenbeck error one step on, every lane, as _run_one: e <- rho e + q z."""
     for ln in range(_LANES):
-        st[e_at + ln] = lp[pme + _RHO + ln] * st[e_at + ln] + lp[q_at + ln] * st[z_at + ln]
+        st[e_at + ln] = nlp[npme + _RHO + ln] * st[e_at + ln] + nlp[q_at + ln] * st[z_at + ln]
+
+
+@njit(inline="always", **JIT)
+def _lanes_increments(step, pair, keys, za, nlp, q0, q1):
+    """The acceleration noise's increments sigma_a sqrt(dt) z of a vehicle pair at `step`, every lane, as
+    _run_one's q z: the even vehicle's into za[2 pair ...] with its q at nlp[q0 ...], the odd one's into the next
+    row with q at nlp[q1 ...]."""
+    c0, c1, c3 = _U(step), _U(pair), _U(rng.STREAM_ACCELERATION)
+    even = _U(2) * c1 * _LANES
+    for ln in range(_LANES):
+        z0, z1 = rng.normal_pair(c0, c1, keys[2, ln], c3, keys[0, ln], keys[1, ln])
+        za[even + ln] = nlp[q0 + ln] * z0
+        za[even + _LANES + ln] = nlp[q1 + ln] * z1
 
 
 @njit(inline="always", **JIT)
@@ -621,7 +652,7 @@ def _lanes_add(st, dst, a, b):
 
 
 @njit(inline="always", **JIT)
-def _lanes_link(sent, vehicle, degrade, keys, lp, st, pme, nzme, front):
+def _lanes_link(sent, vehicle, degrade, keys, nlp, st, npme, nzme, front):
     """A message from the vehicle ahead, sent at step `sent`, every lane, as _run_one: lost with the probability
     in NZ_P_NEXT (then the chain's next probability is its loss after a loss, else after a reception); NZ_HEARD
     becomes the message (st[front ...]) when it arrives, and when it is lost the last message (hold) or 0
@@ -631,7 +662,7 @@ def _lanes_link(sent, vehicle, degrade, keys, lp, st, pme, nzme, front):
     for ln in range(_LANES):
         u0, u1 = rng.uniform_pair(c0, c1, keys[2, ln], c3, keys[0, ln], keys[1, ln])
         lost = (u1 if odd else u0) < st[nzme + _P_NEXT + ln]
-        st[nzme + _P_NEXT + ln] = lp[pme + _LOSS_BB + ln] if lost else lp[pme + _LOSS_GB + ln]
+        st[nzme + _P_NEXT + ln] = nlp[npme + _LOSS_BB + ln] if lost else nlp[npme + _LOSS_GB + ln]
         message = st[nzme + _MSG + ln] if lost else st[front + ln]
         st[nzme + _MSG + ln] = message
         st[nzme + _HEARD + ln] = 0.0 if lost and degrade else message
@@ -663,6 +694,38 @@ def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, 
         s = st3[i + 1]
         min_headway[r, i], peak_abs_a[r, i] = s[F_MIN_H, ln], s[F_PEAK_A, ln]
         final_speed[r, i], final_headway[r, i] = s[F_V, ln], s[F_H, ln]
+
+
+@njit(**JIT)
+def _lanes_noise(step, n_veh, mixed, accel_noise, headway_noise, speed_noise, keys, za, nlp_flat, st_flat, nz0):
+    """One step's noise for a chunk (`_lanes_chunk`), vehicle pair by pair as _run_one draws it: the acceleration
+    noise's increments into za, the sensing errors one step on and what the law perceives (NZ_H_SEEN, NZ_VF_SEEN).
+    A function of its own, called once a step, not inlined: with the deviates' arithmetic (Philox, Box-Muller)
+    inlined into the chunk, LLVM optimised the chunk's noiseless loops worse (measured: the noiseless lanes about a
+    third slower)."""
+    for j in range((n_veh + 1) // 2):
+        even = nz0 + _U(2 * j) * _NZ_BLOCK
+        odd = even + _NZ_BLOCK  # the spare block past the last follower when n_veh is odd
+        if accel_noise:  # into za (an odd count's spare deviate into its spare row, scaled by any q)
+            q0 = (_U(2 * j) * _NPBLOCK if mixed else _U(0)) + _Q_A
+            q1 = (_U(min(2 * j + 1, n_veh - 1)) * _NPBLOCK if mixed else _U(0)) + _Q_A
+            _lanes_increments(step, j, keys, za, nlp_flat, q0, q1)
+        if headway_noise and step > 0:
+            _lanes_normals(step, j, rng.STREAM_HEADWAY, keys, st_flat, even + _Z_H, odd + _Z_H)
+        if speed_noise and step > 0:
+            _lanes_normals(step, j, rng.STREAM_SPEED_DIFFERENCE, keys, st_flat, even + _Z_DV, odd + _Z_DV)
+    for i in range(n_veh):
+        nzme, me = nz0 + _U(i) * _NZ_BLOCK, _U(i + 1) * _BLOCK
+        npme = _U(i) * _NPBLOCK if mixed else _U(0)
+        if headway_noise:
+            if step > 0:
+                _lanes_ou(nlp_flat, st_flat, nzme + _E_H, nzme + _Z_H, npme + _Q_H, npme)
+            _lanes_add(st_flat, nzme + _H_SEEN, me + _H, nzme + _E_H)
+        if speed_noise:
+            if step > 0:
+                _lanes_ou(nlp_flat, st_flat, nzme + _E_DV, nzme + _Z_DV, npme + _Q_DV, npme)
+            # the speed ahead at t: the leader's block has been advanced already, a follower's not yet
+            _lanes_add(st_flat, nzme + _VF_SEEN, me - _BLOCK + (_V_OLD if i == 0 else _V), nzme + _E_DV)
 
 
 @njit(**JIT)
@@ -707,6 +770,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     ff_max = ff.max()
     n_acc = ff_max + 1
     lp_flat = np.empty(n_blocks * PBLOCK)
+    nlp_flat = np.zeros(n_blocks * NPBLOCK if noisy else 0)
+    nlp = nlp_flat.reshape((n_blocks if noisy else 0, N_NOISE_PARAMS, LANES))
+    za = np.zeros((n_veh + 1) * LANES if noisy else 0)
     n_st = (n_veh + 1) * BLOCK  # the vehicle blocks; acc_ring follows them in the same memory, then the noise's
     n_acc_ring = n_acc * n_veh * LANES
     n_nz = n_veh + 1 if noisy else 0
@@ -737,8 +803,11 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             q[LP_INV_1XI, ln] = 1.0 / (1.0 + p[PARAM_XI])
             # tau > 0 for this vehicle in every lane of the chunk or in none
             q[LP_DT_TAU, ln] = dt / p[PARAM_TAU] if p[PARAM_TAU] > 0.0 else 0.0
-            q[LP_Q_A, ln], q[LP_RHO, ln], q[LP_Q_H, ln] = p[PARAM_Q_A], p[PARAM_RHO], p[PARAM_Q_H]
-            q[LP_Q_DV, ln], q[LP_LOSS_BB, ln], q[LP_LOSS_GB, ln] = p[PARAM_Q_DV], p[PARAM_LOSS_BB], p[PARAM_LOSS_GB]
+            if noisy:
+                w = nlp[b]
+                w[NP_Q_A, ln], w[NP_RHO, ln], w[NP_Q_H, ln] = p[PARAM_Q_A], p[PARAM_RHO], p[PARAM_Q_H]
+                w[NP_Q_DV, ln], w[NP_LOSS_BB, ln], w[NP_LOSS_GB, ln] = (p[PARAM_Q_DV], p[PARAM_LOSS_BB],
+                                                                      p[PARAM_LOSS_GB])
         keys[0, ln], keys[1, ln] = rng.key(np.uint64(int(params[r, 0, PARAM_SEED])))
         keys[2, ln] = np.uint64(int(params[r, 0, PARAM_MEMBER]))
         if noisy:  # as _run_one: the sensing errors from their stationary law, the chain from its stationary loss
@@ -783,7 +852,8 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                         for j in range(N_COEF):
                             lp[b, LP_C0 + j, ln] = 0.0
                         lp[b, LP_A_MAX, ln], lp[b, LP_B_MAX, ln] = 0.0, 0.0
-                        lp[b, LP_Q_A, ln] = 0.0  # no acceleration noise either
+                        if noisy:
+                            nlp[b, NP_Q_A, ln] = 0.0  # no acceleration noise either
                     lp[0, LP_THR, ln] = -np.inf
                     st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 1.0, 0.0, 0.0, 0.0
                     acc_ring[:, :, ln] = 0.0
@@ -810,31 +880,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 st[0, F_V_OLD, ln] = st[0, F_V, ln]
                 st[0, F_V, ln] = new_lead
                 st[0, F_ACC, ln] = a_lead[step]
-        if noisy:  # this step's deviates and sensing errors, vehicle pair by pair, as _run_one draws them
-            for j in range((n_veh + 1) // 2):
-                even = nz0 + _U(2 * j) * _NZ_BLOCK
-                odd = even + _NZ_BLOCK  # the spare block past the last follower when n_veh is odd
-                if accel_noise:
-                    # into the followers' own blocks (an odd count's spare deviate into the spare noise block)
-                    spare = nz0 + _U(n_veh) * _NZ_BLOCK + _Z_H if 2 * j + 1 == n_veh else _U(2 * j + 2) * _BLOCK + _Z_A
-                    _lanes_normals(step, j, rng.STREAM_ACCELERATION, keys, st_flat, _U(2 * j + 1) * _BLOCK + _Z_A,
-                                   spare)
-                if headway_noise and step > 0:
-                    _lanes_normals(step, j, rng.STREAM_HEADWAY, keys, st_flat, even + _Z_H, odd + _Z_H)
-                if speed_noise and step > 0:
-                    _lanes_normals(step, j, rng.STREAM_SPEED_DIFFERENCE, keys, st_flat, even + _Z_DV, odd + _Z_DV)
-            for i in range(n_veh):
-                nzme, me = nz0 + _U(i) * _NZ_BLOCK, _U(i + 1) * _BLOCK
-                pme = _U(i) * _PBLOCK if mixed else _U(0)
-                if headway_noise:
-                    if step > 0:
-                        _lanes_ou(lp_flat, st_flat, nzme + _E_H, nzme + _Z_H, pme + _Q_H, pme)
-                    _lanes_add(st_flat, nzme + _H_SEEN, me + _H, nzme + _E_H)
-                if speed_noise:
-                    if step > 0:
-                        _lanes_ou(lp_flat, st_flat, nzme + _E_DV, nzme + _Z_DV, pme + _Q_DV, pme)
-                    # the speed ahead at t: the leader's block has been advanced already, a follower's not yet
-                    _lanes_add(st_flat, nzme + _VF_SEEN, me - _BLOCK + (_V_OLD if i == 0 else _V), nzme + _E_DV)
+        if noisy:  # this step's deviates and sensing errors, as _run_one draws them
+            _lanes_noise(step, n_veh, mixed, accel_noise, headway_noise, speed_noise, keys, za, nlp_flat, st_flat,
+                         nz0)
         for i in range(n_veh):
             me = _U(i + 1) * _BLOCK
             pme = _U(i) * _PBLOCK if mixed else _U(0)
@@ -845,7 +893,8 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             sent = step - ff[i]  # the step whose acceleration arrives now (before t = 0: the history, as it is)
             if beacon[i] > 0 and sent >= 0:
                 if sent % beacon[i] == 0:
-                    _lanes_link(sent, i, degrade[i], keys, lp_flat, st_flat, pme, nzme, front)
+                    _lanes_link_step(sent, i, degrade[i], keys, nlp_flat, st_flat,
+                                     _U(i) * _NPBLOCK if mixed else _U(0), nzme, front)
                 front = nzme + _HEARD
             # the law reads what it perceives, in place of the true values (`_lanes_command`), for its loop only
             if headway_noise:
@@ -861,9 +910,11 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 _lanes_copy(st_flat, me - _BLOCK + _V_OLD, st_flat, nzme + _VF_TRUE)
             mode = modes[i]
             if accel_noise:
-                events = _lanes_actuator(mode, True, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, nzme)
+                events = _lanes_noisy_actuator(mode, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, za,
+                                               _U(i) * _LANES)
             else:
-                events = _lanes_actuator(mode, False, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, nzme)
+                events = _lanes_actuator(mode, False, semi_implicit, speed_floor, dt, lp_flat, st_flat, me, pme, za,
+                                         _U(0))
             if events == 0:
                 continue
             s = st[i + 1]

@@ -104,9 +104,11 @@ pieces = {
 }
 for mode in ("MODE_INSTANT", "MODE_DELAY", "MODE_LAG", "MODE_LAG_NO_DELAY"):
     pieces[f"noisy actuator {mode}"] = (
-        f"def one(lp, st, me, pme, nzme):\\n"
-        f"    _lanes_vehicle({mode}, True, False, True, 0.01, lp, st, me, pme, nzme)\\n",
-        (f64, f64, u, u, u))
+        f"def one(lp, st, me, pme, za, zme):\\n"
+        f"    _lanes_vehicle({mode}, True, False, True, 0.01, lp, st, me, pme, za, zme)\\n",
+        (f64, f64, u, u, f64, u))
+pieces["increments"] = ("def one(keys, za, nlp, q0, q1):\\n    _lanes_increments(7, 3, keys, za, nlp, q0, q1)\\n",
+                        (numba.types.uint64[:, ::1], f64, f64, u, u))
 out = {}
 for name, (src, sig) in pieces.items():
     ns = dict(vars(kernel))
