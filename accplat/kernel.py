@@ -456,10 +456,9 @@ PBLOCK = N_LANE_PARAMS * LANES  # one vehicle's parameters
 # The noise's coefficients (PARAM_Q_A ...: sigma_a sqrt(dt), rho, the two innovations, the chain's losses) in an
 # array of their own, nlp[(block * N_NOISE_PARAMS + row) * LANES + lane], blocks as lp's, and the acceleration
 # noise's increments sigma_a sqrt(dt) z of this step in another, za[vehicle * LANES + lane] (a spare row past the
-# last follower): a noiseless chunk's lp and st are the size they were (a larger st block cost the noiseless loop
-# about as much as the L1 cache holds), and the noisy actuator's loop reads za, a separate array, where LLVM needs
-# one run-time check against st's stores to keep it vectorised (a run-time offset into st itself needed more, and it
-# left the loop scalar).
+# last follower): a noiseless chunk's lp and st are the size they were before there was noise, and the noisy
+# actuator's loop reads za, a separate array, where LLVM needs one run-time check against st's stores to keep it
+# vectorised (a run-time offset into st itself needed more, and it left the loop scalar: 7.6x the noiseless time).
 NP_Q_A, NP_RHO, NP_Q_H, NP_Q_DV, NP_LOSS_BB, NP_LOSS_GB = range(6)
 N_NOISE_PARAMS = 6
 NPBLOCK = N_NOISE_PARAMS * LANES
@@ -510,8 +509,8 @@ def _lanes_command(command, lp, st, me, pme, front):
     advanced already), `pme` the offset of its parameters in lp, `front` the offset of the predecessor's
     acceleration it reads (the block ahead's F_ACC, its slot of acc_ring, or NZ_HEARD through a modelled link), all
     np.uint64. With sensing errors the caller puts what the law perceives into F_H and the block ahead's F_V_OLD for
-    this loop and the true values back after it, so that the loop reads at constant offsets from `me` (from run-time
-    offsets the noiseless loop ran about 10 % slower: the store must then be checked against each load). Inlined
+    this loop and the true values back after it, so that the loop reads at constant offsets from `me`, as it did
+    before there was noise (from run-time offsets LLVM must check the store against each load). Inlined
     with a constant law, so each law compiles to its own loop, apart from the actuator's loops: one loop per law and
     per actuator branch rather than one per pair keeps the chunk small enough for LLVM to keep every loop fast
     (measured: with
@@ -700,9 +699,8 @@ def _lanes_write(st3, ln, r, st_l, t_l, n_l, status, event_time, event_vehicle, 
 def _lanes_noise(step, n_veh, mixed, accel_noise, headway_noise, speed_noise, keys, za, nlp_flat, st_flat, nz0):
     """One step's noise for a chunk (`_lanes_chunk`), vehicle pair by pair as _run_one draws it: the acceleration
     noise's increments into za, the sensing errors one step on and what the law perceives (NZ_H_SEEN, NZ_VF_SEEN).
-    A function of its own, called once a step, not inlined: with the deviates' arithmetic (Philox, Box-Muller)
-    inlined into the chunk, LLVM optimised the chunk's noiseless loops worse (measured: the noiseless lanes about a
-    third slower)."""
+    A function of its own, called once a step, not inlined, so that the deviates' arithmetic (Philox, Box-Muller)
+    does not grow the chunk that LLVM optimises with the noiseless loops in it (docs/performance.md, "Noise")."""
     for j in range((n_veh + 1) // 2):
         even = nz0 + _U(2 * j) * _NZ_BLOCK
         odd = even + _NZ_BLOCK  # the spare block past the last follower when n_veh is odd
