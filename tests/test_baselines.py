@@ -100,8 +100,12 @@ def test_run_bench_quick_writes_json(tmp_path):
     result = bench.run_bench(quick=True, repeats=1, results_dir=tmp_path, sizes=small)
     on_disk = json.loads((tmp_path / "bench.json").read_text())
     assert on_disk == result
-    assert set(result) == {"kernel", "laws", "single_run", "baselines", "ratios", "jit", "reproduce", "machine",
-                           "notes"}
+    assert set(result) == {"kernel", "laws", "noise", "single_run", "baselines", "ratios", "jit", "reproduce",
+                           "machine", "notes"}
+    assert set(result["noise"]) == set(bench.NOISE_CASES)  # each noise case's rate, spread and cost, against davis
+    for row in result["noise"].values():
+        assert row["rate"] > 0 and row["cost"] == pytest.approx(result["kernel"]["simple"]["batch_one_core"] /
+                                                                row["rate"])
     assert set(result["single_run"]) == set(laws.NAMES)
     for row in result["single_run"].values():  # the path and the plain loop, each timed, and their ratio
         assert row["path"] > 0 and row["plain"] > 0 and row["ratio"] == pytest.approx(row["path"] / row["plain"])
