@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import Experiment, choice, integer
-from .common import Ensemble, Progress, check_members, no_progress
+from .common import Ensemble, Progress, check_members, no_progress, stack
 from .single import oscillation
 
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
@@ -59,6 +59,12 @@ def variants(exp: Experiment) -> list[tuple[str, Experiment]]:
     return [(exp.model.law, exp), (exp.sweep.compare_law, other)]
 
 
+def se(values: np.ndarray) -> np.ndarray:
+    """The standard error of the members' mean per vehicle ((members, vehicles) in); NaN for one member."""
+    n = values.shape[0]
+    return values.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full(values.shape[1], np.nan)
+
+
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
     """Per law and follower: the members' mean speed and headway standard deviation and its standard error."""
     import pandas as pd
@@ -80,10 +86,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
             done += 1
             progress(done, planned_runs(exp))
         speed, headway = np.array(speed), np.array(headway)
-        se = lambda a: a.std(axis=0, ddof=1) / np.sqrt(a.shape[0]) if a.shape[0] > 1 else np.full(a.shape[1], np.nan)  # noqa: E731
         tables.append(pd.DataFrame({"law": name, "vehicle": np.arange(1, speed.shape[1] + 1),
                                     "speed_std": speed.mean(axis=0), "speed_std_se": se(speed),
                                     "headway_std": headway.mean(axis=0), "headway_std_se": se(headway)}))
-    from .common import stack
-
     return stack(tables), dict(kernel_runs=done, members=sw.members, runs_collided=collided)
