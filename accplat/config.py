@@ -179,6 +179,10 @@ SECTIONS = {"model": Model, "leader": Leader, "numerics": Numerics, "perturbatio
             "noise": Noise, "comm": Comm}
 # The [noise] keys a [[vehicles]] override may set for some vehicles (the seed is the run's)
 NOISE_PER_VEHICLE = ("sigma_a", "sigma_headway", "sigma_dv", "tau_c")
+# The key of a [[vehicles]] override that switches its vehicles from the platoon's law (the [model] section's) to
+# their own at a time (docs/model.md, "Engaging a controller"); only in [[vehicles]], never in [model]
+ENGAGE_AT = "engage_at"
+ENGAGE_RANGE = (0.0, 1e6)
 
 
 @dataclass(frozen=True)
@@ -194,7 +198,12 @@ class Vehicles:
     @property
     def model_values(self) -> dict:
         """The [model] keys this override sets."""
-        return {k: v for k, v in self.values if k not in NOISE_PER_VEHICLE}
+        return {k: v for k, v in self.values if k not in NOISE_PER_VEHICLE and k != ENGAGE_AT}
+
+    @property
+    def engage_at(self) -> float:
+        """When its vehicles switch from the platoon's law to their own [s]; 0: they run their own from the start."""
+        return float(dict(self.values).get(ENGAGE_AT, 0.0))
 
     @property
     def noise_values(self) -> dict:
@@ -486,14 +495,10 @@ def check_road(kind: str, registry: dict, road: Road) -> None:
 
 
 def check_ring(raw: dict, num: Numerics) -> None:
-    """What a ring refuses: a scripted leader, and the semi-implicit order (vehicle 1 would need vehicle N's new
-    speed before vehicle N has one)."""
+    """What a ring refuses: a scripted leader."""
     if "leader" in raw:
         raise ConfigError("leader: a ring has no scripted leader (road.kind = 'ring'; vehicle 1 follows vehicle N); "
                           "remove the [leader] section")
-    if num.update_order != "explicit":
-        raise ConfigError(f"numerics.update_order = {num.update_order!r}: a ring runs the explicit order only "
-                          "(allowed: 'explicit')")
 
 
 def ring_state(exp: Experiment, model: Model | None = None, perturbation: Perturbation | None = None):
@@ -503,7 +508,7 @@ def ring_state(exp: Experiment, model: Model | None = None, perturbation: Pertur
 
     model = model or exp.model
     pert = perturbation or exp.perturbation
-    models = vehicle_models(model, exp.vehicles)
+    models = vehicle_models(model, exp.vehicles, at_start=True)
     H, v = road.ring_flow(models, exp.road.length, model.D)
     return road.perturb_ring(H, v, pert.vehicle, pert.dx, pert.dv)
 
@@ -531,7 +536,7 @@ def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) 
     default braking limit is each vehicle's own acceleration limit."""
     if not isinstance(raw, (list, tuple)):
         raise ConfigError("vehicles: must be an array of tables, e.g. [[vehicles]] index = 3  tau = 0.5")
-    allowed = ("index", "from", "to", *params.PER_VEHICLE, *NOISE_PER_VEHICLE)
+    allowed = ("index", "from", "to", *params.PER_VEHICLE, *NOISE_PER_VEHICLE, ENGAGE_AT)
     out: list[Vehicles] = []
     for j, item in enumerate(raw):
         where = f"vehicles[{j}]"
@@ -554,9 +559,11 @@ def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) 
         given = build_section(Model, where, {key: item[key] for key in params.PER_VEHICLE if key in item})
         noise = build_section(Noise, where, {key: item[key] for key in NOISE_PER_VEHICLE if key in item})
         check_law_keys(where, given.law if "law" in item else model.law, {k: item[k] for k in item
-                                                                          if k not in NOISE_PER_VEHICLE})
+                                                                          if k not in (*NOISE_PER_VEHICLE, ENGAGE_AT)})
         values = {key: getattr(given, key) for key in params.PER_VEHICLE if key in item}
         values.update({key: getattr(noise, key) for key in NOISE_PER_VEHICLE if key in item})
+        if ENGAGE_AT in item:
+            values[ENGAGE_AT] = engage_time(f"{where}.{ENGAGE_AT}", item[ENGAGE_AT], num)
         if not values:
             raise ConfigError(f"{where}: sets no model key (nor a noise key); allowed keys are "
                               f"{', '.join((*params.PER_VEHICLE, *NOISE_PER_VEHICLE))}")
@@ -566,11 +573,45 @@ def parse_vehicles(raw: Any, model: Model, num: Numerics, b_given: bool = True) 
             if first <= other.last and other.first <= last:
                 raise ConfigError(f"{where}: vehicles {first}-{last} overlap vehicles[{i}] ({other.first}-"
                                   f"{other.last}); each vehicle is overridden at most once")
-        entry = Vehicles(first, last, tuple((key, values[key]) for key in (*params.PER_VEHICLE, *NOISE_PER_VEHICLE)
-                                            if key in values))
+        entry = Vehicles(first, last, tuple((key, values[key]) for key in (*params.PER_VEHICLE, *NOISE_PER_VEHICLE,
+                                                                           ENGAGE_AT) if key in values))
         check_vehicle(where, dataclasses.replace(model, **entry.model_values), num)
+        if entry.engage_at > 0.0:
+            check_engage(where, model, entry, num)
         out.append(entry)
     return tuple(out)
+
+
+def engage_time(where: str, value: Any, num: Numerics) -> float:
+    """A [[vehicles]] engage_at [s]: a number in ENGAGE_RANGE, on the dt grid, within the run."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} = {value!r}: must be a number [s]")
+    value = float(value)
+    lo, hi = ENGAGE_RANGE
+    if not lo <= value <= min(hi, num.duration):
+        raise ConfigError(f"{where} = {value!r} is out of range: allowed {lo:g} to numerics.duration = "
+                          f"{num.duration!r} [s]")
+    steps = value / num.dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise ConfigError(f"{where} = {value!r}: must be a multiple of numerics.dt = {num.dt!r}")
+    return value
+
+
+def engage_steps(o: Vehicles, dt: float) -> int:
+    """The step from which the override's vehicles run their own law (0: from the start)."""
+    return int(round(o.engage_at / dt))
+
+
+def check_engage(where: str, model: Model, o: Vehicles, num: Numerics) -> None:
+    """A vehicle that engages its law at a time drives with the platoon's law before: that law must be valid for
+    it (dt against its time constants), and read the predecessor's acceleration with the same delay as its own
+    (the kernel keeps one feed-forward delay per vehicle)."""
+    own = dataclasses.replace(model, **o.model_values)
+    before = dataclasses.replace(own, law=model.law)
+    check_vehicle(f"{where} (before {ENGAGE_AT}, law {model.law!r})", before, num)
+    if check_feedforward(before, num, "round") != check_feedforward(own, num, "round"):
+        raise ConfigError(f"{where}.{ENGAGE_AT}: the platoon's law {model.law!r} and the vehicle's {own.law!r} read "
+                          "the predecessor's acceleration with different delays; a vehicle that engages keeps one")
 
 
 def check_vehicle(where: str, model: Model, num: Numerics, delay_rounding: str | None = None) -> None:
@@ -583,13 +624,25 @@ def check_vehicle(where: str, model: Model, num: Numerics, delay_rounding: str |
         raise ConfigError(f"{where}: {e}") from None
 
 
-def vehicle_models(model: Model, overrides: tuple[Vehicles, ...]) -> list[Model]:
-    """The model of each follower, vehicle 1 first: the platoon's `model` with each override applied."""
+def vehicle_models(model: Model, overrides: tuple[Vehicles, ...], at_start: bool = False) -> list[Model]:
+    """The model of each follower, vehicle 1 first: the platoon's `model` with each override applied; `at_start`:
+    the models they drive with at t = 0, where a vehicle that engages its own law later runs the platoon's law (its
+    other parameters its own)."""
     models = [model] * model.vehicles
     for o in overrides:
         m = dataclasses.replace(model, **o.model_values)
+        if at_start and o.engage_at > 0.0:
+            m = dataclasses.replace(m, law=model.law)
         models[o.first - 1:o.last] = [m] * (o.last - o.first + 1)
     return models
+
+
+def engage_list(exp: Experiment) -> list[int]:
+    """Each follower's engage step (0: its own law from the start), vehicle 1 first."""
+    steps = [0] * exp.model.vehicles
+    for o in exp.vehicles:
+        steps[o.first - 1:o.last] = [engage_steps(o, exp.numerics.dt)] * (o.last - o.first + 1)
+    return steps
 
 
 def check_model(model: Model, num: Numerics) -> None:
@@ -598,6 +651,9 @@ def check_model(model: Model, num: Numerics) -> None:
     if model.model == "simple" and (model.tau, model.td, model.xi) != (0.0, 0.0, 0.0):
         raise ConfigError("model.model = 'simple' needs tau = td = xi = 0; use model = 'general' for Eqs. 5.1-5.2")
     law = law_of(model)
+    problem = law.check(model) if hasattr(law, "check") else None  # a law's own checks across its parameters
+    if problem:
+        raise ConfigError(problem)
     fastest = law.dt_bound(model)
     if num.dt >= fastest:
         bound = " ".join(law.dt_bound.__doc__.split())
@@ -671,6 +727,8 @@ def check_corners(exp: Experiment, corners: list[dict]) -> None:
             check_feedforward(m, num, num.delay_rounding)
             for j, o in enumerate(exp.vehicles):
                 check_vehicle(f"vehicles[{j}]", dataclasses.replace(m, **o.model_values), num, "round")
+                if o.engage_at > 0.0:
+                    check_engage(f"vehicles[{j}]", m, o, num)
         except ConfigError as e:
             raise ConfigError(f"sweep reaches {where}: {e}") from None
 

@@ -64,7 +64,11 @@ PARAM_C0 = 6
 # lost one and after a received one.
 (PARAM_SEED, PARAM_MEMBER, PARAM_Q_A, PARAM_RHO, PARAM_SIGMA_H, PARAM_Q_H, PARAM_SIGMA_DV, PARAM_Q_DV, PARAM_BEACON,
  PARAM_DEGRADE, PARAM_LOSS, PARAM_LOSS_BB, PARAM_LOSS_GB) = range(PARAM_C0 + N_COEF, PARAM_C0 + N_COEF + 13)
-N_PARAMS = PARAM_LOSS_GB + 1
+# Then the switch of law at a time (docs/model.md, "Engaging a controller"): the step from which the vehicle runs
+# its own law (0: from the start), and the law and coefficients it runs before that step.
+PARAM_ENGAGE, PARAM_LAW_BEFORE = PARAM_LOSS_GB + 1, PARAM_LOSS_GB + 2
+PARAM_CB0 = PARAM_LAW_BEFORE + 1
+N_PARAMS = PARAM_CB0 + N_COEF
 
 # numba's cache (cache=True) is keyed by this file's timestamp only, and the laws' commands are compiled into the
 # loops below: an edit of a law alone would leave a stale kernel in the cache. So the cache lives in a directory
@@ -171,17 +175,23 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     lag, a(t + dt) by Euler on Eq. 5.1; (2) the kinematics; (3) the checks on the new state. A law that reads the
     predecessor's acceleration (cacc) gets the one it applied during the step that began ff steps ago: with
     ff = 0 the same step's, already computed front to back (the leader's: a_lead of the step, 0 after the last).
+    A vehicle with PARAM_ENGAGE = s > 0 runs the law and coefficients of PARAM_LAW_BEFORE, PARAM_CB0 ... in the
+    steps before s and its own from step s on (its actuator, delay line and noise are its own throughout).
 
-    On a ring (`on_ring`, explicit order only) vehicle 0 follows vehicle N-1, nobody is scripted and a_lead only
-    counts the steps: vehicle 0's predecessor speed is v[N-1] at t, and the acceleration it reads is what vehicle
-    N-1 applied during the step that began ff steps ago when ff >= 1, and during the previous step when ff = 0
-    (vehicle N-1's command of the same step comes after vehicle 0's; 0 before t = 0). out_v_lead and out_x_lead
-    then record vehicle 0's speed and its position, from x = 0 at t = 0, and out_x is unwrapped (vehicle 0 at
+    On a ring (`on_ring`) vehicle 0 follows vehicle N-1, nobody is scripted and a_lead only counts the steps:
+    vehicle 0's predecessor speed is v[N-1] at t (in the semi-implicit order its headway advances with v[N-1] at
+    t + dt, computed before vehicle 0's as the loop computes it, SUMO's order), and the acceleration it reads is
+    what vehicle N-1 applied during the step that began ff steps ago when ff >= 1, and during the previous step
+    when ff = 0 (vehicle N-1's command of the same step comes after vehicle 0's; 0 before t = 0). out_v_lead and
+    out_x_lead then record vehicle 0's speed and its position, from x = 0 at t = 0, and out_x is unwrapped (vehicle 0 at
     out_x_lead, the others behind it; the caller takes it modulo the circumference).
     """
     # A mixed platoon reads each vehicle's parameters inside the vehicle loop; a uniform one keeps vehicle 0's
     # (the branch on `mixed` is the same at every step; docs/performance.md says what it costs).
-    mixed = _is_mixed(p, nd)
+    engaging = False  # a vehicle that switches law during the run reads its own parameters, as a mixed one
+    for i in range(p.shape[0]):
+        engaging = engaging or p[i, PARAM_ENGAGE] > 0.0
+    mixed = engaging or _is_mixed(p, nd)
     law, ff = int(p[0, PARAM_LAW]), int(p[0, PARAM_FF_STEPS])
     a_max, b_max, tau, xi = p[0, PARAM_A_MAX], p[0, PARAM_B_MAX], p[0, PARAM_TAU], p[0, PARAM_XI]
     c0, c1, c2, c3, c4, c5, c6, c7 = (p[0, PARAM_C0], p[0, PARAM_C0 + 1], p[0, PARAM_C0 + 2], p[0, PARAM_C0 + 3],
@@ -219,10 +229,10 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
     if history_initial:
         v_front, a_front = (v[n_veh - 1] if on_ring else v_lead), 0.0
         for i in range(n_veh):
-            if nd[i] > 0:  # the command of the initial state fills vehicle i's delay line
-                A = _command(int(p[i, PARAM_LAW]), p[i, PARAM_C0], p[i, PARAM_C0 + 1], p[i, PARAM_C0 + 2],
-                             p[i, PARAM_C0 + 3], p[i, PARAM_C0 + 4], p[i, PARAM_C0 + 5], p[i, PARAM_C0 + 6],
-                             p[i, PARAM_C0 + 7], H[i], v[i], v_front, a_front)
+            if nd[i] > 0:  # the command of the initial state (the law at t = 0) fills vehicle i's delay line
+                cl, cc = (PARAM_LAW_BEFORE, PARAM_CB0) if p[i, PARAM_ENGAGE] > 0.0 else (PARAM_LAW, PARAM_C0)
+                A = _command(int(p[i, cl]), p[i, cc], p[i, cc + 1], p[i, cc + 2], p[i, cc + 3], p[i, cc + 4],
+                             p[i, cc + 5], p[i, cc + 6], p[i, cc + 7], H[i], v[i], v_front, a_front)
                 ring[:, i] = _clip(A - p[i, PARAM_XI] * a[i], -p[i, PARAM_B_MAX], p[i, PARAM_A_MAX])
             v_front, a_front = v[i], a[i]
     status, event_t, event_n = STATUS_OK, -1.0, -1
@@ -258,10 +268,12 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                 e_dv[i] = p[i, PARAM_RHO] * e_dv[i] + p[i, PARAM_Q_DV] * z_dv[i]
         for i in range(n_veh):
             if mixed:  # vehicle i's own parameters and delay line slot
-                law, ff = int(p[i, PARAM_LAW]), int(p[i, PARAM_FF_STEPS])
+                # its law, or the law it runs until it engages its own
+                cl, cc = (PARAM_LAW_BEFORE, PARAM_CB0) if step < p[i, PARAM_ENGAGE] else (PARAM_LAW, PARAM_C0)
+                law, ff = int(p[i, cl]), int(p[i, PARAM_FF_STEPS])
                 a_max, b_max, xi = p[i, PARAM_A_MAX], p[i, PARAM_B_MAX], p[i, PARAM_XI]
-                c0, c1, c2, c3 = p[i, PARAM_C0], p[i, PARAM_C0 + 1], p[i, PARAM_C0 + 2], p[i, PARAM_C0 + 3]
-                c4, c5, c6, c7 = p[i, PARAM_C0 + 4], p[i, PARAM_C0 + 5], p[i, PARAM_C0 + 6], p[i, PARAM_C0 + 7]
+                c0, c1, c2, c3 = p[i, cc], p[i, cc + 1], p[i, cc + 2], p[i, cc + 3]
+                c4, c5, c6, c7 = p[i, cc + 4], p[i, cc + 5], p[i, cc + 6], p[i, cc + 7]
                 inv_1xi = 1.0 / (1.0 + xi)
                 lag = p[i, PARAM_TAU] > 0.0
                 dt_tau = dt / p[i, PARAM_TAU] if lag else 0.0
@@ -331,7 +343,14 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         new_lead = v_lead + a_lead[step] * dt
         if speed_floor and new_lead < 0.0:
             new_lead = 0.0
-        if on_ring:  # explicit order: vehicle N-1's speed at t (it is advanced last, below)
+        if on_ring and semi_implicit:  # vehicle N-1's new speed, computed as the loop below computes it
+            last = n_veh - 1
+            v_front = v[last] + acting[last] * dt
+            if accel_noise:
+                v_front += p[last, PARAM_Q_A] * z_a[last]
+            if speed_floor and v_front < 0.0:
+                v_front = 0.0
+        elif on_ring:  # explicit order: vehicle N-1's speed at t (it is advanced last, below)
             v_front = v[n_veh - 1]
             x_lead += v[0] * dt
         else:
@@ -364,6 +383,8 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                 if stop_at_collision:
                     return status, event_t, event_n
                 thr = -np.inf
+        if on_ring and semi_implicit:  # vehicle 0 moves with its new speed
+            x_lead += v[0] * dt
         v_lead = new_lead
     return status, event_t, event_n
 
@@ -746,6 +767,10 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     ff = np.empty(n_veh, dtype=np.int64)
     beacon = np.empty(n_veh, dtype=np.int64)  # the link's period in steps (0: none), the same in every lane
     degrade = np.empty(n_veh, dtype=np.bool_)
+    # a vehicle that engages its own law at step engage[i] > 0 (the same in every lane) runs the law before it
+    # until then: law[i] and its lp coefficients are the law before, replaced at that step
+    engage = np.empty(n_veh, dtype=np.int64)
+    own_law = np.empty(n_veh, dtype=np.int64)
     for i in range(n_veh):
         lag = params[runs[0], i, PARAM_TAU] > 0.0
         modes[i] = (MODE_LAG if nd[i] > 0 else MODE_LAG_NO_DELAY) if lag else (MODE_DELAY if nd[i] > 0 else
@@ -753,13 +778,18 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         law[i], ff[i] = int(params[runs[0], i, PARAM_LAW]), int(params[runs[0], i, PARAM_FF_STEPS])
         beacon[i] = int(params[runs[0], i, PARAM_BEACON])
         degrade[i] = params[runs[0], i, PARAM_DEGRADE] != 0.0
+        engage[i] = int(params[runs[0], i, PARAM_ENGAGE])
+        own_law[i] = law[i]
+        if engage[i] > 0:
+            law[i] = int(params[runs[0], i, PARAM_LAW_BEFORE])
+    engaging = engage.max() > 0
     accel_noise = headway_noise = speed_noise = link = False  # what noise any run of the chunk has
     for j in range(n_real):
         a_j, h_j, s_j, l_j = _noise_flags(params[runs[j]])
         accel_noise, headway_noise, speed_noise, link = (accel_noise or a_j, headway_noise or h_j,
                                                          speed_noise or s_j, link or l_j)
     noisy = accel_noise or headway_noise or speed_noise or link
-    mixed = False  # a run whose vehicles differ in a parameter: one lp block per vehicle
+    mixed = engaging  # a run whose vehicles differ in a parameter, or switch law: one lp block per vehicle
     for j in range(n_real):
         mixed = mixed or _is_mixed(params[runs[j]], nd)
     n_blocks = n_veh if mixed else 1
@@ -794,8 +824,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         r = runs[ln] if ln < n_real else runs[0]
         for b in range(n_blocks):
             p, q = params[r, b], lp[b]
+            cc = PARAM_CB0 if p[PARAM_ENGAGE] > 0.0 else PARAM_C0  # the law's coefficients at t = 0
             for j in range(N_COEF):
-                q[LP_C0 + j, ln] = p[PARAM_C0 + j]
+                q[LP_C0 + j, ln] = p[cc + j]
             q[LP_A_MAX, ln], q[LP_B_MAX, ln], q[LP_XI, ln] = p[PARAM_A_MAX], p[PARAM_B_MAX], p[PARAM_XI]
             q[LP_THR, ln] = threshold
             q[LP_INV_1XI, ln] = 1.0 / (1.0 + p[PARAM_XI])
@@ -856,6 +887,15 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                     st[1:, F_H, ln], st[1:, F_V, ln], st[1:, F_A, ln], ring[:, :, ln] = 1.0, 0.0, 0.0, 0.0
                     acc_ring[:, :, ln] = 0.0
             parked = False
+        if engaging:  # a vehicle engages its own law at this step: its law id and coefficients, lane by lane
+            for i in range(n_veh):
+                if engage[i] == step:
+                    law[i] = own_law[i]
+                    for ln in range(LANES):
+                        if not done[ln]:  # a parked lane keeps its zeros
+                            r = runs[ln] if ln < n_real else runs[0]
+                            for j in range(N_COEF):
+                                lp[i, LP_C0 + j, ln] = params[r, i, PARAM_C0 + j]
         t = (step + 1) * dt
         # this step's slots in the delay lines (one integer division per step, not per vehicle: it costs as much
         # as a vehicle's pass over the lanes)
@@ -974,7 +1014,8 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
 
 
 def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Group runs by their vehicles' (law, nd, ff, mode, link) and cut each group into chunks of at most `lanes` runs.
+    """Group runs by their vehicles' (law, nd, ff, mode, link, engage step and law before) and cut each group into
+    chunks of at most `lanes` runs.
 
     `params` is (runs, vehicles, N_PARAMS) and `delay_steps` (runs, vehicles). Returns (order, lo, hi): chunk c is
     the runs order[lo[c]:hi[c]], which share law, delay steps, feed-forward steps and branch vehicle by vehicle.
@@ -988,7 +1029,8 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
     mode = run_mode(params[:, :, PARAM_TAU], nd)
     key = np.concatenate([nd, mode, params[:, :, PARAM_LAW].astype(np.int64),
                           params[:, :, PARAM_FF_STEPS].astype(np.int64), params[:, :, PARAM_BEACON].astype(np.int64),
-                          params[:, :, PARAM_DEGRADE].astype(np.int64)], axis=1)
+                          params[:, :, PARAM_DEGRADE].astype(np.int64), params[:, :, PARAM_ENGAGE].astype(np.int64),
+                          params[:, :, PARAM_LAW_BEFORE].astype(np.int64)], axis=1)
     _, group = np.unique(key, axis=0, return_inverse=True)
     group = group.reshape(-1)
     order = np.argsort(group, kind="stable").astype(np.int64)

@@ -164,3 +164,60 @@ def stops(v: np.ndarray, stop_speed: float) -> int:
     """How many times, over all vehicles, a speed falls from at or above `stop_speed` to below it."""
     slow = v < stop_speed
     return int((~slow[:-1] & slow[1:]).sum())
+
+
+# ----------------------------------------------------------------------------------------------------------
+# What a wave-dampening study reads off a window of a ring run (Stern et al. 2018 report the speed standard
+# deviation, braking and fuel before and after their vehicle engages): all from the recorded rows, so an event
+# shorter than a row apart (sweep.every steps) can fall between two rows.
+
+BRAKE_THRESHOLD = -0.5  # [m/s^2]: a braking event is an acceleration below this
+
+
+def speed_std(v: np.ndarray) -> np.ndarray:
+    """Each vehicle's speed standard deviation over the rows (population: divided by the number of rows)."""
+    return v.std(axis=0)
+
+
+def braking_events(a: np.ndarray, threshold: float = BRAKE_THRESHOLD) -> np.ndarray:
+    """Per vehicle, how many times its acceleration falls below `threshold`: each event counted once, where it
+    starts (a vehicle already braking in the first row counts one)."""
+    hard = a < threshold
+    return hard[0].astype(int) + (~hard[:-1] & hard[1:]).sum(axis=0)
+
+
+def throughput(t: np.ndarray, x: np.ndarray, length: float, point: float = 0.0) -> float:
+    """Vehicles per hour past `point` of the ring: crossings between consecutive rows (x wrapped into [0, length);
+    a vehicle moves forward, less than a lap between rows), per hour of the rows' span."""
+    s = np.mod(x - point, length)
+    crossings = int((s[1:] < s[:-1]).sum())
+    return crossings / (t[-1] - t[0]) * 3600.0
+
+
+def positive_work_per_km(t: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
+    """An energy proxy [J per kg and km]: the positive part of the inertial power a v per unit mass, integrated over
+    the rows (each row's value held for its interval) and summed over the vehicles, per km they travel. It is the
+    kinetic energy the drivetrain supplies that braking then destroys: the inertial term of the power demand
+    P = m v (a + g mu + c_w rho A v^2 / (2 m)) of Treiber and Kesting's physics-based consumption model
+    ("Traffic Flow Dynamics", 2013, Ch. 20), without the rolling and air resistance, which at a ring's few m/s do not
+    change with the oscillations to first order. NaN if nobody moves."""
+    dt = np.diff(t)[:, None]
+    work = (np.maximum(a[:-1] * v[:-1], 0.0) * dt).sum()
+    km = (v[:-1] * dt).sum() / 1000.0
+    return float(work / km) if km > 0 else float("nan")
+
+
+DAMPENING_READINGS = ("speed_std", "speed_std_max", "braking_events_per_vehicle_hour", "mean_speed",
+                      "throughput_veh_h", "positive_work_j_kg_km")
+
+
+def dampening(t: np.ndarray, x: np.ndarray, v: np.ndarray, a: np.ndarray, length: float) -> dict:
+    """The DAMPENING_READINGS of a window's rows: the mean and the largest of the vehicles' speed standard
+    deviations [m/s], braking events per vehicle and hour, the mean speed [m/s], the throughput past x = 0
+    [vehicles/h] and the energy proxy [J/(kg km)]."""
+    hours = (t[-1] - t[0]) / 3600.0
+    std = speed_std(v)
+    return dict(speed_std=float(std.mean()), speed_std_max=float(std.max()),
+                braking_events_per_vehicle_hour=float(braking_events(a).sum() / v.shape[1] / hours),
+                mean_speed=float(v.mean()), throughput_veh_h=throughput(t, x, length),
+                positive_work_j_kg_km=positive_work_per_km(t, v, a))

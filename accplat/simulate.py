@@ -13,7 +13,7 @@ import numpy as np
 from . import kernel
 from . import laws
 from .config import (Comm, Experiment, Model, Noise, Numerics, Perturbation, beacon_steps, check_feedforward,
-                     check_timing, law_of, noise_models, ring_state, vehicle_models, with_b_max)
+                     check_timing, engage_list, law_of, noise_models, ring_state, vehicle_models, with_b_max)
 from .leaders import leader_arrays, n_steps
 
 BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "max_speed",
@@ -23,14 +23,19 @@ BATCH_FIELDS = ("min_headway", "min_headway_time", "peak_abs_a", "min_speed", "m
 SWEEP_FIELDS = ("min_headway", "peak_abs_a", "final_speed", "final_headway")
 
 
-def param_row(model: Model, num: Numerics, noise: Noise = Noise(), comm: Comm = Comm(), member: int = 0) -> np.ndarray:
+def param_row(model: Model, num: Numerics, noise: Noise = Noise(), comm: Comm = Comm(), member: int = 0,
+              before: Model | None = None, engage: int = 0) -> np.ndarray:
     """One row of the kernel's parameter matrix (kernel.PARAM_*): the law's id and feed-forward delay in steps,
-    the actuator's a_max, b_max (unset: a_max, the symmetric limit), tau, xi, the law's coefficients, and the
-    noise's columns (`noise_columns`) for ensemble member `member`."""
+    the actuator's a_max, b_max (unset: a_max, the symmetric limit), tau, xi, the law's coefficients, the
+    noise's columns (`noise_columns`) for ensemble member `member`, and the switch of law: from step `engage` > 0
+    on the vehicle runs `model`'s law, before it `before`'s (zeros when it never switches)."""
     model = with_b_max(model)
     ff = check_feedforward(model, num, "round")
+    switch = (float(engage), laws.kernel_id(before), *laws.coefficient_row(before)) if engage > 0 else (
+        (0.0,) * (2 + laws.N_COEF))
     return np.array([laws.kernel_id(model), ff, model.a_max, model.b_max, model.tau, model.xi,
-                     *laws.coefficient_row(model), *noise_columns(model, num, noise, comm, member)], dtype=np.float64)
+                     *laws.coefficient_row(model), *noise_columns(model, num, noise, comm, member), *switch],
+                    dtype=np.float64)
 
 
 def noise_columns(model: Model, num: Numerics, noise: Noise, comm: Comm, member: int) -> tuple[float, ...]:
@@ -108,7 +113,9 @@ def platoon(exp: Experiment, model: Model | None = None, perturbation: Perturbat
     models = [model] * model.vehicles
     if exp.vehicles:
         models = vehicle_models(model, exp.vehicles)
-        rows = np.array([param_row(m, num, n, exp.comm, member) for m, n in zip(models, noise_models(exp))])
+        starts = vehicle_models(model, exp.vehicles, at_start=True)
+        rows = np.array([param_row(m, num, n, exp.comm, member, b, e) for m, n, b, e in
+                         zip(models, noise_models(exp), starts, engage_list(exp))])
         delays = np.array([check_timing(m.tau, m.td, num.dt, num.delay_rounding) for m in models], dtype=np.int64)
     row = param_row(model, num, exp.noise, exp.comm, member)
     if exp.road.kind == "ring":  # the uniform flow that fills the ring, perturbed (accplat.road)
@@ -127,15 +134,18 @@ def leader(exp: Experiment) -> tuple[float, np.ndarray]:
     return leader_arrays(exp.leader, exp.model.a_max, exp.numerics.duration, exp.numerics.dt)
 
 
+def semi_implicit_order(num: Numerics) -> bool:
+    """Whether speeds advance before headways (numerics.update_order)."""
+    return num.update_order == "semi_implicit"
+
+
 def _options(num: Numerics) -> tuple[bool, bool, bool]:
     """The kernel's flags for the numerics options: semi-implicit order, speed floor, initial delay history."""
-    return num.update_order == "semi_implicit", bool(num.speed_floor), num.delay_history == "initial"
+    return semi_implicit_order(num), bool(num.speed_floor), num.delay_history == "initial"
 
 
 def _on_ring(p: Platoon, num: Numerics) -> bool:
-    """Whether the platoon runs on a ring, which takes the explicit order only (config refuses the other)."""
-    if p.ring_length > 0 and num.update_order != "explicit":
-        raise ValueError("a ring runs the explicit update order only")
+    """Whether the platoon runs on a ring."""
     return p.ring_length > 0
 
 
@@ -190,7 +200,9 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
             hist, on_ring, bool(stop_at_collision))
     outputs = (status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
     order, lo, hi = kernel.lane_chunks(params, nd)
-    wide = hi - lo >= MIN_LANES_RUNS
+    # The lanes advance each vehicle's speed and headway in one pass, front to back; on a ring in the semi-implicit
+    # order vehicle 1's headway needs vehicle N's new speed first, which the scalar loop computes: runs go there.
+    wide = (hi - lo >= MIN_LANES_RUNS) & (not (on_ring and semi_implicit_order(num)))
     # Calls of about `chunk` runs: the kernel holds the GIL-free loop for a call at a time, so Ctrl-C and
     # progress are seen between calls rather than after the whole batch. Runs are independent: this changes
     # nothing in the numbers.

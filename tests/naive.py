@@ -29,13 +29,32 @@ def cacc(alpha, k, h, v_max, kappa):
 
 
 
+def follower_stopper(U=15.0, dx1_0=4.5, dx2_0=5.25, dx3_0=6.0, d1=1.5, d2=1.0, d3=0.5, t_v=0.1):
+    """Stern et al. (2018), Sec. 3.2: the commanded speed from the three curves dx_j = dx_j^0 + dv_-^2 / (2 d_j),
+    tracked as (v_cmd - v) / t_v."""
+    def A(H, v, v_front, a_front):
+        dv = min(v_front - v, 0.0)
+        dx1, dx2, dx3 = (x0 + dv ** 2 / (2 * d) for x0, d in ((dx1_0, d1), (dx2_0, d2), (dx3_0, d3)))
+        w = min(max(v_front, 0.0), U)
+        if H <= dx1:
+            v_cmd = 0.0
+        elif H <= dx2:
+            v_cmd = w * (H - dx1) / (dx2 - dx1)
+        elif H <= dx3:
+            v_cmd = w + (U - w) * (H - dx2) / (dx3 - dx2)
+        else:
+            v_cmd = U
+        return (v_cmd - v) / t_v
+    return A
+
+
 def clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
 def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, v_lead0, a_lead, dt,
              semi_implicit=False, speed_floor=True, D=5.0, b_max=None, law=None, ff_steps=0, history_initial=False,
-             ring_length=None):
+             ring_length=None, engage=None, law_before=None):
     """Returns lists per step (t = 0 first) of H, v, a for every follower.
 
     alpha, k, h, a_max, b_max, tau, td_steps and xi are each one number for the whole platoon or a list with one
@@ -49,9 +68,11 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
     ring_length: a ring of that circumference instead of the open road (explicit order only): follower 1 follows
     follower N, whose front is at x_N + ring_length; the leader's arguments are then unused. Follower 1 reads what
     follower N applied during the step ff_steps before, or during the previous step when ff_steps = 0 (follower N's
-    command of the step comes after follower 1's)."""
+    command of the step comes after follower 1's). With semi_implicit on a ring every speed advances first, then
+    every position with the new speeds (SUMO's order).
+
+    engage: per follower, the step from which it runs `law`; before it, `law_before` (a function or a list)."""
     n = len(x0)
-    assert ring_length is None or not semi_implicit
 
     def per_vehicle(p):
         """One value per follower."""
@@ -63,6 +84,12 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
     davis = [lambda H, v, v_front, a_front, i=i: alpha[i] * (clip(H / h[i], 0.0, v_max) - v) +
              k[i] * (v_front - v) for i in range(n)]  # Eq. 2.2
     law = davis if law is None else per_vehicle(law)
+    engage = per_vehicle(engage or 0)
+    law_before = per_vehicle(law_before) if law_before is not None else law
+
+    def law_at(i, step):
+        """Follower i's law in this step."""
+        return law[i] if step >= engage[i] else law_before[i]
     x, v, a = list(x0), list(v0), list(a0)
     xl, vl = x_lead0, v_lead0
     applied = []  # per step, the accelerations [leader, follower 1, ...] applied during it
@@ -74,7 +101,7 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
 
     if history_initial:
         (front_x, front_v), front_a = fronts(), [0.0] + a[:-1]
-        first = [clip(law[i](front_x[i] - x[i] - D, v[i], front_v[i], front_a[i]) - xi[i] * a[i], -b_max[i],
+        first = [clip(law_at(i, 0)(front_x[i] - x[i] - D, v[i], front_v[i], front_a[i]) - xi[i] * a[i], -b_max[i],
                       a_max[i]) for i in range(n)]
         history = [[first[i]] * td_steps[i] for i in range(n)]
     else:
@@ -93,7 +120,7 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
                 a_front = applied[step - back][n] if step >= back else 0.0
             else:
                 a_front = now[i] if lag_ff == 0 else (applied[step - lag_ff][i] if step >= lag_ff else 0.0)
-            A.append(law[i](H[i], v[i], front_v[i], a_front))
+            A.append(law_at(i, step)(H[i], v[i], front_v[i], a_front))
             now.append(a[i] if (tau[i] != 0 or td_steps[i] != 0) else
                        clip(A[i] / (1 + xi[i]), -b_max[i], a_max[i]))
             if tau[i] == 0 and td_steps[i] > 0:

@@ -11,7 +11,9 @@ import naive
 from accplat import config, laws, simulate, stability
 from accplat.config import ConfigError
 
-V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0}  # equilibrium speeds inside each law's range
+# equilibrium speeds inside each law's range (follower_stopper's default U is 15 m/s)
+V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0, "follower_stopper": 10.0}
+SWITCHING = ("follower_stopper",)  # laws whose equilibrium lies on the switch between two branches
 
 
 def model(law, **values):
@@ -25,7 +27,7 @@ def command(m, H, v, v_front, a_front=0.0):
 
 
 def test_the_registry_has_every_law_with_every_part():
-    assert set(laws.NAMES) == {"davis", "cacc", "idm", "ovm"}
+    assert set(laws.NAMES) == {"davis", "cacc", "idm", "ovm", "follower_stopper"}
     for name, module in laws.LAWS.items():
         assert all(hasattr(module, part) for part in laws.PARTS), name
         assert module.__doc__.splitlines()[0].startswith(name)
@@ -43,12 +45,20 @@ def test_equilibrium_headway_is_where_the_command_vanishes(law, v):
 @pytest.mark.parametrize("v", [4.0, 10.0, 14.0])
 def test_linearisation_matches_finite_differences_of_the_command(law, v):
     """Central differences with step 1e-5: their error is O(1e-10) for these smooth commands, far below the 1e-6
-    asked; a sign or factor error in any partial derivative is O(1)."""
+    asked; a sign or factor error in any partial derivative is O(1). A switching law's equilibrium lies where two
+    branches meet (follower_stopper: dx = dx_2^0): in H the difference is one-sided, on the branch the law
+    linearises (dx <= dx_2, exact there: the command is linear in H), and the other side's slope differs; its
+    dv_-^2 = min(dv, 0)^2 has a first derivative (0) but no second at dv = 0, which leaves the central difference
+    an O(e) error (3e-4 at e = 1e-5, seen): e = 1e-7 there."""
     m = model(law, kappa=0.7) if law == "cacc" else model(law)
     H = float(laws.LAWS[law].equilibrium_headway(m, v))
     f_H, f_v, f_f, f_a = (float(x) for x in laws.LAWS[law].linearise(m, v))
-    e = 1e-5
-    fd = [(command(m, H + e, v, v) - command(m, H - e, v, v)) / (2 * e),
+    e = 1e-7 if law in SWITCHING else 1e-5
+    d_H = ((command(m, H, v, v) - command(m, H - e, v, v)) / e if law in SWITCHING else
+           (command(m, H + e, v, v) - command(m, H - e, v, v)) / (2 * e))
+    if law in SWITCHING:  # the other branch's slope is not the one linearised
+        assert abs((command(m, H + e, v, v) - command(m, H, v, v)) / e - f_H) > 0.1 * abs(f_H)
+    fd = [d_H,
           (command(m, H, v + e, v) - command(m, H, v - e, v)) / (2 * e),
           (command(m, H, v, v + e) - command(m, H, v, v - e)) / (2 * e),
           (command(m, H, v, v, e) - command(m, H, v, v, -e)) / (2 * e)]
@@ -124,12 +134,13 @@ def test_idm_string_stability_follows_the_general_criterion():
     assert 0 < stable.mean() < 1
 
 
-@pytest.mark.parametrize("law", laws.NAMES)
+@pytest.mark.parametrize("law", [name for name in laws.NAMES if name not in SWITCHING])
 def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
     """A leader oscillating by 0.05 m/s at omega: each follower's steady amplitude ratio to the one ahead is
     |G(i omega)| from the law's declared linearisation, to the O(omega dt) error of forward Euler: 1.5 % at
     omega dt <= 0.01 (seen: up to 0.8 %, shrinking in proportion to dt; a 1 % error in a gain moves |G| by more
-    at these frequencies only together with the others, so the four vehicles' ratios are checked one by one)."""
+    at these frequencies only together with the others, so the four vehicles' ratios are checked one by one).
+    Not for a switching law: an oscillation about an equilibrium on the switch sees both branches' slopes."""
     values = dict(cacc=dict(kappa=0.6), ovm=dict(a_ov=1.5)).get(law, {})
     v0 = V_EQ[law]
     exp = config.resolve({"kind": "single", "model": dict(law=law, model="general", tau=0.2, vehicles=4, **values),
@@ -148,7 +159,8 @@ def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
 
 @pytest.mark.parametrize("law, values", [("davis", {}), ("cacc", dict(kappa=0.8, theta=0.03)), ("idm", {}),
                                          ("idm", dict(delta=2.0)), ("idm", dict(delta=3.5)),
-                                         ("ovm", dict(a_ov=1.5))])
+                                         ("ovm", dict(a_ov=1.5)), ("follower_stopper", dict(U=12.0)),
+                                         ("follower_stopper", dict(U=10.5, t_v=0.3))])
 def test_each_law_agrees_with_the_naive_platoon(law, values):
     """The kernel's trajectory against tests/naive.py's independent formulas (positions as the state), with a lag,
     a delay and feedback, and for cacc a feed-forward delay of 3 steps; idm with both of its commands (a product
@@ -164,12 +176,15 @@ def test_each_law_agrees_with_the_naive_platoon(law, values):
     tr = simulate.run_trajectory(p, a_lead, exp.numerics)
     formulas = dict(davis=None, cacc=naive.cacc(m.alpha, m.k, m.h, m.v_max, m.kappa),
                     idm=naive.idm(m.a_idm, m.b_idm, m.v0, m.T, m.s0, m.delta),
-                    ovm=naive.ovm(m.a_ov, m.V1, m.V2, m.C1, m.C2))
+                    ovm=naive.ovm(m.a_ov, m.V1, m.V2, m.C1, m.C2),
+                    follower_stopper=naive.follower_stopper(m.U, m.dx1_0, m.dx2_0, m.dx3_0, m.d1, m.d2, m.d3, m.t_v))
     x0 = -np.cumsum(p.H0 + m.D)
     H, v, a = naive.simulate(m.alpha, m.k, m.h, m.a_max, m.v_max, m.tau, 5, m.xi, list(x0), list(p.v0),
                              list(p.a0), 0.0, p.v_lead0, list(a_lead), exp.numerics.dt, D=m.D, law=formulas[law],
                              ff_steps=3 if law == "cacc" else 0)
     assert np.abs(tr["a"]).max() > 0.1  # the leader moves the platoon
+    if law == "follower_stopper":  # through its branches: below dx_2 (adapt) and above dx_3 (free)
+        assert tr["H"].min() < m.dx2_0 and tr["H"].max() > m.dx3_0
     np.testing.assert_allclose(tr["H"], H, atol=1e-8)
     np.testing.assert_allclose(tr["v"], v, atol=1e-9)
     np.testing.assert_allclose(tr["a"], a, atol=1e-9)

@@ -211,7 +211,6 @@ def test_the_wave_speed_period_and_stops_of_a_made_up_wave():
     (dict(perturbation=dict(vehicle=1, dx=-17.0)), "perturbation.dx = -17.0 is out of range"),
     (dict(perturbation=dict(vehicle=3, dv=-20.0)), "perturbation.dv = -20.0 is out of range"),
     (dict(leader=dict(profile="steady")), "leader: a ring has no scripted leader"),
-    (dict(numerics=dict(update_order="semi_implicit")), "a ring runs the explicit order only"),
     (dict(kind="collision_boundary"), "runs on the open road only; the kinds for road.kind = 'ring' are"),
     (dict(kind="ring_map", sweep=dict(x="alpha"), perturbation=dict(vehicle=1, dx=0.0)),
      "a ring map needs a disturbance"),
