@@ -4,8 +4,10 @@ N vehicles on a ring of circumference L start in the uniform flow with the exper
 (accplat.road) and run to the end or to their first collision. The table is the time series every `every`-th step
 (t, vehicle, x around the ring, v, H, a); the info holds whether a jam formed, its speed (negative: backwards),
 the stop-and-go period vehicle 1 sees and the number of jams that makes, the number of stops and the spreads, all
-over the analysis
-window (the last `window` seconds), and the uniform flow's linear growth rate (accplat.stability.ring_growth).
+over the analysis window (the last `window` seconds), and the uniform flow's linear growth rate
+(accplat.stability.ring_growth). Where a controlled vehicle engages its law at t_on ([[vehicles]] engage_at), the
+info also holds the wave-dampening readings (accplat.road.dampening) over the window before t_on (`before_*`) and
+over the last window (`after_*`), and the reduction of the mean speed standard deviation.
 """
 
 from __future__ import annotations
@@ -37,9 +39,20 @@ class Sweep:
     stop_speed: float = number(0.5, ge=0.0, le=100.0, doc="a stop: a speed falling below this [m/s]")
 
 
+def engage_time(exp: Experiment) -> float | None:
+    """When the first controlled vehicle engages its law ([[vehicles]] engage_at) [s]; None if none does."""
+    times = [o.engage_at for o in exp.vehicles if o.engage_at > 0.0]
+    return min(times) if times else None
+
+
 def check(exp: Experiment) -> None:
-    """The window lies within the run, with rows enough in it to fit a line."""
+    """The window lies within the run, with rows enough in it to fit a line; with a controller that engages, a
+    window fits before it."""
     sw: Sweep = exp.sweep
+    t_on = engage_time(exp)
+    if t_on is not None and t_on < sw.window:
+        raise ConfigError(f"sweep.window = {sw.window!r} is out of range: allowed <= the first engage_at = {t_on!r} "
+                          "s, so that the window before the controller engages lies in the run")
     if sw.window > exp.numerics.duration:
         raise ConfigError(f"sweep.window = {sw.window!r} is out of range: allowed <= numerics.duration = "
                           f"{exp.numerics.duration!r}")
@@ -81,6 +94,15 @@ def readings(exp: Experiment, tr: dict) -> dict:
                min_speed_window=float(vw.min()), max_speed_window=float(vw.max()),
                stops=road.stops(vw, sw.stop_speed), wave_speed_kmh=None, period_s=None, jams=None)
     out["stops_per_vehicle_per_min"] = out["stops"] / v.shape[1] / (tw[-1] - tw[0]) * 60.0
+    t_on = engage_time(exp)
+    if t_on is not None and not tr["collided"]:  # the wave-dampening readings before and after it engages
+        before = (t >= t_on - sw.window) & (t <= t_on)
+        for name, rows in (("before", before), ("after", last)):
+            got = road.dampening(t[rows], x[rows], v[rows], tr["a"][rows], exp.road.length)
+            out.update({f"{name}_{key}": value for key, value in got.items()})
+            out[f"{name}_speed_std_per_vehicle"] = [float(s) for s in road.speed_std(v[rows])]
+        out["engage_at"] = t_on
+        out["speed_std_reduction"] = 1.0 - out["after_speed_std"] / out["before_speed_std"]
     if jam:
         c = road.wave_speed(tw, xw, vw, exp.road.length)
         T = road.period(tw, vw[:, 0])
@@ -122,7 +144,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     T, N = tr["v"].shape
     table = pd.DataFrame({"t": np.repeat(tr["t"], N), "vehicle": np.tile(np.arange(1, N + 1), T),
                           "x": tr["x"].ravel(), "v": tr["v"].ravel(), "H": tr["H"].ravel(), "a": tr["a"].ravel()})
-    models = vehicle_models(m, exp.vehicles)
+    models = vehicle_models(m, exp.vehicles, at_start=True)  # the uniform flow they start in
     H0, v0 = ring_state(exp, perturbation=type(exp.perturbation)())  # the uniform flow, unperturbed
     info = dict(kernel_runs=1, collided=bool(tr["collided"]),
                 collision_time=None if np.isnan(tr["collision_time"]) else float(tr["collision_time"]),

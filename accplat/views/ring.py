@@ -46,8 +46,26 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         axes.set_ylabel("position around the ring [m]")
     fig.colorbar(paths, cax=fig.add_axes((0.88, 0.2, 0.025, 0.75)), label="speed [m/s]")
     ax.axvspan(max(0.0, t_end - exp.sweep.window), t_end, color="0.5", alpha=0.08, lw=0)
+    if meta.get("engage_at") is not None:  # the controller engages: a line, and the window before it shaded
+        t_on = meta["engage_at"]
+        ax.axvspan(t_on - exp.sweep.window, t_on, color="0.5", alpha=0.08, lw=0)
+        ax.axvline(t_on, color="k", lw=1.2, ls="--")
+        ax.text(t_on, exp.road.length * 1.01, " t_on", fontsize=8, va="bottom")
     zoom.set_title(f"the last {t_end - t_zoom:.0f} s, every vehicle's path", fontsize=8)
-    finish(fig, ax, exp, meta, out, _readings_text(meta))
+    finish(fig, ax, exp, meta, out, _readings_text(meta) + _dampening_text(meta))
+
+
+def _dampening_text(meta: dict) -> str:
+    """The readings before and after the controller engages, as one sentence (empty without one)."""
+    if meta.get("engage_at") is None or "before_speed_std" not in meta:
+        return ""
+    b, a = (lambda key: meta[f"before_{key}"]), (lambda key: meta[f"after_{key}"])
+    return (f" Before t_on = {meta['engage_at']:g} s -> last window: speed std {b('speed_std'):.2f} -> "
+            f"{a('speed_std'):.2f} m/s ({meta['speed_std_reduction']:+.0%} reduction), braking events "
+            f"{b('braking_events_per_vehicle_hour'):.0f} -> {a('braking_events_per_vehicle_hour'):.0f} per vehicle-h, "
+            f"mean speed {b('mean_speed'):.2f} -> {a('mean_speed'):.2f} m/s, throughput "
+            f"{b('throughput_veh_h'):.0f} -> {a('throughput_veh_h'):.0f} veh/h, positive work "
+            f"{b('positive_work_j_kg_km'):.0f} -> {a('positive_work_j_kg_km'):.0f} J/(kg km).")
 
 
 def _readings_text(meta: dict) -> str:
