@@ -552,6 +552,88 @@ CLAIMS.update(ext10=_ext10, ext11_hold=_ext11_hold, ext11_degrade=_ext11_degrade
 REFERENCES["ext13"] = ("ext07_idm",)
 
 
+# --- ext14-ext15: one controlled vehicle dissipating the jam (docs/results.md) -----------------------------------
+
+STERN_STD_REDUCTION = 0.8  # Stern et al. (2018): the speed standard deviation fell by about 80 % once the AV engaged
+ABOUT = 0.1  # "about": within 10 percentage points
+JAMMED_STD = 0.5  # [m/s]: the ring counts as jammed before t_on where its mean speed std exceeds this
+
+
+def _throughput_step(e: Experiment) -> float:
+    """The throughput's resolution [veh/h]: one vehicle more or less past the point in the window."""
+    return 3600.0 / e.sweep.window
+
+
+def _dampening_evidence(meta: dict) -> str:
+    """Before -> after, the readings a wave-dampening study reports."""
+    b, a = (lambda k: meta[f"before_{k}"]), (lambda k: meta[f"after_{k}"])
+    return (f"speed std {b('speed_std'):.2f} -> {a('speed_std'):.2f} m/s ({meta['speed_std_reduction']:.0%} less), "
+            f"braking events {b('braking_events_per_vehicle_hour'):.1f} -> {a('braking_events_per_vehicle_hour'):.1f} "
+            f"per vehicle-h, mean speed {b('mean_speed'):.2f} -> {a('mean_speed'):.2f} m/s, throughput "
+            f"{b('throughput_veh_h'):.0f} -> {a('throughput_veh_h'):.0f} veh/h, positive work "
+            f"{b('positive_work_j_kg_km'):.0f} -> {a('positive_work_j_kg_km'):.0f} J/(kg km)")
+
+
+def _ext14_follower_stopper(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext14a: Stern et al.'s ~80 % cut of the speed standard deviation, braking events gone, throughput kept."""
+    if meta["collided"] or "before_speed_std" not in meta:
+        return dict(claim="a FollowerStopper dissipates the jam", holds=False,
+                    evidence=f"collision at t = {meta['collision_time']} s: no readings")
+    jammed = meta["before_speed_std"] > JAMMED_STD
+    cut = meta["speed_std_reduction"]
+    braking = meta["after_braking_events_per_vehicle_hour"] <= 0.1 * meta["before_braking_events_per_vehicle_hour"]
+    flow = meta["after_throughput_veh_h"] >= meta["before_throughput_veh_h"] - _throughput_step(e)
+    return dict(claim="(after Stern et al. 2018) one FollowerStopper engaging in the formed jam cuts the ring's speed "
+                      f"standard deviation by about {STERN_STD_REDUCTION:.0%}, as in their field experiment, nearly "
+                      "ends the braking events and keeps the throughput",
+                holds=bool(jammed and abs(cut - STERN_STD_REDUCTION) <= ABOUT and braking and flow),
+                evidence=f"jammed before t_on (speed std > {JAMMED_STD:g} m/s): {jammed}; " + _dampening_evidence(meta)
+                         + f" (throughput resolution {_throughput_step(e):.0f} veh/h)")
+
+
+def _ext14_davis(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
+    """ext14b: ext08's Davis vehicle damps the same jam too, by less than the FollowerStopper; open without
+    ext14a's table."""
+    if meta["collided"] or "before_speed_std" not in meta:
+        return dict(claim="Davis's vehicle damps the jam", holds=False, evidence="collision: no readings")
+    ref = others.get("ext14_follower_stopper")
+    cut = meta["speed_std_reduction"]
+    damps = meta["before_speed_std"] > JAMMED_STD and cut > 0.3
+    if ref is None:
+        holds, versus = None, " (compare with ext14a in the README)"
+    else:
+        fs = ref[1]
+        same_start = fs["before_speed_std"] == meta["before_speed_std"]
+        holds = damps and same_start and cut < fs["speed_std_reduction"]
+        versus = (f"; ext14a's FollowerStopper from the same state at t_on ({same_start}): "
+                  f"{fs['speed_std_reduction']:.0%} less")
+    return dict(claim="ext08's Davis vehicle (h = 8 s) also damps the jam, by more than 30 % but less than the "
+                      "FollowerStopper", holds=holds, evidence=_dampening_evidence(meta) + versus)
+
+
+def _ext15(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext15: each controlled vehicle more lowers the last window's speed std; any count beats the humans alone by
+    the FollowerStopper's margin and none loses throughput against them."""
+    t = t.sort_values("controlled")
+    humans = t[t["controlled"] == 0].iloc[0]
+    with_av = t[t["controlled"] > 0]
+    falling = bool(np.all(np.diff(t["after_speed_std"].to_numpy()) < 0))
+    cut = 1.0 - with_av["after_speed_std"] / humans["after_speed_std"]
+    flow = bool((with_av["after_throughput_veh_h"] >= humans["after_throughput_veh_h"] - _throughput_step(e)).all())
+    parts = ", ".join(f"{int(r.controlled)}: {r.after_speed_std:.2f} m/s, {r.after_throughput_veh_h:.0f} veh/h"
+                      for r in t.itertuples())
+    return dict(claim="(after Stern et al. 2018) every controlled vehicle more lowers the ring's speed standard "
+                      "deviation; any number of them cuts it by at least 80 % against the humans alone, at no "
+                      "cost in throughput",
+                holds=bool(not t["collided"].any() and falling and (cut >= STERN_STD_REDUCTION).all() and flow),
+                evidence=f"last window, by number of controlled vehicles: {parts}; cut against 0: "
+                         + ", ".join(f"{c:.0%}" for c in cut))
+
+
+CLAIMS.update(ext14_follower_stopper=_ext14_follower_stopper, ext14_davis=_ext14_davis, ext15=_ext15)
+REFERENCES["ext14_davis"] = ("ext14_follower_stopper",)
+
+
 def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict, others: dict | None = None) -> dict | None:
     """The claim behind a shipped figure, checked on its table; None for an experiment that is not one.
     `others` maps experiment names to their stored (table, meta), for the claims in REFERENCES (without the

@@ -561,3 +561,75 @@ def test_ext11_degrade_holds(stored):
 def test_ext11_degrade_better_than_plain_acc_at_half_loss_fails(stored):
     t, meta = stored("ext11_degrade")
     assert_fails("ext11_degrade", _raise_loss(t, 0.5, -0.6), meta)
+
+
+# --- ext14, ext15: a controller engages among noisy humans ---------------------------------------------------
+
+def test_ext14_follower_stopper_holds(stored):
+    assert_holds("ext14_follower_stopper", *stored("ext14_follower_stopper"))
+
+
+def test_ext14_follower_stopper_a_cut_far_from_sterns_fails(stored):
+    t, meta = stored("ext14_follower_stopper")
+    meta["speed_std_reduction"] = claims.STERN_STD_REDUCTION - claims.ABOUT - 0.01
+    assert_fails("ext14_follower_stopper", t, meta)
+
+
+def test_ext14_follower_stopper_braking_kept_fails(stored):
+    t, meta = stored("ext14_follower_stopper")
+    meta["after_braking_events_per_vehicle_hour"] = 0.2 * meta["before_braking_events_per_vehicle_hour"]
+    assert_fails("ext14_follower_stopper", t, meta)
+
+
+def test_ext14_follower_stopper_throughput_lost_fails(stored):
+    t, meta = stored("ext14_follower_stopper")
+    meta["after_throughput_veh_h"] = meta["before_throughput_veh_h"] - 2 * 3600.0 / config.from_dict(
+        meta["config"]).sweep.window
+    assert_fails("ext14_follower_stopper", t, meta)
+
+
+def test_ext14_follower_stopper_no_jam_before_fails(stored):
+    t, meta = stored("ext14_follower_stopper")
+    meta["before_speed_std"] = claims.JAMMED_STD / 2
+    assert_fails("ext14_follower_stopper", t, meta)
+
+
+def test_ext14_davis_holds(stored):
+    assert_holds("ext14_davis", *stored("ext14_davis"), {"ext14_follower_stopper": stored("ext14_follower_stopper")})
+
+
+def test_ext14_davis_without_the_follower_stopper_is_open(stored):
+    assert holds("ext14_davis", *stored("ext14_davis"))[0] is None
+
+
+def test_ext14_davis_better_than_the_follower_stopper_fails(stored):
+    t, meta = stored("ext14_davis")
+    fs_t, fs = stored("ext14_follower_stopper")
+    fs["speed_std_reduction"] = meta["speed_std_reduction"] - 0.01
+    assert_fails("ext14_davis", t, meta, {"ext14_follower_stopper": (fs_t, fs)})
+
+
+def test_ext14_davis_from_another_state_fails(stored):
+    t, meta = stored("ext14_davis")
+    fs_t, fs = stored("ext14_follower_stopper")
+    fs["before_speed_std"] += 1e-12
+    assert_fails("ext14_davis", t, meta, {"ext14_follower_stopper": (fs_t, fs)})
+
+
+def test_ext15_holds(stored):
+    assert_holds("ext15", *stored("ext15"))
+
+
+def test_ext15_a_second_vehicle_adding_spread_fails(stored):
+    t, meta = stored("ext15")
+    one = t.index[t["controlled"] == 1][0]
+    t.loc[t["controlled"] == 2, "after_speed_std"] = t.loc[one, "after_speed_std"] + 1e-3
+    assert_fails("ext15", t, meta)
+
+
+def test_ext15_throughput_below_the_humans_fails(stored):
+    t, meta = stored("ext15")
+    humans = t.loc[t["controlled"] == 0, "after_throughput_veh_h"].iloc[0]
+    t.loc[t["controlled"] == 4, "after_throughput_veh_h"] = humans - 2 * 3600.0 / config.from_dict(
+        meta["config"]).sweep.window
+    assert_fails("ext15", t, meta)
