@@ -134,6 +134,24 @@ _command = njit(**INLINE)(_generated(
     dict(_COMMANDS, np=np)))
 
 
+# The laws with a state of their own (laws.STATEFUL): whether a law id is one, its start and its command with the
+# state, each dispatched over those ids as `_command` is over all of them.
+_STATE_ARGS = "c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front"
+_STATEFUL = {f"law_{i}": laws.LAWS[laws.KERNEL_COMMANDS[i][0]] for i in laws.STATEFUL}
+_is_stateful = njit(**INLINE)(_generated(
+    "_is_stateful", "def _is_stateful(law):\n    return "
+    + (" or ".join(f"law == {i}" for i in laws.STATEFUL) or "False") + "\n", {}))
+_start_state = njit(**INLINE)(_generated(
+    "_start_state", f"def _start_state(law, {_STATE_ARGS}):\n" + "".join(
+        f"    if law == {i}:\n        return law_{i}({_STATE_ARGS})\n" for i in laws.STATEFUL)
+    + "    return 0.0, 0.0\n",
+    {name: module.start_state for name, module in _STATEFUL.items()}))
+_command_state = njit(**INLINE)(_generated(
+    "_command_state", f"def _command_state(law, {_COMMAND_ARGS}, s0, s1, dt):\n" + "".join(
+        f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS}, s0, s1, dt)\n" for i in laws.STATEFUL)
+    + "    return np.nan, s0, s1\n", dict({name: module.command_state for name, module in _STATEFUL.items()}, np=np)))
+
+
 @njit(**JIT)
 def _normals(step, stream, k0, k1, member, z):
     """z[n] = the standard normal deviate of vehicle n at `step` in `stream` (accplat.random's counter layout:
@@ -212,6 +230,8 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         for i in range(n_veh):
             z0, z1 = rng.normal_pair(np.uint64(0), np.uint64(i), member, np.uint64(rng.STREAM_INITIAL), k0, k1)
             e_h[i], e_dv[i] = p[i, PARAM_SIGMA_H] * z0, p[i, PARAM_SIGMA_DV] * z1
+    # the state of a law with one (laws.STATEFUL), from when the law starts: at t = 0, or when it engages
+    s0, s1, started = np.zeros(n_veh), np.zeros(n_veh), np.zeros(n_veh, dtype=np.bool_)
     heard = np.zeros(n_veh)  # the predecessor's acceleration as the link last delivered it
     msg = np.zeros(n_veh)  # the last message received
     p_next = p[:, PARAM_LOSS].copy()  # the probability that the next message is lost (Gilbert-Elliott)
@@ -300,7 +320,14 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
             v_i = v[i]
             h_seen = H[i] + e_h[i] if headway_noise else H[i]  # the law reads H + e_H and v_front + e_dv
             v_seen = v_front + e_dv[i] if speed_noise else v_front
-            A = _command(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen, a_heard)
+            if _is_stateful(law):
+                if not started[i]:
+                    s0[i], s1[i] = _start_state(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen)
+                    started[i] = True
+                A, s0[i], s1[i] = _command_state(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen, a_heard,
+                                                 s0[i], s1[i], dt)
+            else:
+                A = _command(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen, a_heard)
             v_front = v_i
             if not lag and nd_i == 0:
                 # a = clip(A - xi a) solved exactly: a = clip(A / (1 + xi)); xi = 0 is Eq. 2.1.
@@ -624,6 +651,53 @@ def _lanes_link_step(sent, vehicle, degrade, keys, nlp, st, npme, nzme, front):
     _lanes_link(sent, vehicle, degrade, keys, nlp, st, npme, nzme, front)
 
 
+@njit(inline="always", **JIT)
+def _lanes_start(start_state, lp, st, me, pme, front, ls, lsme):
+    """A law with a state starts, every lane: its state from the state at hand into ls[lsme ...] (one row of LANES
+    per state variable)."""
+    ahead = me - _BLOCK
+    for ln in range(_LANES):
+        u, w = start_state(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln], lp[pme + _C3 + ln],
+                           lp[pme + _C4 + ln], lp[pme + _C5 + ln], lp[pme + _C6 + ln], lp[pme + _C7 + ln],
+                           st[me + _H + ln], st[me + _V + ln], st[ahead + _V_OLD + ln])
+        ls[lsme + ln] = u
+        ls[lsme + _LANES + ln] = w
+
+
+@njit(inline="always", **JIT)
+def _lanes_command_state(command_state, lp, st, me, pme, front, ls, lsme, dt):
+    """`_lanes_command` for a law with a state: its command into F_COMMAND and its state one step on in
+    ls[lsme ...]."""
+    ahead = me - _BLOCK
+    for ln in range(_LANES):
+        A, u, w = command_state(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln], lp[pme + _C3 + ln],
+                                lp[pme + _C4 + ln], lp[pme + _C5 + ln], lp[pme + _C6 + ln], lp[pme + _C7 + ln],
+                                st[me + _H + ln], st[me + _V + ln], st[ahead + _V_OLD + ln], st[front + ln],
+                                ls[lsme + ln], ls[lsme + _LANES + ln], dt)
+        st[me + _COMMAND + ln] = A
+        ls[lsme + ln] = u
+        ls[lsme + _LANES + ln] = w
+
+
+# A law with a state, one step, for a runtime law id (laws.STATEFUL), generated as `_lanes_law` is.
+_lanes_state_dispatch = njit(**INLINE)(_generated(
+    "_lanes_state_dispatch", "def _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt):\n" + "".join(
+        f"    if law == {i}:\n        if start:\n"
+        f"            _lanes_start(start_{i}, lp, st, me, pme, front, ls, lsme)\n"
+        f"        _lanes_command_state(law_{i}, lp, st, me, pme, front, ls, lsme, dt)\n" for i in laws.STATEFUL)
+    + "    return\n",
+    dict({f"law_{i}": _STATEFUL[f"law_{i}"].command_state for i in laws.STATEFUL},
+         **{f"start_{i}": _STATEFUL[f"law_{i}"].start_state for i in laws.STATEFUL},
+         _lanes_start=_lanes_start, _lanes_command_state=_lanes_command_state)))
+
+
+@njit(**JIT)
+def _lanes_law_state(law, start, lp, st, me, pme, front, ls, lsme, dt):
+    """`_lanes_state_dispatch` (its state first set from the state at hand where `start`), a function of its own,
+    not inlined into the chunk (as `_lanes_noise`), so that the stateless laws' loops stay as they were."""
+    _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt)
+
+
 # One follower's law for a runtime law id, generated from the registry of laws: each arm a call with a constant
 # law, so that each law's loop is its own.
 _lanes_law = njit(**INLINE)(_generated(
@@ -783,6 +857,11 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
         if engage[i] > 0:
             law[i] = int(params[runs[0], i, PARAM_LAW_BEFORE])
     engaging = engage.max() > 0
+    stateful = False  # a law with a state in the chunk (its own or the one before): their states, per vehicle
+    for i in range(n_veh):
+        stateful = stateful or _is_stateful(own_law[i]) or _is_stateful(law[i])
+    ls_flat = np.zeros(n_veh * laws.N_STATE * LANES if stateful else 0)
+    started = np.zeros(n_veh, dtype=np.bool_)
     accel_noise = headway_noise = speed_noise = link = False  # what noise any run of the chunk has
     for j in range(n_real):
         a_j, h_j, s_j, l_j = _noise_flags(params[runs[j]])
@@ -941,7 +1020,12 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             if speed_noise:
                 _lanes_copy(st_flat, nzme + _VF_TRUE, st_flat, me - _BLOCK + _V_OLD)
                 _lanes_copy(st_flat, me - _BLOCK + _V_OLD, st_flat, nzme + _VF_SEEN)
-            _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
+            if stateful and _is_stateful(law[i]):
+                _lanes_law_state(law[i], not started[i], lp_flat, st_flat, me, pme, front, ls_flat,
+                                 _U(i * laws.N_STATE) * _LANES, dt)
+                started[i] = True
+            else:
+                _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
             if headway_noise:
                 _lanes_copy(st_flat, me + _H, st_flat, nzme + _H_TRUE)
             if speed_noise:

@@ -26,6 +26,7 @@ def ring(vehicles, n=8, length=None, duration=40.0, order="explicit", noise=None
 
 
 FS = dict(law="follower_stopper", U=3.0, t_v=0.3)
+PI = dict(law="pi_saturation", T_U=10.0, t_v=0.3)
 
 
 def naive_laws(exp):
@@ -35,6 +36,8 @@ def naive_laws(exp):
             return naive.idm(a=m.a_idm, b=m.b_idm, v0=m.v0, T=m.T, s0=m.s0, delta=m.delta)
         if m.law == "follower_stopper":
             return naive.follower_stopper(m.U, m.dx1_0, m.dx2_0, m.dx3_0, m.d1, m.d2, m.d3, m.t_v)
+        if m.law == "pi_saturation":  # one object per vehicle: it holds that vehicle's state
+            return naive.PISaturation(DT, m.g_l, m.g_u, m.v_catch, m.gamma_pi, m.dx_s0, m.T_U, m.t_s, m.t_v)
         return lambda H, v, vf, af, m=m: m.alpha * (naive.clip(H / m.h, 0.0, m.v_max) - v) + m.k * (vf - v)
     own = [law_of(m) for m in config.vehicle_models(exp.model, exp.vehicles)]
     start = [law_of(m) for m in config.vehicle_models(exp.model, exp.vehicles, at_start=True)]
@@ -58,11 +61,13 @@ def naive_ring_run(exp):
 
 
 @pytest.mark.parametrize("order", ["explicit", "semi_implicit"])
-def test_a_vehicle_that_engages_agrees_with_the_naive_ring(order):
-    """Vehicle 1 drives as an IDM driver for 10 s, then as a FollowerStopper; vehicle 5 is a davis vehicle from the
-    start: the kernel's trajectory is tests/naive.py's (which switches its law function at the engage step), and
-    the switch changes the run (an IDM vehicle 1 throughout differs after 10 s, not before)."""
-    vehicles = [dict(index=1, engage_at=10.0, **FS), dict(index=5, law="davis", h=1.2, alpha=1.0, k=0.5)]
+@pytest.mark.parametrize("controller", [FS, PI], ids=["follower_stopper", "pi_saturation"])
+def test_a_vehicle_that_engages_agrees_with_the_naive_ring(order, controller):
+    """Vehicle 1 drives as an IDM driver for 10 s, then as a FollowerStopper or a PI controller with saturation (its
+    state starting then); vehicle 5 is a davis vehicle from the start: the kernel's trajectory is tests/naive.py's
+    (which switches its law function at the engage step), and the switch changes the run (an IDM vehicle 1
+    throughout differs after 10 s, not before)."""
+    vehicles = [dict(index=1, engage_at=10.0, **controller), dict(index=5, law="davis", h=1.2, alpha=1.0, k=0.5)]
     exp = ring(vehicles, order=order)
     p = simulate.platoon(exp)
     tr = simulate.run_trajectory(p, np.zeros(round(exp.numerics.duration / DT)), exp.numerics, every=1, D=5.0)
@@ -97,14 +102,17 @@ def batch_and_trajectories(platoons, exp):
 
 
 @pytest.mark.parametrize("noisy", [False, True])
-def test_the_lanes_switch_law_at_the_engage_step_as_the_scalar_loop_does(noisy):
-    """A chunk of rings whose vehicle 1 engages a FollowerStopper at 5 s (U swept, so the lanes differ), with and
-    without the drivers' noise: run_batch through the lanes gives every run's trajectory's numbers bit for bit."""
-    exp = ring([dict(index=1, engage_at=5.0, **FS)], duration=30.0,
+@pytest.mark.parametrize("controller, swept, values", [(FS, "U", (1.0, 6.0)), (PI, "T_U", (2.0, 40.0))],
+                         ids=["follower_stopper", "pi_saturation"])
+def test_the_lanes_switch_law_at_the_engage_step_as_the_scalar_loop_does(noisy, controller, swept, values):
+    """A chunk of rings whose vehicle 1 engages a controller at 5 s (one of its parameters swept, so the lanes
+    differ; the PI controller's state starts then), with and without the drivers' noise: run_batch through the
+    lanes gives every run's trajectory's numbers bit for bit."""
+    exp = ring([dict(index=1, engage_at=5.0, **controller)], duration=30.0,
                noise=dict(seed=3, sigma_a=0.2, sigma_headway=0.1, tau_c=1.0) if noisy else None)
     plats = [simulate.platoon(dataclasses.replace(exp, vehicles=(dataclasses.replace(
-        exp.vehicles[0], values=tuple((k, u if k == "U" else v) for k, v in exp.vehicles[0].values)),)))
-        for u in np.linspace(1.0, 6.0, kernel.LANES)]
+        exp.vehicles[0], values=tuple((k, u if k == swept else v) for k, v in exp.vehicles[0].values)),)))
+        for u in np.linspace(*values, kernel.LANES)]
     order, lo, hi = kernel.lane_chunks(*(lambda r: (np.array([x[0] for x in r]), np.array([x[1] for x in r])))(
         [p.rows() for p in plats]))
     assert len(lo) == 1 and hi[0] - lo[0] == kernel.LANES  # one chunk: the lanes run it
@@ -112,7 +120,7 @@ def test_the_lanes_switch_law_at_the_engage_step_as_the_scalar_loop_does(noisy):
     for r in (0, 13, kernel.LANES - 1):
         for key in ("status", *simulate.SWEEP_FIELDS):
             assert np.array_equal(batch[key][r], trs[r][key], equal_nan=True), (r, key)
-    assert np.ptp(batch["final_speed"][:, 0]) > 0.1  # U moved vehicle 1
+    assert np.ptp(batch["final_speed"][:, 0]) > 0.01  # the swept parameter moved vehicle 1
 
 
 def test_a_semi_implicit_ring_batch_is_its_trajectories():

@@ -12,8 +12,9 @@ from accplat import config, laws, simulate, stability
 from accplat.config import ConfigError
 
 # equilibrium speeds inside each law's range (follower_stopper's default U is 15 m/s)
-V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0, "follower_stopper": 10.0}
+V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0, "follower_stopper": 10.0, "pi_saturation": 10.0}
 SWITCHING = ("follower_stopper",)  # laws whose equilibrium lies on the switch between two branches
+STATEFUL = tuple(n for n in laws.NAMES if hasattr(laws.LAWS[n], "STATE"))  # laws with a state: no four partials
 
 
 def model(law, **values):
@@ -27,7 +28,8 @@ def command(m, H, v, v_front, a_front=0.0):
 
 
 def test_the_registry_has_every_law_with_every_part():
-    assert set(laws.NAMES) == {"davis", "cacc", "idm", "ovm", "follower_stopper"}
+    assert set(laws.NAMES) == {"davis", "cacc", "idm", "ovm", "follower_stopper", "pi_saturation"}
+    assert STATEFUL == ("pi_saturation",)
     for name, module in laws.LAWS.items():
         assert all(hasattr(module, part) for part in laws.PARTS), name
         assert module.__doc__.splitlines()[0].startswith(name)
@@ -41,7 +43,7 @@ def test_equilibrium_headway_is_where_the_command_vanishes(law, v):
     assert H > 0 and abs(command(m, H, v, v)) < 1e-9
 
 
-@pytest.mark.parametrize("law", laws.NAMES)
+@pytest.mark.parametrize("law", [name for name in laws.NAMES if name not in STATEFUL])
 @pytest.mark.parametrize("v", [4.0, 10.0, 14.0])
 def test_linearisation_matches_finite_differences_of_the_command(law, v):
     """Central differences with step 1e-5: their error is O(1e-10) for these smooth commands, far below the 1e-6
@@ -134,7 +136,7 @@ def test_idm_string_stability_follows_the_general_criterion():
     assert 0 < stable.mean() < 1
 
 
-@pytest.mark.parametrize("law", [name for name in laws.NAMES if name not in SWITCHING])
+@pytest.mark.parametrize("law", [name for name in laws.NAMES if name not in (*SWITCHING, *STATEFUL)])
 def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
     """A leader oscillating by 0.05 m/s at omega: each follower's steady amplitude ratio to the one ahead is
     |G(i omega)| from the law's declared linearisation, to the O(omega dt) error of forward Euler: 1.5 % at
@@ -160,7 +162,8 @@ def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
 @pytest.mark.parametrize("law, values", [("davis", {}), ("cacc", dict(kappa=0.8, theta=0.03)), ("idm", {}),
                                          ("idm", dict(delta=2.0)), ("idm", dict(delta=3.5)),
                                          ("ovm", dict(a_ov=1.5)), ("follower_stopper", dict(U=12.0)),
-                                         ("follower_stopper", dict(U=10.5, t_v=0.3))])
+                                         ("follower_stopper", dict(U=10.5, t_v=0.3)), ("pi_saturation", {}),
+                                         ("pi_saturation", dict(T_U=5.0, t_s=0.05, t_v=0.2, g_l=5.0, g_u=12.0))])
 def test_each_law_agrees_with_the_naive_platoon(law, values):
     """The kernel's trajectory against tests/naive.py's independent formulas (positions as the state), with a lag,
     a delay and feedback, and for cacc a feed-forward delay of 3 steps; idm with both of its commands (a product
@@ -177,7 +180,8 @@ def test_each_law_agrees_with_the_naive_platoon(law, values):
     formulas = dict(davis=None, cacc=naive.cacc(m.alpha, m.k, m.h, m.v_max, m.kappa),
                     idm=naive.idm(m.a_idm, m.b_idm, m.v0, m.T, m.s0, m.delta),
                     ovm=naive.ovm(m.a_ov, m.V1, m.V2, m.C1, m.C2),
-                    follower_stopper=naive.follower_stopper(m.U, m.dx1_0, m.dx2_0, m.dx3_0, m.d1, m.d2, m.d3, m.t_v))
+                    follower_stopper=naive.follower_stopper(m.U, m.dx1_0, m.dx2_0, m.dx3_0, m.d1, m.d2, m.d3, m.t_v),
+                    pi_saturation=[pi_saturation(m, exp.numerics.dt) for _ in range(m.vehicles)])
     x0 = -np.cumsum(p.H0 + m.D)
     H, v, a = naive.simulate(m.alpha, m.k, m.h, m.a_max, m.v_max, m.tau, 5, m.xi, list(x0), list(p.v0),
                              list(p.a0), 0.0, p.v_lead0, list(a_lead), exp.numerics.dt, D=m.D, law=formulas[law],
@@ -188,6 +192,36 @@ def test_each_law_agrees_with_the_naive_platoon(law, values):
     np.testing.assert_allclose(tr["H"], H, atol=1e-8)
     np.testing.assert_allclose(tr["v"], v, atol=1e-9)
     np.testing.assert_allclose(tr["a"], a, atol=1e-9)
+
+
+def pi_saturation(m, dt):
+    """tests/naive.py's PI controller with saturation (a law object with its own state) at model m's parameters."""
+    return naive.PISaturation(dt, m.g_l, m.g_u, m.v_catch, m.gamma_pi, m.dx_s0, m.T_U, m.t_s, m.t_v)
+
+
+def test_pi_saturation_at_its_sample_period_is_the_papers_update():
+    """At dt = t_s = 0.1 s the kernel's relaxation over a step, (alpha/2)^(dt/t_s), is the paper's update
+    v_cmd <- beta (alpha v_target + (1 - alpha) v_lead) + (1 - beta) v_cmd as printed (tests/naive.py's branch for
+    dt = t_s), behind a leader braking to a stop (Eq. 4.1); the vehicles pass through every blend (alpha from 1 at
+    the start's 7 m gaps to 0 at the stop)."""
+    exp = config.resolve({"kind": "single", "model": dict(law="pi_saturation", vehicles=4, t_v=0.3, a_max=3.0,
+                                                          b_max=9.0),
+                          "leader": dict(profile="brake-to-stop", v0=10.0), "perturbation": dict(dx=0.5),
+                          "numerics": dict(dt=0.1, duration=60.0)}, "t")
+    m, p = exp.model, simulate.platoon(exp)
+    _, a_lead = simulate.leader(exp)
+    tr = simulate.run_trajectory(p, a_lead, exp.numerics)
+    x0 = -np.cumsum(p.H0 + m.D)
+    H, v, a = naive.simulate(0.0, 0.0, 1.0, m.a_max, 32.0, 0.0, 0, 0.0, list(x0), list(p.v0), list(p.a0), 0.0,
+                             p.v_lead0, list(a_lead), 0.1, D=m.D, b_max=m.b_max,
+                             law=[pi_saturation(m, 0.1) for _ in range(4)])
+    assert tr["H"].min() < m.dx_s0 < m.dx_s0 + m.gamma_pi < tr["H"].max()
+    np.testing.assert_allclose(tr["H"], H, atol=1e-8)
+    np.testing.assert_allclose(tr["v"], v, atol=1e-9)
+
+
+def test_a_law_with_a_state_has_no_four_partials():
+    assert all(np.isnan(float(x)) for x in laws.LAWS["pi_saturation"].linearise(model("pi_saturation"), 5.0))
 
 
 def test_history_initial_agrees_with_the_naive_platoon():

@@ -25,6 +25,16 @@ needs a cheaper specialised form for some parameters (idm: a product in place of
 Each (law, command) pair is a kernel law id of its own (`KERNEL_ID`), so that a chunk of the lanes runs one of them
 and never evaluates the other: a select would compute both sides in every lane.
 
+A law with a state of its own (pi_saturation: an average of its own speed and its previous speed command) also
+defines
+    STATE                  the names of its state variables, at most N_STATE, which the kernel keeps per vehicle;
+    start_state(c0, ..., c7, H, v, v_front)
+                           the state when the law starts (t = 0, or when its vehicle engages it);
+    command_state(c0, ..., c7, H, v, v_front, a_front, s0, s1, dt)
+                           (A, s0, s1): the command and the state one update time dt on, which the kernel calls in
+                           place of `command` (padded with zeros up to N_STATE); `command` is then what the law
+                           commands from its start state (for the parts of accplat that read a law without a state).
+
 The registry below finds every module of this package, gives each law a fixed id (its place in name order) and
 refuses, at import, a law missing a part. Adding a law is its module, its page in docs/laws/ and its tests.
 """
@@ -36,7 +46,9 @@ import pkgutil
 from types import ModuleType
 
 N_COEF = 8  # coefficients per vehicle in the kernel's parameter matrix
+N_STATE = 2  # state variables per vehicle the kernel keeps for a law with a state
 PARTS = ("PARAMS", "coefficients", "command", "equilibrium_headway", "dt_bound", "linearise")
+STATE_PARTS = ("start_state", "command_state")  # what a law with a STATE defines besides
 NAMES = tuple(sorted(m.name for m in pkgutil.iter_modules(__path__)))
 DEFAULT = "davis"
 
@@ -48,7 +60,9 @@ class LawError(ImportError):
 def _load(name: str) -> ModuleType:
     """One law module, checked to define every part."""
     module = importlib.import_module(f"{__name__}.{name}")
-    missing = [p for p in PARTS if not hasattr(module, p)]
+    missing = [p for p in (*PARTS, *(STATE_PARTS if hasattr(module, "STATE") else ())) if not hasattr(module, p)]
+    if hasattr(module, "STATE") and not 1 <= len(module.STATE) <= N_STATE:
+        raise LawError(f"law {name!r} has {len(module.STATE)} state variables; the kernel keeps 1 to {N_STATE}")
     if missing:
         raise LawError(f"law {name!r} ({module.__name__}) is missing {', '.join(missing)}; every law defines "
                        f"{', '.join(PARTS)}")
@@ -69,6 +83,8 @@ def commands(name: str) -> tuple[str, ...]:
 KERNEL_COMMANDS = tuple((name, "command") for name in NAMES) + tuple(
     (name, c) for name in NAMES for c in commands(name)[1:])
 KERNEL_ID = {pair: i for i, pair in enumerate(KERNEL_COMMANDS)}
+# The kernel law ids of the laws with a state: the kernel calls their `command_state`
+STATEFUL = tuple(KERNEL_ID[(name, "command")] for name in NAMES if hasattr(LAWS[name], "STATE"))
 
 
 def command_name(m) -> str:
@@ -95,7 +111,8 @@ def compile_commands(njit) -> None:
     decorator), all before any is compiled, so that a law calling another's command (cacc calls davis's) calls
     the compiled one. Idempotent."""
     for name, module in LAWS.items():
-        for part in (*getattr(module, "INLINED", ()), *commands(name)):
+        state = STATE_PARTS if hasattr(module, "STATE") else ()
+        for part in (*getattr(module, "INLINED", ()), *state, *commands(name)):
             if not hasattr(getattr(module, part), "py_func"):
                 setattr(module, part, njit(getattr(module, part)))
 
