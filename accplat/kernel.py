@@ -68,7 +68,9 @@ PARAM_C0 = 6
 # its own law (0: from the start), and the law and coefficients it runs before that step.
 PARAM_ENGAGE, PARAM_LAW_BEFORE = PARAM_LOSS_GB + 1, PARAM_LOSS_GB + 2
 PARAM_CB0 = PARAM_LAW_BEFORE + 1
-N_PARAMS = PARAM_CB0 + N_COEF
+# Then, for a law that reads the mean of its own speed (laws.mean_window), that window in steps (0: none).
+PARAM_MEAN_STEPS = PARAM_CB0 + N_COEF
+N_PARAMS = PARAM_MEAN_STEPS + 1
 
 # numba's cache (cache=True) is keyed by this file's timestamp only, and the laws' commands are compiled into the
 # loops below: an edit of a law alone would leave a stale kernel in the cache. So the cache lives in a directory
@@ -147,8 +149,8 @@ _start_state = njit(**INLINE)(_generated(
     + "    return 0.0, 0.0\n",
     {name: module.start_state for name, module in _STATEFUL.items()}))
 _command_state = njit(**INLINE)(_generated(
-    "_command_state", f"def _command_state(law, {_COMMAND_ARGS}, s0, s1, dt):\n" + "".join(
-        f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS}, s0, s1, dt)\n" for i in laws.STATEFUL)
+    "_command_state", f"def _command_state(law, {_COMMAND_ARGS}, v_mean, s0, s1, dt):\n" + "".join(
+        f"    if law == {i}:\n        return law_{i}({_COMMAND_ARGS}, v_mean, s0, s1, dt)\n" for i in laws.STATEFUL)
     + "    return np.nan, s0, s1\n", dict({name: module.command_state for name, module in _STATEFUL.items()}, np=np)))
 
 
@@ -230,8 +232,14 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         for i in range(n_veh):
             z0, z1 = rng.normal_pair(np.uint64(0), np.uint64(i), member, np.uint64(rng.STREAM_INITIAL), k0, k1)
             e_h[i], e_dv[i] = p[i, PARAM_SIGMA_H] * z0, p[i, PARAM_SIGMA_DV] * z1
-    # the state of a law with one (laws.STATEFUL), from when the law starts: at t = 0, or when it engages
+    # the state of a law with one (laws.STATEFUL), from when the law starts: at t = 0, or when it engages; and for
+    # a law that reads the mean of its own speed, the running sum, its count and a delay line of the speed
     s0, s1, started = np.zeros(n_veh), np.zeros(n_veh), np.zeros(n_veh, dtype=np.bool_)
+    n_mean = 0
+    for i in range(n_veh):
+        n_mean = max(n_mean, int(p[i, PARAM_MEAN_STEPS]))
+    speeds = np.zeros((n_mean, n_veh))
+    v_sum, n_in, at = np.zeros(n_veh), np.zeros(n_veh, dtype=np.int64), np.zeros(n_veh, dtype=np.int64)
     heard = np.zeros(n_veh)  # the predecessor's acceleration as the link last delivered it
     msg = np.zeros(n_veh)  # the last message received
     p_next = p[:, PARAM_LOSS].copy()  # the probability that the next message is lost (Gilbert-Elliott)
@@ -324,8 +332,16 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
                 if not started[i]:
                     s0[i], s1[i] = _start_state(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen)
                     started[i] = True
+                n_w = int(p[i, PARAM_MEAN_STEPS])
+                v_mean = v_i
+                if n_w > 0:  # the running mean of its own speed over the last n_w steps (those since it started)
+                    v_sum[i] = v_sum[i] + v_i if n_in[i] < n_w else v_sum[i] + (v_i - speeds[at[i], i])
+                    speeds[at[i], i] = v_i
+                    n_in[i] = min(n_in[i] + 1, n_w)
+                    at[i] = at[i] + 1 if at[i] + 1 < n_w else 0
+                    v_mean = v_sum[i] / float(n_in[i])
                 A, s0[i], s1[i] = _command_state(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen, a_heard,
-                                                 s0[i], s1[i], dt)
+                                                 v_mean, s0[i], s1[i], dt)
             else:
                 A = _command(law, c0, c1, c2, c3, c4, c5, c6, c7, h_seen, v_i, v_seen, a_heard)
             v_front = v_i
@@ -543,6 +559,13 @@ _Z_H, _Z_DV, _E_H, _E_DV, _H_SEEN, _VF_SEEN, _HEARD, _MSG, _P_NEXT, _H_TRUE, _VF
     _U(f * LANES) for f in range(NZ_FIELDS))
 
 
+# The state of a law with one, ls[(vehicle * N_LS + row) * LANES + lane], present only in a chunk with such a law:
+# its state variables (laws.N_STATE of them) and the running sum of its own speed (laws.mean_window).
+LS_S0, LS_S1, LS_SUM = range(laws.N_STATE + 1)
+N_LS = laws.N_STATE + 1
+_LS_S0, _LS_S1, _LS_SUM = (_U(f * LANES) for f in range(N_LS))
+
+
 def run_mode(tau, nd):
     """The MODE_* branch of runs with lag tau and delay steps nd (arrays)."""
     tau, nd = np.asarray(tau), np.asarray(nd)
@@ -660,31 +683,45 @@ def _lanes_start(start_state, lp, st, me, pme, front, ls, lsme):
         u, w = start_state(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln], lp[pme + _C3 + ln],
                            lp[pme + _C4 + ln], lp[pme + _C5 + ln], lp[pme + _C6 + ln], lp[pme + _C7 + ln],
                            st[me + _H + ln], st[me + _V + ln], st[ahead + _V_OLD + ln])
-        ls[lsme + ln] = u
-        ls[lsme + _LANES + ln] = w
+        ls[lsme + _LS_S0 + ln] = u
+        ls[lsme + _LS_S1 + ln] = w
 
 
 @njit(inline="always", **JIT)
-def _lanes_command_state(command_state, lp, st, me, pme, front, ls, lsme, dt):
+def _lanes_command_state(command_state, lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, n_in, at):
     """`_lanes_command` for a law with a state: its command into F_COMMAND and its state one step on in
-    ls[lsme ...]."""
+    ls[lsme ...] (rows LS_S0, LS_S1); for a law that reads the mean of its own speed over n_w > 0 steps, the running
+    sum in row LS_SUM, and this step's speed into its delay line, speeds[sme + at * LANES ...], as `_run_one` keeps
+    them (n_in: the samples in the window before this one; the same in every lane)."""
     ahead = me - _BLOCK
+    full = n_in >= n_w
+    count = float(min(n_in + 1, n_w))
+    slot = sme + _U(at) * _LANES
     for ln in range(_LANES):
+        v_i = st[me + _V + ln]
+        v_mean = v_i
+        if n_w > 0:
+            total = ls[lsme + _LS_SUM + ln] + (v_i - speeds[slot + ln]) if full else ls[lsme + _LS_SUM + ln] + v_i
+            speeds[slot + ln] = v_i
+            ls[lsme + _LS_SUM + ln] = total
+            v_mean = total / count
         A, u, w = command_state(lp[pme + _C0 + ln], lp[pme + _C1 + ln], lp[pme + _C2 + ln], lp[pme + _C3 + ln],
                                 lp[pme + _C4 + ln], lp[pme + _C5 + ln], lp[pme + _C6 + ln], lp[pme + _C7 + ln],
-                                st[me + _H + ln], st[me + _V + ln], st[ahead + _V_OLD + ln], st[front + ln],
-                                ls[lsme + ln], ls[lsme + _LANES + ln], dt)
+                                st[me + _H + ln], v_i, st[ahead + _V_OLD + ln], st[front + ln], v_mean,
+                                ls[lsme + _LS_S0 + ln], ls[lsme + _LS_S1 + ln], dt)
         st[me + _COMMAND + ln] = A
-        ls[lsme + ln] = u
-        ls[lsme + _LANES + ln] = w
+        ls[lsme + _LS_S0 + ln] = u
+        ls[lsme + _LS_S1 + ln] = w
 
 
 # A law with a state, one step, for a runtime law id (laws.STATEFUL), generated as `_lanes_law` is.
 _lanes_state_dispatch = njit(**INLINE)(_generated(
-    "_lanes_state_dispatch", "def _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt):\n" + "".join(
+    "_lanes_state_dispatch", "def _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt, speeds, "
+    "sme, n_w, n_in, at):\n" + "".join(
         f"    if law == {i}:\n        if start:\n"
         f"            _lanes_start(start_{i}, lp, st, me, pme, front, ls, lsme)\n"
-        f"        _lanes_command_state(law_{i}, lp, st, me, pme, front, ls, lsme, dt)\n" for i in laws.STATEFUL)
+        f"        _lanes_command_state(law_{i}, lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, n_in, at)\n"
+        for i in laws.STATEFUL)
     + "    return\n",
     dict({f"law_{i}": _STATEFUL[f"law_{i}"].command_state for i in laws.STATEFUL},
          **{f"start_{i}": _STATEFUL[f"law_{i}"].start_state for i in laws.STATEFUL},
@@ -692,10 +729,10 @@ _lanes_state_dispatch = njit(**INLINE)(_generated(
 
 
 @njit(**JIT)
-def _lanes_law_state(law, start, lp, st, me, pme, front, ls, lsme, dt):
+def _lanes_law_state(law, start, lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, n_in, at):
     """`_lanes_state_dispatch` (its state first set from the state at hand where `start`), a function of its own,
     not inlined into the chunk (as `_lanes_noise`), so that the stateless laws' loops stay as they were."""
-    _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt)
+    _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, n_in, at)
 
 
 # One follower's law for a runtime law id, generated from the registry of laws: each arm a call with a constant
@@ -860,8 +897,21 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
     stateful = False  # a law with a state in the chunk (its own or the one before): their states, per vehicle
     for i in range(n_veh):
         stateful = stateful or _is_stateful(own_law[i]) or _is_stateful(law[i])
-    ls_flat = np.zeros(n_veh * laws.N_STATE * LANES if stateful else 0)
+    ls_flat = np.zeros(n_veh * N_LS * LANES if stateful else 0)
     started = np.zeros(n_veh, dtype=np.bool_)
+    # the delay lines of the speed of the vehicles whose law reads its mean: one of n_mean slots each (the same
+    # window in every lane), the vehicles' lines after each other
+    n_w = np.empty(n_veh, dtype=np.int64)
+    line = np.full(n_veh, -1, dtype=np.int64)
+    n_lines = 0
+    for i in range(n_veh):
+        n_w[i] = int(params[runs[0], i, PARAM_MEAN_STEPS])
+        if n_w[i] > 0:
+            line[i] = n_lines
+            n_lines += 1
+    n_mean = max(n_w.max(), 0)
+    speeds_flat = np.zeros(n_lines * n_mean * LANES)
+    n_in, at = np.zeros(n_veh, dtype=np.int64), np.zeros(n_veh, dtype=np.int64)
     accel_noise = headway_noise = speed_noise = link = False  # what noise any run of the chunk has
     for j in range(n_real):
         a_j, h_j, s_j, l_j = _noise_flags(params[runs[j]])
@@ -1022,8 +1072,12 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                 _lanes_copy(st_flat, me - _BLOCK + _V_OLD, st_flat, nzme + _VF_SEEN)
             if stateful and _is_stateful(law[i]):
                 _lanes_law_state(law[i], not started[i], lp_flat, st_flat, me, pme, front, ls_flat,
-                                 _U(i * laws.N_STATE) * _LANES, dt)
+                                 _U(i * N_LS) * _LANES, dt, speeds_flat, _U(max(line[i], 0) * n_mean) * _LANES,
+                                 n_w[i], n_in[i], at[i])
                 started[i] = True
+                if n_w[i] > 0:
+                    n_in[i] = min(n_in[i] + 1, n_w[i])
+                    at[i] = at[i] + 1 if at[i] + 1 < n_w[i] else 0
             else:
                 _lanes_law(law[i], lp_flat, st_flat, me, pme, front)
             if headway_noise:
@@ -1098,8 +1152,8 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
 
 
 def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Group runs by their vehicles' (law, nd, ff, mode, link, engage step and law before) and cut each group into
-    chunks of at most `lanes` runs.
+    """Group runs by their vehicles' (law, nd, ff, mode, link, engage step, law before, mean window) and cut each
+    group into chunks of at most `lanes` runs.
 
     `params` is (runs, vehicles, N_PARAMS) and `delay_steps` (runs, vehicles). Returns (order, lo, hi): chunk c is
     the runs order[lo[c]:hi[c]], which share law, delay steps, feed-forward steps and branch vehicle by vehicle.
@@ -1114,7 +1168,8 @@ def lane_chunks(params, delay_steps, lanes: int = LANES) -> tuple[np.ndarray, np
     key = np.concatenate([nd, mode, params[:, :, PARAM_LAW].astype(np.int64),
                           params[:, :, PARAM_FF_STEPS].astype(np.int64), params[:, :, PARAM_BEACON].astype(np.int64),
                           params[:, :, PARAM_DEGRADE].astype(np.int64), params[:, :, PARAM_ENGAGE].astype(np.int64),
-                          params[:, :, PARAM_LAW_BEFORE].astype(np.int64)], axis=1)
+                          params[:, :, PARAM_LAW_BEFORE].astype(np.int64),
+                          params[:, :, PARAM_MEAN_STEPS].astype(np.int64)], axis=1)
     _, group = np.unique(key, axis=0, return_inverse=True)
     group = group.reshape(-1)
     order = np.argsort(group, kind="stable").astype(np.int64)

@@ -33,9 +33,12 @@ def param_row(model: Model, num: Numerics, noise: Noise = Noise(), comm: Comm = 
     ff = check_feedforward(model, num, "round")
     switch = (float(engage), laws.kernel_id(before), *laws.coefficient_row(before)) if engage > 0 else (
         (0.0,) * (2 + laws.N_COEF))
+    # the window of the mean of its own speed that its law (or the one before) reads, in steps (at least one)
+    window = laws.mean_window(model) or (laws.mean_window(before) if engage > 0 else 0.0)
+    mean_steps = float(max(1, round(window / num.dt))) if window > 0 else 0.0
     return np.array([laws.kernel_id(model), ff, model.a_max, model.b_max, model.tau, model.xi,
-                     *laws.coefficient_row(model), *noise_columns(model, num, noise, comm, member), *switch],
-                    dtype=np.float64)
+                     *laws.coefficient_row(model), *noise_columns(model, num, noise, comm, member), *switch,
+                     mean_steps], dtype=np.float64)
 
 
 def noise_columns(model: Model, num: Numerics, noise: Noise, comm: Comm, member: int) -> tuple[float, ...]:

@@ -49,22 +49,23 @@ def follower_stopper(U=15.0, dx1_0=4.5, dx2_0=5.25, dx3_0=6.0, d1=1.5, d2=1.0, d
 
 
 class PISaturation:
-    """Stern et al. (2018), Sec. 3.3, as a stateful law: called once per step with the step's inputs. U averages the
-    own speed (first order, time constant T_U, Euler at dt); v_cmd follows the paper's update
-    v_cmd <- beta (alpha v_target + (1 - alpha) v_lead) + (1 - beta) v_cmd at the sample period t_s, carried over dt
-    as the factor (1 - beta)^(dt / t_s) on the old v_cmd; the speed tracked as (v_cmd - v) / t_v. The state starts
-    at the own speed the first time the law is called."""
+    """Stern et al. (2018), Sec. 3.3, as a stateful law: called once per step with the step's inputs. U is the mean
+    of the own speed over the last W_U / dt calls (those there are since the first call); v_cmd follows the paper's
+    update v_cmd <- beta (alpha v_target + (1 - alpha) v_lead) + (1 - beta) v_cmd at the sample period t_s, carried
+    over dt as the factor (1 - beta)^(dt / t_s) on the old v_cmd; the speed tracked as (v_cmd - v) / t_v. v_cmd
+    starts at the own speed the first time the law is called."""
 
-    def __init__(self, dt, g_l=7.0, g_u=30.0, v_catch=1.0, gamma=2.0, dx_s0=4.0, T_U=19.0, t_s=0.1, t_v=0.1):
+    def __init__(self, dt, g_l=7.0, g_u=30.0, v_catch=1.0, gamma=2.0, dx_s0=4.0, W_U=38.0, t_s=0.1, t_v=0.1):
         self.dt, self.g_l, self.g_u, self.v_catch, self.gamma, self.dx_s0 = dt, g_l, g_u, v_catch, gamma, dx_s0
-        self.T_U, self.t_s, self.t_v = T_U, t_s, t_v
-        self.U = self.v_cmd = None
+        self.window, self.t_s, self.t_v = max(1, round(W_U / dt)), t_s, t_v
+        self.history, self.v_cmd = [], None
 
     def __call__(self, H, v, v_front, a_front):
-        if self.U is None:
-            self.U = self.v_cmd = v
-        self.U += self.dt / self.T_U * (v - self.U)
-        v_target = self.U + self.v_catch * min(max((H - self.g_l) / (self.g_u - self.g_l), 0.0), 1.0)
+        if self.v_cmd is None:
+            self.v_cmd = v
+        self.history = (self.history + [v])[-self.window:]
+        U = math.fsum(self.history) / len(self.history)
+        v_target = U + self.v_catch * min(max((H - self.g_l) / (self.g_u - self.g_l), 0.0), 1.0)
         alpha = min(max((H - max(2.0 * (v_front - v), self.dx_s0)) / self.gamma, 0.0), 1.0)
         beta = 1.0 - 0.5 * alpha
         if self.dt == self.t_s:  # the paper's update as printed

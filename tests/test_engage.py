@@ -26,7 +26,7 @@ def ring(vehicles, n=8, length=None, duration=40.0, order="explicit", noise=None
 
 
 FS = dict(law="follower_stopper", U=3.0, t_v=0.3)
-PI = dict(law="pi_saturation", T_U=10.0, t_v=0.3)
+PI = dict(law="pi_saturation", W_U=10.0, dx_s0=4.0, t_v=0.3)
 
 
 def naive_laws(exp):
@@ -37,7 +37,7 @@ def naive_laws(exp):
         if m.law == "follower_stopper":
             return naive.follower_stopper(m.U, m.dx1_0, m.dx2_0, m.dx3_0, m.d1, m.d2, m.d3, m.t_v)
         if m.law == "pi_saturation":  # one object per vehicle: it holds that vehicle's state
-            return naive.PISaturation(DT, m.g_l, m.g_u, m.v_catch, m.gamma_pi, m.dx_s0, m.T_U, m.t_s, m.t_v)
+            return naive.PISaturation(DT, m.g_l, m.g_u, m.v_catch, m.gamma_pi, m.dx_s0, m.W_U, m.t_s, m.t_v)
         return lambda H, v, vf, af, m=m: m.alpha * (naive.clip(H / m.h, 0.0, m.v_max) - v) + m.k * (vf - v)
     own = [law_of(m) for m in config.vehicle_models(exp.model, exp.vehicles)]
     start = [law_of(m) for m in config.vehicle_models(exp.model, exp.vehicles, at_start=True)]
@@ -102,7 +102,7 @@ def batch_and_trajectories(platoons, exp):
 
 
 @pytest.mark.parametrize("noisy", [False, True])
-@pytest.mark.parametrize("controller, swept, values", [(FS, "U", (1.0, 6.0)), (PI, "T_U", (2.0, 40.0))],
+@pytest.mark.parametrize("controller, swept, values", [(FS, "U", (1.0, 6.0)), (PI, "dx_s0", (1.0, 6.0))],
                          ids=["follower_stopper", "pi_saturation"])
 def test_the_lanes_switch_law_at_the_engage_step_as_the_scalar_loop_does(noisy, controller, swept, values):
     """A chunk of rings whose vehicle 1 engages a controller at 5 s (one of its parameters swept, so the lanes

@@ -163,7 +163,7 @@ def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
                                          ("idm", dict(delta=2.0)), ("idm", dict(delta=3.5)),
                                          ("ovm", dict(a_ov=1.5)), ("follower_stopper", dict(U=12.0)),
                                          ("follower_stopper", dict(U=10.5, t_v=0.3)), ("pi_saturation", {}),
-                                         ("pi_saturation", dict(T_U=5.0, t_s=0.05, t_v=0.2, g_l=5.0, g_u=12.0))])
+                                         ("pi_saturation", dict(W_U=5.0, t_s=0.05, t_v=0.2, g_l=5.0, g_u=12.0))])
 def test_each_law_agrees_with_the_naive_platoon(law, values):
     """The kernel's trajectory against tests/naive.py's independent formulas (positions as the state), with a lag,
     a delay and feedback, and for cacc a feed-forward delay of 3 steps; idm with both of its commands (a product
@@ -196,7 +196,7 @@ def test_each_law_agrees_with_the_naive_platoon(law, values):
 
 def pi_saturation(m, dt):
     """tests/naive.py's PI controller with saturation (a law object with its own state) at model m's parameters."""
-    return naive.PISaturation(dt, m.g_l, m.g_u, m.v_catch, m.gamma_pi, m.dx_s0, m.T_U, m.t_s, m.t_v)
+    return naive.PISaturation(dt, m.g_l, m.g_u, m.v_catch, m.gamma_pi, m.dx_s0, m.W_U, m.t_s, m.t_v)
 
 
 def test_pi_saturation_at_its_sample_period_is_the_papers_update():

@@ -87,7 +87,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         t = tr["t"]
         row = dict(controlled=count, collided=bool(tr["collided"]), min_headway=float(tr["min_headway"].min()))
         if not tr["collided"]:
-            windows = (("before", (t >= t_on - sw.window) & (t <= t_on)), ("after", t >= t[-1] - sw.window))
+            windows = (("before", (t >= t_on - sw.window) & (t < t_on)), ("after", t >= t[-1] - sw.window))
             for name, keep in windows:
                 got = road.dampening(t[keep], tr["x"][keep], tr["v"][keep], tr["a"][keep], exp.road.length)
                 row.update({f"{name}_{key}": value for key, value in got.items()})

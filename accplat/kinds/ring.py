@@ -96,7 +96,7 @@ def readings(exp: Experiment, tr: dict) -> dict:
     out["stops_per_vehicle_per_min"] = out["stops"] / v.shape[1] / (tw[-1] - tw[0]) * 60.0
     t_on = engage_time(exp)
     if t_on is not None and not tr["collided"]:  # the wave-dampening readings before and after it engages
-        before = (t >= t_on - sw.window) & (t <= t_on)
+        before = (t >= t_on - sw.window) & (t < t_on)  # the row at t_on holds the engaged law's acceleration
         for name, rows in (("before", before), ("after", last)):
             got = road.dampening(t[rows], x[rows], v[rows], tr["a"][rows], exp.road.length)
             out.update({f"{name}_{key}": value for key, value in got.items()})

@@ -30,10 +30,13 @@ defines
     STATE                  the names of its state variables, at most N_STATE, which the kernel keeps per vehicle;
     start_state(c0, ..., c7, H, v, v_front)
                            the state when the law starts (t = 0, or when its vehicle engages it);
-    command_state(c0, ..., c7, H, v, v_front, a_front, s0, s1, dt)
+    command_state(c0, ..., c7, H, v, v_front, a_front, v_mean, s0, s1, dt)
                            (A, s0, s1): the command and the state one update time dt on, which the kernel calls in
-                           place of `command` (padded with zeros up to N_STATE); `command` is then what the law
-                           commands from its start state (for the parts of accplat that read a law without a state).
+                           place of `command` (states padded with zeros up to N_STATE); `command` is then what the
+                           law commands from its start state (for the parts of accplat that read a law without one);
+and, where it reads the mean of its own speed over a past window, `mean_window(m)` [s]: the kernel then keeps a
+running mean over a delay line of the vehicle's speed (v_mean: this step's speed included, over the samples there
+are while the window fills after the law starts; the vehicle's speed itself where the law has no window).
 
 The registry below finds every module of this package, gives each law a fixed id (its place in name order) and
 refuses, at import, a law missing a part. Adding a law is its module, its page in docs/laws/ and its tests.
@@ -123,6 +126,12 @@ def coefficient_row(m) -> tuple[float, ...]:
     if len(c) > N_COEF:
         raise LawError(f"law {m.law!r} has {len(c)} coefficients; the kernel holds {N_COEF}")
     return c + (0.0,) * (N_COEF - len(c))
+
+
+def mean_window(m):
+    """The window of the mean of its own speed the law reads [s] (0 for laws that read none)."""
+    f = getattr(LAWS[m.law], "mean_window", None)
+    return f(m) if f else 0.0
 
 
 def feedforward_delay(m):

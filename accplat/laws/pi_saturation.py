@@ -1,7 +1,7 @@
 """pi_saturation: Stern et al.'s PI controller with saturation, a law with a state of its own.
 
 R. E. Stern et al., "Dissipation of stop-and-go waves via control of autonomous vehicles: Field experiments",
-Transportation Research Part C 89, 205-221 (2018), Sec. 3.3. The vehicle drives at U, the average of its own past
+Transportation Research Part C 89, 205-221 (2018), Sec. 3.3. The vehicle drives at U, the mean of its own recent
 speed (the speed the traffic sustains), a little faster when the gap is large, and blends in the leader's speed when
 the gap is small. With the gap dx = H_n and dv = v_{n-1} - v_n, each update of the command at the controller's
 sample period t_s is
@@ -12,12 +12,12 @@ sample period t_s is
 
 The update relaxes v_cmd geometrically towards alpha v_target + (1 - alpha) v_{n-1}, by the factor 1 - beta =
 alpha / 2 per sample; over a kernel step dt it relaxes by (alpha / 2)^(dt / t_s), so that the law does not change
-with dt, and at dt = t_s it is the paper's update exactly. U: the paper averages the vehicle's speed over a past
-window (FLOW's implementation: 38 s); here U is a first-order average with time constant T_U, dU/dt = (v_n - U) /
-T_U by Euler at dt, whose samples have the same mean age as a 38 s window's at the default T_U = 19 s: one number of
-state where a window would need a buffer of its samples. The command is tracked as FollowerStopper's, A = (v_cmd -
-v_n) / t_v (t_v declared there), and the shared actuator's clip applies. U and v_cmd start at the vehicle's speed
-when the law starts (t = 0, or when it engages). docs/laws/pi_saturation.md.
+with dt, and at dt = t_s it is the paper's update exactly. U is the mean of the vehicle's own speed over the last
+W_U seconds (FLOW's implementation: 38 s), over the samples there are while the window fills; the kernel keeps it
+(`mean_window`: a running sum over a delay line of the speed, every step). The command is tracked as
+FollowerStopper's, A = (v_cmd - v_n) / t_v (t_v declared there), and the shared actuator's clip applies. v_cmd
+starts at the vehicle's speed, and the window empty, when the law starts (t = 0, or when it engages).
+docs/laws/pi_saturation.md.
 """
 
 from __future__ import annotations
@@ -39,17 +39,22 @@ PARAMS = (
     Param("gamma_pi", r"\gamma", "m", "PI with saturation: the gap over which alpha goes from 0 to 1", 2.0, gt=0.0,
           le=1000.0),
     Param("dx_s0", r"\Delta x_s^0", "m", "PI with saturation: the smallest safety gap dx_s", 4.0, ge=0.0, le=1000.0),
-    Param("T_U", "T_U", "s", "PI with saturation: the averaging time of its own speed U", 19.0, gt=0.0, le=1e5),
+    Param("W_U", "W_U", "s", "PI with saturation: the window of its own mean speed U", 38.0, gt=0.0, le=1e4),
     Param("t_s", "t_s", "s", "PI with saturation: the controller's sample period", 0.1, gt=0.0, le=100.0),
     T_V,
 )
 
-STATE = ("U", "v_cmd")  # the law's own state, per vehicle: the kernel keeps it (accplat.laws: stateful laws)
+STATE = ("v_cmd",)  # the law's own state, per vehicle: the kernel keeps it (accplat.laws: laws with a state)
 
 
 def coefficients(m):
-    """(g_l, 1/(g_u - g_l), v_catch, 1/gamma, dx_s^0, 1/T_U, 1/t_s, 1/t_v)."""
-    return m.g_l, 1.0 / (m.g_u - m.g_l), m.v_catch, 1.0 / m.gamma_pi, m.dx_s0, 1.0 / m.T_U, 1.0 / m.t_s, 1.0 / m.t_v
+    """(g_l, 1/(g_u - g_l), v_catch, 1/gamma, dx_s^0, 1/t_s, 1/t_v)."""
+    return m.g_l, 1.0 / (m.g_u - m.g_l), m.v_catch, 1.0 / m.gamma_pi, m.dx_s0, 1.0 / m.t_s, 1.0 / m.t_v
+
+
+def mean_window(m):
+    """W_U [s]: the window of the mean of its own speed (U) that the kernel keeps for it."""
+    return m.W_U
 
 
 def check(m):
@@ -59,30 +64,30 @@ def check(m):
     return None
 
 
-def start_state(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_TU, inv_ts, inv_tv, H, v, v_front):
-    """(U, v_cmd) when the law starts: both the vehicle's own speed."""
-    return v, v
+def start_state(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_ts, inv_tv, c7, H, v, v_front):
+    """v_cmd when the law starts: the vehicle's own speed (and the unused second state variable)."""
+    return v, 0.0
 
 
-def command_state(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_TU, inv_ts, inv_tv, H, v, v_front, a_front, U, v_cmd,
-                  dt):
-    """(A, U, v_cmd) one step on: U's average, then Sec. 3.3's update of v_cmd over dt, then its tracking."""
-    U = U + (v - U) * dt * inv_TU
+def command_state(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_ts, inv_tv, c7, H, v, v_front, a_front, U, v_cmd,
+                  unused, dt):
+    """(A, v_cmd, 0) one step on, from U (the mean of its own speed, this step's included): Sec. 3.3's update of
+    v_cmd over dt, then its tracking."""
     v_target = U + v_catch * min(max((H - g_l) * inv_gap, 0.0), 1.0)
     dx_s = max(DX_S_TIME * (v_front - v), dx_s0)
     alpha = min(max((H - dx_s) * inv_gamma, 0.0), 1.0)
     towards = alpha * v_target + (1.0 - alpha) * v_front
     kept = elementary.pow(0.5 * alpha, dt * inv_ts)  # (1 - beta)^(dt / t_s); pow(0, y > 0) = 0
     v_cmd = towards + (v_cmd - towards) * kept
-    return (v_cmd - v) * inv_tv, U, v_cmd
+    return (v_cmd - v) * inv_tv, v_cmd, 0.0
 
 
-def command(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_TU, inv_ts, inv_tv, H, v, v_front, a_front):
-    """The command with the state at its start (U = v_cmd = v) and no time passed: v_cmd is the vehicle's speed, so
-    A = 0. What the parts of accplat that read a law without its state see (the delay line's
-    initial history, the ring's top speed): the law holds its own speed until its state moves."""
-    return command_state(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_TU, inv_ts, inv_tv, H, v, v_front, a_front,
-                         v, v, 0.0)[0]
+def command(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_ts, inv_tv, c7, H, v, v_front, a_front):
+    """The command from the state at its start (U = v_cmd = v) with no time passed: v_cmd is the vehicle's speed,
+    so A = 0. What the parts of accplat that read a law without its state see (the delay line's initial history,
+    the ring's top speed): the law holds its own speed until its state moves."""
+    return command_state(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_ts, inv_tv, c7, H, v, v_front, a_front, v, v,
+                         0.0, 0.0)[0]
 
 
 INLINED = ()
