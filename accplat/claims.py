@@ -574,16 +574,17 @@ def _dampening_evidence(meta: dict) -> str:
             f"{b('positive_work_j_kg_km'):.0f} -> {a('positive_work_j_kg_km'):.0f} J/(kg km)")
 
 
-def _ext14_follower_stopper(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
-    """ext14a: Stern et al.'s ~80 % cut of the speed standard deviation, braking events gone, throughput kept."""
+def _stern_controller(e: Experiment, meta: dict, controller: str) -> dict:
+    """ext14a, ext14c: one of Stern et al.'s controllers engaging in the formed jam: their ~80 % cut of the speed
+    standard deviation, braking events (nearly) gone, throughput kept."""
     if meta["collided"] or "before_speed_std" not in meta:
-        return dict(claim="a FollowerStopper dissipates the jam", holds=False,
+        return dict(claim=f"a {controller} dissipates the jam", holds=False,
                     evidence=f"collision at t = {meta['collision_time']} s: no readings")
     jammed = meta["before_speed_std"] > JAMMED_STD
     cut = meta["speed_std_reduction"]
     braking = meta["after_braking_events_per_vehicle_hour"] <= 0.1 * meta["before_braking_events_per_vehicle_hour"]
     flow = meta["after_throughput_veh_h"] >= meta["before_throughput_veh_h"] - _throughput_step(e)
-    return dict(claim="(after Stern et al. 2018) one FollowerStopper engaging in the formed jam cuts the ring's speed "
+    return dict(claim=f"(after Stern et al. 2018) one {controller} engaging in the formed jam cuts the ring's speed "
                       f"standard deviation by about {STERN_STD_REDUCTION:.0%}, as in their field experiment, nearly "
                       "ends the braking events and keeps the throughput",
                 holds=bool(jammed and abs(cut - STERN_STD_REDUCTION) <= ABOUT and braking and flow),
@@ -591,24 +592,36 @@ def _ext14_follower_stopper(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                          + f" (throughput resolution {_throughput_step(e):.0f} veh/h)")
 
 
+def _ext14_follower_stopper(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext14a: the FollowerStopper."""
+    return _stern_controller(e, meta, "FollowerStopper")
+
+
+def _ext14_pi_saturation(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext14c: the PI controller with saturation."""
+    return _stern_controller(e, meta, "PI controller with saturation")
+
+
+STERN_CONTROLLERS = {"ext14_follower_stopper": "FollowerStopper", "ext14_pi_saturation": "PI with saturation"}
+
+
 def _ext14_davis(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
-    """ext14b: ext08's Davis vehicle damps the same jam too, by less than the FollowerStopper; open without
-    ext14a's table."""
+    """ext14b: ext08's Davis vehicle damps the same jam too, by less than either of Stern et al.'s controllers
+    from the same state; open without their tables."""
     if meta["collided"] or "before_speed_std" not in meta:
         return dict(claim="Davis's vehicle damps the jam", holds=False, evidence="collision: no readings")
-    ref = others.get("ext14_follower_stopper")
     cut = meta["speed_std_reduction"]
     damps = meta["before_speed_std"] > JAMMED_STD and cut > 0.3
-    if ref is None:
-        holds, versus = None, " (compare with ext14a in the README)"
+    if any(others.get(name) is None for name in STERN_CONTROLLERS):
+        holds, versus = None, " (compare with ext14a and ext14c in the README)"
     else:
-        fs = ref[1]
-        same_start = fs["before_speed_std"] == meta["before_speed_std"]
-        holds = damps and same_start and cut < fs["speed_std_reduction"]
-        versus = (f"; ext14a's FollowerStopper from the same state at t_on ({same_start}): "
-                  f"{fs['speed_std_reduction']:.0%} less")
-    return dict(claim="ext08's Davis vehicle (h = 8 s) also damps the jam, by more than 30 % but less than the "
-                      "FollowerStopper", holds=holds, evidence=_dampening_evidence(meta) + versus)
+        refs = {label: others[name][1] for name, label in STERN_CONTROLLERS.items()}
+        same_start = all(r["before_speed_std"] == meta["before_speed_std"] for r in refs.values())
+        holds = damps and same_start and all(cut < r["speed_std_reduction"] for r in refs.values())
+        versus = f"; from the same state at t_on ({same_start}): " + ", ".join(
+            f"{label} {r['speed_std_reduction']:.0%} less" for label, r in refs.items())
+    return dict(claim="ext08's Davis vehicle (h = 8 s) also damps the jam, by more than 30 % but less than either of "
+                      "Stern et al.'s controllers", holds=holds, evidence=_dampening_evidence(meta) + versus)
 
 
 def _ext15(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
@@ -630,8 +643,9 @@ def _ext15(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                          + ", ".join(f"{c:.0%}" for c in cut))
 
 
-CLAIMS.update(ext14_follower_stopper=_ext14_follower_stopper, ext14_davis=_ext14_davis, ext15=_ext15)
-REFERENCES["ext14_davis"] = ("ext14_follower_stopper",)
+CLAIMS.update(ext14_follower_stopper=_ext14_follower_stopper, ext14_pi_saturation=_ext14_pi_saturation,
+              ext14_davis=_ext14_davis, ext15=_ext15)
+REFERENCES["ext14_davis"] = tuple(STERN_CONTROLLERS)
 
 
 def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict, others: dict | None = None) -> dict | None:

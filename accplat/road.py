@@ -58,12 +58,17 @@ def ring_flow(models: list, length: float, D: float) -> tuple[np.ndarray, np.nda
     if gaps <= 0.0:
         raise ConfigError(f"road.length = {length!r} is too short: allowed > model.vehicles * model.D = {n * D!r} m "
                           f"({n} vehicles of length {D!r} m)")
-    uniform = all(m == models[0] for m in models)
     from . import laws
 
-    laws_of = {m: laws.LAWS[m.law] for m in models}
-
-    counts = {m: models.count(m) for m in laws_of}
+    # Vehicles alike in their law and its coefficients have one equilibrium (their other fields, e.g. the actuator's
+    # limits, do not enter it): each kind of vehicle once, by its first vehicle, in the order they first appear; the
+    # ring is uniform when there is one kind, whatever else differs.
+    first = {}
+    for m in models:
+        first.setdefault((m.law, laws.coefficient_row(m)), m)
+    counts = {m: sum((o.law, laws.coefficient_row(o)) == key for o in models) for key, m in first.items()}
+    laws_of = {m: laws.LAWS[m.law] for m in counts}
+    uniform = len(first) == 1
 
     def total(v):
         return sum(c * float(laws_of[m].equilibrium_headway(m, v)) for m, c in counts.items())
@@ -89,7 +94,7 @@ def ring_flow(models: list, length: float, D: float) -> tuple[np.ndarray, np.nda
     v = _bisect(below, 0.0, top)
     if uniform:
         return np.full(n, length / n - D), np.full(n, v)
-    H = np.array([float(laws_of[m].equilibrium_headway(m, v)) for m in models])
+    H = np.array([float(laws.LAWS[m.law].equilibrium_headway(m, v)) for m in models])
     return H * (gaps / H.sum()), np.full(n, v)
 
 

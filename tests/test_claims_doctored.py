@@ -594,26 +594,45 @@ def test_ext14_follower_stopper_no_jam_before_fails(stored):
     assert_fails("ext14_follower_stopper", t, meta)
 
 
+def test_ext14_pi_saturation_holds(stored):
+    assert_holds("ext14_pi_saturation", *stored("ext14_pi_saturation"))
+
+
+def test_ext14_pi_saturation_a_cut_far_from_sterns_fails(stored):
+    t, meta = stored("ext14_pi_saturation")
+    meta["speed_std_reduction"] = claims.STERN_STD_REDUCTION + claims.ABOUT + 0.01
+    assert_fails("ext14_pi_saturation", t, meta)
+
+
+def stern_controllers(stored):
+    """ext14a's and ext14c's (table, meta), the references of ext14b's claim."""
+    return {name: stored(name) for name in claims.STERN_CONTROLLERS}
+
+
 def test_ext14_davis_holds(stored):
-    assert_holds("ext14_davis", *stored("ext14_davis"), {"ext14_follower_stopper": stored("ext14_follower_stopper")})
+    assert_holds("ext14_davis", *stored("ext14_davis"), stern_controllers(stored))
 
 
-def test_ext14_davis_without_the_follower_stopper_is_open(stored):
+def test_ext14_davis_without_stern_s_controllers_is_open(stored):
     assert holds("ext14_davis", *stored("ext14_davis"))[0] is None
+    refs = stern_controllers(stored)
+    refs.pop("ext14_pi_saturation")
+    assert holds("ext14_davis", *stored("ext14_davis"), refs)[0] is None
 
 
-def test_ext14_davis_better_than_the_follower_stopper_fails(stored):
+@pytest.mark.parametrize("controller", sorted(claims.STERN_CONTROLLERS))
+def test_ext14_davis_better_than_a_stern_controller_fails(stored, controller):
     t, meta = stored("ext14_davis")
-    fs_t, fs = stored("ext14_follower_stopper")
-    fs["speed_std_reduction"] = meta["speed_std_reduction"] - 0.01
-    assert_fails("ext14_davis", t, meta, {"ext14_follower_stopper": (fs_t, fs)})
+    refs = stern_controllers(stored)
+    refs[controller][1]["speed_std_reduction"] = meta["speed_std_reduction"] - 0.01
+    assert_fails("ext14_davis", t, meta, refs)
 
 
 def test_ext14_davis_from_another_state_fails(stored):
     t, meta = stored("ext14_davis")
-    fs_t, fs = stored("ext14_follower_stopper")
-    fs["before_speed_std"] += 1e-12
-    assert_fails("ext14_davis", t, meta, {"ext14_follower_stopper": (fs_t, fs)})
+    refs = stern_controllers(stored)
+    refs["ext14_follower_stopper"][1]["before_speed_std"] += 1e-12
+    assert_fails("ext14_davis", t, meta, refs)
 
 
 def test_ext15_holds(stored):

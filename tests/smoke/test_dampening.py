@@ -16,12 +16,20 @@ def test_ext14_follower_stopper_dissipates_the_jam(figure_table):
     assert np.argmin(meta["after_speed_std_per_vehicle"]) == 0
 
 
+def test_ext14_pi_saturation_dissipates_the_jam(figure_table):
+    table, meta, png = figure_table("ext14_pi_saturation")
+    assert png.stat().st_size > 10_000
+    v = claims.verdict("ext14_pi_saturation", config.from_dict(meta["config"]), table, meta)
+    assert v["holds"], v["evidence"]
+
+
 def test_ext14_davis_damps_less_from_the_same_state(figure_table):
     table, meta, png = figure_table("ext14_davis")
     fs_table, fs_meta, _ = figure_table("ext14_follower_stopper")
+    pi_table, pi_meta, _ = figure_table("ext14_pi_saturation")
     assert png.stat().st_size > 10_000
     v = claims.verdict("ext14_davis", config.from_dict(meta["config"]), table, meta,
-                       {"ext14_follower_stopper": (fs_table, fs_meta)})
+                       {"ext14_follower_stopper": (fs_table, fs_meta), "ext14_pi_saturation": (pi_table, pi_meta)})
     assert v["holds"], v["evidence"]
     # the two runs are one run until t_on: the same rows, bit for bit (at t_on itself the state, not the acceleration
     # applied from t_on on, which is the engaged law's)
