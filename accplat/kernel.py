@@ -22,6 +22,10 @@ State of vehicle n (1-based in the paper, 0-based here) at step t:
     v[n]  speed;   a[n]  actual acceleration (a state variable only when tau > 0).
 The leader (n = 0 in the paper) is its speed v_lead, driven by a per-step acceleration array.
 
+A law with a state of its own (laws.STATEFUL: pi_saturation) is called through `_command_state` with its state,
+kept per vehicle from when the law starts, and with the running mean of the vehicle's own speed where it reads one
+(PARAM_MEAN_STEPS); the lanes keep both in arrays present only in a chunk with such a law.
+
 Per-vehicle parameter columns (PARAM_* indices into each run's (vehicles, columns) parameter matrix): the law id,
 its feed-forward delay in steps, a_max, b_max, tau, xi and the law's coefficients (t_d enters as an integer number
 of steps per vehicle, `delay_steps`). A uniform platoon has equal rows; a mixed one (per-vehicle overrides) does not,

@@ -68,9 +68,14 @@ def random_law_row(rng, name, row, huge=False):
         values.update(delta=(1.0, 2.0, 3.0, 4.0, 3.5, 4.25)[int(values["a_idm"] * 1e6) % 6])
     elif name == "ovm":
         values.update(a_ov=rng.uniform(0.5, 3.0))
+    elif name == "follower_stopper":
+        values.update(U=rng.uniform(5.0, 30.0), t_v=rng.uniform(0.05, 1.0))
+    elif name == "pi_saturation":  # a window the 20 s runs fill, so that the running sum drops its oldest speeds
+        values.update(W_U=rng.uniform(1.0, 10.0), dx_s0=rng.uniform(2.0, 6.0), t_v=rng.uniform(0.05, 1.0))
     model = SimpleNamespace(law=name, **values)
     row[kernel.PARAM_LAW] = laws.kernel_id(model)
     row[kernel.PARAM_C0:kernel.PARAM_C0 + laws.N_COEF] = laws.coefficient_row(model)
+    row[kernel.PARAM_MEAN_STEPS] = round(laws.mean_window(model) / 0.01)
     if huge:
         row[kernel.PARAM_C0] = 500.0
     return row
@@ -159,7 +164,9 @@ def test_lanes_match_scalar_bit_for_bit_for_every_law(case):
     assert_same(run("lanes", batch, a_lead, **options), want)
     assert set(batch[0][:, kernel.PARAM_LAW].astype(int)) == set(laws.KERNEL_ID.values())  # every command
     assert (batch[0][:, kernel.PARAM_FF_STEPS] > 0).any()
-    assert (want["status"] == kernel.STATUS_OK).any() and (want["status"] == kernel.STATUS_COLLIDED).any()
+    assert (want["status"] == kernel.STATUS_COLLIDED).any()
+    if options.get("floor", True):  # without the floor, vehicles reverse into each other: every run may collide
+        assert (want["status"] == kernel.STATUS_OK).any()
 
 
 def with_noise(rng, params, share=0.7, dt=0.01):
