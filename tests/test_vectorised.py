@@ -54,12 +54,19 @@ from accplat import kernel, laws
 out = {}
 for (law, command), law_id in laws.KERNEL_ID.items():  # each command's lanes loop alone: a constant id, one arm
     name = law if command == "command" else f"{law}.{command}"
-    src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({law_id}, lp, st, me, pme, front)\\n"
-    ns = dict(_lanes_law=kernel._lanes_law)
+    u, f, i = kernel.numba.types.uint64, kernel.numba.types.float64, kernel.numba.types.int64
+    a = f[::1]
+    if law_id in laws.STATEFUL:  # a law with a state: its own loop, in a function the chunk calls
+        src = (f"def one(lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, n_in, at):\\n"
+               f"    _lanes_state_dispatch({law_id}, False, lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, "
+               f"n_in, at)\\n")
+        sig = (a, a, u, u, u, a, u, f, a, u, i, i, i)
+    else:
+        src = f"def one(lp, st, me, pme, front):\\n    _lanes_law({law_id}, lp, st, me, pme, front)\\n"
+        sig = (a, a, u, u, u)
+    ns = dict(_lanes_law=kernel._lanes_law, _lanes_state_dispatch=kernel._lanes_state_dispatch)
     exec(src, ns)
     fn = kernel.njit(**dict(kernel.JIT, cache=False))(ns["one"])
-    u = kernel.numba.types.uint64
-    sig = (kernel.numba.types.float64[::1],) * 2 + (u, u, u)
     fn.compile(sig)
     # the compiled function itself: its block up to the next symbol (the CPython wrapper, which calls the NRT)
     asm = fn.inspect_asm(sig).split("\\t.globl\\t")[1]
