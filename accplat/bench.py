@@ -67,8 +67,13 @@ LAW_MODELS = {
     "cacc": dict(MODELS["simple"], law="cacc", kappa=0.5, theta=0.1),
     "idm": dict(model="simple", law="idm", b_max=9.0),
     "ovm": dict(model="simple", law="ovm", a_ov=2.0),
+    "follower_stopper": dict(model="simple", law="follower_stopper", U=20.0),
+    "pi_saturation": dict(model="simple", law="pi_saturation"),
 }
 LAW_V0 = {"ovm": 10.0}
+# The laws the single-run rows time against `_plain_reference`, a loop with no room for a law's own state: those
+# without one.
+SINGLE_RUN_LAWS = tuple(law for law in LAW_MODELS if law not in ("pi_saturation",))
 # The single-run rows take LAW_MODELS with these changes: the plain loop they are timed against has no delay line
 # for cacc's feed-forward (theta = 0: the predecessor's acceleration of the same step).
 SINGLE_RUN_OVERRIDES = {"cacc": dict(theta=0.0)}
@@ -233,16 +238,16 @@ def _plain_reference(command):
 
 
 def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
-    """Per law (simple actuator, 10 vehicles, 300 s; SINGLE_RUN_OVERRIDES): the single-run path
-    (`simulate.run_trajectory`, every step recorded: what `accplat simulate` and every recording run) against
-    `_plain_reference` (compiled first; its allocation of the recorded arrays included; it records what the path
-    records), in vehicle-steps/s on one core, interleaved round by round, each timing at least
+    """Per law without a state (SINGLE_RUN_LAWS; simple actuator, 10 vehicles, 300 s; SINGLE_RUN_OVERRIDES): the
+    single-run path (`simulate.run_trajectory`, every step recorded: what `accplat simulate` and every recording
+    run) against `_plain_reference` (compiled first; its allocation of the recorded arrays included; it records what
+    the path records), in vehicle-steps/s on one core, interleaved round by round, each timing at least
     sizes["lanes_min_time"] (0.5 s); and their ratio."""
     from . import laws
 
     _, a_full = square_wave(sizes.get("single_steps", FULL_STEPS))
     out = {}
-    for law in LAW_MODELS:
+    for law in SINGLE_RUN_LAWS:
         exp = experiment(law, a_full.size, **SINGLE_RUN_OVERRIDES.get(law, {}))
         num, p = exp.numerics, simulate.platoon(exp)
         m = config.with_b_max(exp.model)

@@ -106,7 +106,8 @@ def test_run_bench_quick_writes_json(tmp_path):
     for row in result["noise"].values():
         assert row["rate"] > 0 and row["cost"] == pytest.approx(result["kernel"]["simple"]["batch_one_core"] /
                                                                 row["rate"])
-    assert set(result["single_run"]) == set(laws.NAMES)
+    assert set(result["single_run"]) == set(bench.SINGLE_RUN_LAWS) == set(laws.NAMES) - set(
+        n for n in laws.NAMES if hasattr(laws.LAWS[n], "STATE"))
     for row in result["single_run"].values():  # the path and the plain loop, each timed, and their ratio
         assert row["path"] > 0 and row["plain"] > 0 and row["ratio"] == pytest.approx(row["path"] / row["plain"])
     assert {"load_average_at_start", "load_average_at_end", "other_processes_cpus"} <= set(result["machine"])
@@ -192,7 +193,7 @@ def test_the_laws_and_start_up_targets():
     assert verdicts["accplat reproduce, everything current"] is True
 
 
-@pytest.mark.parametrize("law", sorted(bench.LAW_MODELS))
+@pytest.mark.parametrize("law", sorted(bench.SINGLE_RUN_LAWS))
 def test_the_plain_reference_gives_the_single_run_paths_numbers(law):
     """The single-run benchmark's plain loop does the path's work: every recorded H, v, a and position of a
     uniform platoon with the simple actuator, the leader's speed and position and the summaries are the
