@@ -361,7 +361,7 @@ def reproduce(force: Annotated[bool, typer.Option(
     from . import experiments
 
     start = time.perf_counter()
-    entries = []
+    done = []
     for name in experiments.reproduce_order(experiments.available()):
         exp, result = _run_one(name, [], force)
         _report(name, result)
@@ -369,7 +369,10 @@ def reproduce(force: Annotated[bool, typer.Option(
         if experiments.has_figure(exp):
             figure, drawn = experiments.plot(exp, STATE["results"], result.stored, force=force)
             typer.echo(f"{name}: figure -> {figure}" if drawn else f"{name}: figure current, kept {figure}")
-        entries.append(experiments.manifest_entry(exp, result, figure))
+        done.append((exp, result, figure))
+    # the verdicts once every table is in, so that a claim that compares with another experiment's table (ext14b
+    # with ext14a's, which comes after it by name) finds it
+    entries = [experiments.manifest_entry(exp, result, figure) for exp, result, figure in done]
     path = experiments.write_manifest(STATE["results"], entries)
     typer.echo(f"reproduce: done in {time.perf_counter() - start:.1f} s; manifest -> {path}")
 
