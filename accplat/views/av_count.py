@@ -18,6 +18,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     the last window (solid), against the number of controlled vehicles."""
     t = table.sort_values("controlled")
     fig, ax = new_figure()
+    fig.subplots_adjust(right=0.88)  # room for the right axis' label
     right = ax.twinx()
     n = t["controlled"]
     for when, style in (("before", "--"), ("after", "-")):

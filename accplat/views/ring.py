@@ -50,7 +50,8 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         t_on = meta["engage_at"]
         ax.axvspan(t_on - exp.sweep.window, t_on, color="0.5", alpha=0.08, lw=0)
         ax.axvline(t_on, color="k", lw=1.2, ls="--")
-        ax.text(t_on, exp.road.length * 1.01, " t_on", fontsize=8, va="bottom")
+        ax.text(t_on, exp.road.length * 0.98, " t_on", fontsize=8, va="top", ha="left",
+                bbox=dict(facecolor="white", edgecolor="none", alpha=0.8, pad=1))
     zoom.set_title(f"the last {t_end - t_zoom:.0f} s, every vehicle's path", fontsize=8)
     finish(fig, ax, exp, meta, out, _readings_text(meta) + _dampening_text(meta))
 
@@ -61,7 +62,7 @@ def _dampening_text(meta: dict) -> str:
         return ""
     b, a = (lambda key: meta[f"before_{key}"]), (lambda key: meta[f"after_{key}"])
     return (f" Before t_on = {meta['engage_at']:g} s -> last window: speed std {b('speed_std'):.2f} -> "
-            f"{a('speed_std'):.2f} m/s ({meta['speed_std_reduction']:+.0%} reduction), braking events "
+            f"{a('speed_std'):.2f} m/s ({meta['speed_std_reduction']:.0%} less), braking events "
             f"{b('braking_events_per_vehicle_hour'):.0f} -> {a('braking_events_per_vehicle_hour'):.0f} per vehicle-h, "
             f"mean speed {b('mean_speed'):.2f} -> {a('mean_speed'):.2f} m/s, throughput "
             f"{b('throughput_veh_h'):.0f} -> {a('throughput_veh_h'):.0f} veh/h, positive work "
