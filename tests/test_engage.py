@@ -226,3 +226,39 @@ def test_the_dampening_readings_of_a_uniform_flow():
     assert r["throughput_veh_h"] == pytest.approx(n / L * u * 3600.0, rel=0.01)
     assert r["positive_work_j_kg_km"] == 0.0
     assert set(r) == set(road.DAMPENING_READINGS)
+
+
+# --- av_count (ext15): its template and counts ---------------------------------------------------------------
+
+
+def av_count(vehicles, **sweep):
+    raw = dict(kind="av_count", road=dict(kind="ring", length=88.0),
+               model=dict(law="idm", a_max=3.0, b_max=9.0, vehicles=8, D=5.0),
+               numerics=dict(dt=DT, duration=40.0), perturbation=dict(vehicle=1, dx=-0.5), vehicles=vehicles,
+               sweep=dict(window=10.0, **sweep))
+    return config.resolve(raw, "av-count-test")
+
+
+@pytest.mark.parametrize("vehicles, sweep, message", [
+    ([dict(index=1, **FS)], {}, r"^vehicles: an av_count experiment has exactly one \[\[vehicles\]\] table, index = 1 "
+                                r"with engage_at > 0"),
+    ([dict(index=2, engage_at=20.0, **FS)], {}, r"^vehicles: an av_count experiment"),
+    ([dict(index=1, engage_at=20.0, **FS)], dict(counts=[0, 9]), r"^sweep.counts = 9.0: allowed whole numbers from 0 "
+                                                                   r"\(none\) to model.vehicles = 8"),
+    ([dict(index=1, engage_at=20.0, **FS)], dict(counts=[1, 1]), r"^sweep.counts = \[1.0, 1.0\]: values must differ"),
+    ([dict(index=1, engage_at=5.0, **FS)], {}, r"^sweep.window = 10.0 is out of range: allowed <= "
+                                               r"vehicles\[0\].engage_at = 5.0 s"),
+])
+def test_a_bad_av_count_is_refused_in_one_line(vehicles, sweep, message):
+    with pytest.raises(ConfigError, match=message):
+        av_count(vehicles, **sweep)
+
+
+def test_av_count_spreads_the_controlled_vehicles_evenly():
+    from accplat.kinds import av_count as kind
+
+    assert kind.positions(22, 1) == [1] and kind.positions(22, 2) == [1, 12] and kind.positions(22, 4) == [1, 6, 12, 17]
+    exp = av_count([dict(index=1, engage_at=20.0, **FS)])
+    placed = kind.placed(exp, 4)
+    assert [o.first for o in placed] == [1, 3, 5, 7] and all(o.values == exp.vehicles[0].values for o in placed)
+    assert kind.placed(exp, 0) == ()
