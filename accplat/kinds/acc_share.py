@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 
 from ..config import ConfigError, Experiment, Vehicles, numbers
-from .common import Progress, no_progress
+from .common import Progress, check_placements, no_progress
 
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
     import pandas as pd
@@ -33,13 +33,7 @@ def check(exp: Experiment) -> None:
     if len(exp.vehicles) != 1 or (exp.vehicles[0].first, exp.vehicles[0].last) != (1, 1):
         raise ConfigError("vehicles: an acc_share experiment has exactly one [[vehicles]] table, index = 1, the ACC "
                           "vehicle that the sweep places at every m-th position")
-    sw: Sweep = exp.sweep
-    n = exp.model.vehicles
-    for m in sw.spacing:
-        if m != int(m) or m > n:
-            raise ConfigError(f"sweep.spacing = {m!r}: allowed whole numbers from 0 (no ACC) to model.vehicles = {n}")
-    if len(set(sw.spacing)) != len(sw.spacing):
-        raise ConfigError(f"sweep.spacing = {list(sw.spacing)}: values must differ")
+    check_placements(exp, "spacing", "no ACC")
 
 
 def corners(exp: Experiment) -> list[dict]:

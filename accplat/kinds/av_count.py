@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from .. import road
 from ..config import ConfigError, Experiment, Vehicles, integer, number, numbers
-from .common import Progress, no_progress
+from .common import Progress, check_placements, no_progress
 
 if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
     import pandas as pd
@@ -38,13 +38,8 @@ def check(exp: Experiment) -> None:
             or exp.vehicles[0].engage_at <= 0.0):
         raise ConfigError("vehicles: an av_count experiment has exactly one [[vehicles]] table, index = 1 with "
                           "engage_at > 0, the controlled vehicle that the sweep places round the ring")
+    check_placements(exp, "counts", "none")
     sw: Sweep = exp.sweep
-    n = exp.model.vehicles
-    for c in sw.counts:
-        if c != int(c) or c > n:
-            raise ConfigError(f"sweep.counts = {c!r}: allowed whole numbers from 0 (none) to model.vehicles = {n}")
-    if len(set(sw.counts)) != len(sw.counts):
-        raise ConfigError(f"sweep.counts = {list(sw.counts)}: values must differ")
     if sw.window > exp.vehicles[0].engage_at:
         raise ConfigError(f"sweep.window = {sw.window!r} is out of range: allowed <= vehicles[0].engage_at = "
                           f"{exp.vehicles[0].engage_at!r} s")

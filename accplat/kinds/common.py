@@ -23,6 +23,17 @@ class Ensemble:
                                                    "answer where there is no noise)")
 
 
+def check_placements(exp: Experiment, field: str, zero: str) -> None:
+    """The kinds that place a [[vehicles]] template among the platoon (acc_share's spacings, av_count's counts):
+    sweep.`field` holds whole, distinct numbers from 0 (`zero`: what 0 means) to the platoon's length."""
+    values, n = getattr(exp.sweep, field), exp.model.vehicles
+    for m in values:
+        if m != int(m) or m > n:
+            raise ConfigError(f"sweep.{field} = {m!r}: allowed whole numbers from 0 ({zero}) to model.vehicles = {n}")
+    if len(set(values)) != len(values):
+        raise ConfigError(f"sweep.{field} = {list(values)}: values must differ")
+
+
 def check_members(exp: Experiment, members: int | None = None, where: str = "sweep.members") -> None:
     """Members (the sweep's, or `members`) need something random to differ in: noise or a lossy link."""
     m = exp.sweep.members if members is None else members
