@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import baselines, config, kernel, leaders, simulate, store
+from . import baselines, config, kernel, laws, leaders, simulate, store
 from .config import Perturbation
 
 DT = 0.01
@@ -73,7 +73,7 @@ LAW_MODELS = {
 LAW_V0 = {"ovm": 10.0}
 # The laws the single-run rows time against `_plain_reference`, a loop with no room for a law's own state: those
 # without one.
-SINGLE_RUN_LAWS = tuple(law for law in LAW_MODELS if law not in ("pi_saturation",))
+SINGLE_RUN_LAWS = tuple(law for law in LAW_MODELS if not hasattr(laws.LAWS[law], "STATE"))
 # The single-run rows take LAW_MODELS with these changes: the plain loop they are timed against has no delay line
 # for cacc's feed-forward (theta = 0: the predecessor's acceleration of the same step).
 SINGLE_RUN_OVERRIDES = {"cacc": dict(theta=0.0)}
@@ -243,7 +243,6 @@ def _single_run(sizes: dict, repeats: int, notes: list) -> dict:
     run) against `_plain_reference` (compiled first; its allocation of the recorded arrays included; it records what
     the path records), in vehicle-steps/s on one core, interleaved round by round, each timing at least
     sizes["lanes_min_time"] (0.5 s); and their ratio."""
-    from . import laws
 
     _, a_full = square_wave(sizes.get("single_steps", FULL_STEPS))
     out = {}

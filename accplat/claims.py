@@ -564,7 +564,7 @@ def _throughput_step(e: Experiment) -> float:
     return 3600.0 / e.sweep.window
 
 
-def _dampening_evidence(meta: dict) -> str:
+def dampening_evidence(meta: dict) -> str:
     """Before -> after, the readings a wave-dampening study reports."""
     b, a = (lambda k: meta[f"before_{k}"]), (lambda k: meta[f"after_{k}"])
     return (f"speed std {b('speed_std'):.2f} -> {a('speed_std'):.2f} m/s ({meta['speed_std_reduction']:.0%} less), "
@@ -588,7 +588,7 @@ def _stern_controller(e: Experiment, meta: dict, controller: str) -> dict:
                       f"standard deviation by about {STERN_STD_REDUCTION:.0%}, as in their field experiment, nearly "
                       "ends the braking events and keeps the throughput",
                 holds=bool(jammed and abs(cut - STERN_STD_REDUCTION) <= ABOUT and braking and flow),
-                evidence=f"jammed before t_on (speed std > {JAMMED_STD:g} m/s): {jammed}; " + _dampening_evidence(meta)
+                evidence=f"jammed before t_on (speed std > {JAMMED_STD:g} m/s): {jammed}; " + dampening_evidence(meta)
                          + f" (throughput resolution {_throughput_step(e):.0f} veh/h)")
 
 
@@ -621,7 +621,7 @@ def _ext14_davis(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> di
         versus = f"; from the same state at t_on ({same_start}): " + ", ".join(
             f"{label} {r['speed_std_reduction']:.0%} less" for label, r in refs.items())
     return dict(claim="ext08's Davis vehicle (h = 8 s) also damps the jam, by more than 30 % but less than either of "
-                      "Stern et al.'s controllers", holds=holds, evidence=_dampening_evidence(meta) + versus)
+                      "Stern et al.'s controllers", holds=holds, evidence=dampening_evidence(meta) + versus)
 
 
 def _ext15(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:

@@ -102,6 +102,18 @@ def _clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
+@njit(inline="always", **JIT)
+def _speed_after(v_old, acceleration, dt, noisy, increment, speed_floor):
+    """A speed one step on, by Euler (`noisy`: Euler-Maruyama, v + a dt + sigma_a sqrt(dt) z, `increment` the last
+    term), floored at 0 where `speed_floor` is set."""
+    v_new = v_old + acceleration * dt
+    if noisy:
+        v_new += increment
+    if speed_floor and v_new < 0.0:
+        v_new = 0.0
+    return v_new
+
+
 @njit(**JIT)
 def _is_mixed(p, nd):
     """Whether the vehicles of one run differ in any parameter or delay (p: (vehicles, columns), nd: (vehicles,))."""
@@ -390,13 +402,10 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         new_lead = v_lead + a_lead[step] * dt
         if speed_floor and new_lead < 0.0:
             new_lead = 0.0
-        if on_ring and semi_implicit:  # vehicle N-1's new speed, computed as the loop below computes it
+        if on_ring and semi_implicit:  # vehicle N-1's new speed, as the loop below computes it
             last = n_veh - 1
-            v_front = v[last] + acting[last] * dt
-            if accel_noise:
-                v_front += p[last, PARAM_Q_A] * z_a[last]
-            if speed_floor and v_front < 0.0:
-                v_front = 0.0
+            v_front = _speed_after(v[last], acting[last], dt, accel_noise, p[last, PARAM_Q_A] * z_a[last],
+                                   speed_floor)
         elif on_ring:  # explicit order: vehicle N-1's speed at t (it is advanced last, below)
             v_front = v[n_veh - 1]
             x_lead += v[0] * dt
@@ -406,11 +415,7 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         t = (step + 1) * dt
         for i in range(n_veh):
             v_old = v[i]
-            v_new = v_old + acting[i] * dt
-            if accel_noise:  # Euler-Maruyama: v + a dt + sigma_a sqrt(dt) xi
-                v_new += p[i, PARAM_Q_A] * z_a[i]
-            if speed_floor and v_new < 0.0:
-                v_new = 0.0
+            v_new = _speed_after(v_old, acting[i], dt, accel_noise, p[i, PARAM_Q_A] * z_a[i], speed_floor)
             # explicit: headway and speed advance with the speeds at t; semi-implicit: speeds first
             H[i] += (v_front - (v_new if semi_implicit else v_old)) * dt
             v_front = v_new if semi_implicit else v_old
@@ -679,7 +684,7 @@ def _lanes_link_step(sent, vehicle, degrade, keys, nlp, st, npme, nzme, front):
 
 
 @njit(inline="always", **JIT)
-def _lanes_start(start_state, lp, st, me, pme, front, ls, lsme):
+def _lanes_start(start_state, lp, st, me, pme, ls, lsme):
     """A law with a state starts, every lane: its state from the state at hand into ls[lsme ...] (one row of LANES
     per state variable)."""
     ahead = me - _BLOCK
@@ -723,7 +728,7 @@ _lanes_state_dispatch = njit(**INLINE)(_generated(
     "_lanes_state_dispatch", "def _lanes_state_dispatch(law, start, lp, st, me, pme, front, ls, lsme, dt, speeds, "
     "sme, n_w, n_in, at):\n" + "".join(
         f"    if law == {i}:\n        if start:\n"
-        f"            _lanes_start(start_{i}, lp, st, me, pme, front, ls, lsme)\n"
+        f"            _lanes_start(start_{i}, lp, st, me, pme, ls, lsme)\n"
         f"        _lanes_command_state(law_{i}, lp, st, me, pme, front, ls, lsme, dt, speeds, sme, n_w, n_in, at)\n"
         for i in laws.STATEFUL)
     + "    return\n",

@@ -93,7 +93,7 @@ def simulate(alpha, k, h, a_max, v_max, tau, td_steps, xi, x0, v0, a0, x_lead0, 
     before t = 0 holds the clipped command of the initial state (A - xi a(0), with a_front the predecessor's a(0),
     0 for the leader's) instead of zeros.
 
-    ring_length: a ring of that circumference instead of the open road (explicit order only): follower 1 follows
+    ring_length: a ring of that circumference instead of the open road (either order): follower 1 follows
     follower N, whose front is at x_N + ring_length; the leader's arguments are then unused. Follower 1 reads what
     follower N applied during the step ff_steps before, or during the previous step when ff_steps = 0 (follower N's
     command of the step comes after follower 1's). With semi_implicit on a ring every speed advances first, then

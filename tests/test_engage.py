@@ -262,3 +262,13 @@ def test_av_count_spreads_the_controlled_vehicles_evenly():
     placed = kind.placed(exp, 4)
     assert [o.first for o in placed] == [1, 3, 5, 7] and all(o.values == exp.vehicles[0].values for o in placed)
     assert kind.placed(exp, 0) == ()
+
+
+def test_a_ring_whose_window_does_not_fit_before_t_on_is_refused():
+    with pytest.raises(ConfigError, match=r"^sweep.window = 20.0 is out of range: allowed <= the first engage_at = "
+                                          r"10.0 s"):
+        config.resolve(dict(kind="ring", road=dict(kind="ring", length=88.0),
+                            model=dict(law="idm", a_max=3.0, b_max=9.0, vehicles=8, D=5.0),
+                            numerics=dict(dt=DT, duration=40.0), perturbation=dict(vehicle=1, dx=-0.5),
+                            vehicles=[dict(index=1, engage_at=10.0, **FS)], sweep=dict(every=10, window=20.0)),
+                       "t")

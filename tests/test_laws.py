@@ -14,7 +14,7 @@ from accplat.config import ConfigError
 # equilibrium speeds inside each law's range (follower_stopper's default U is 15 m/s)
 V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0, "follower_stopper": 10.0, "pi_saturation": 10.0}
 SWITCHING = ("follower_stopper",)  # laws whose equilibrium lies on the switch between two branches
-STATEFUL = tuple(n for n in laws.NAMES if hasattr(laws.LAWS[n], "STATE"))  # laws with a state: no four partials
+STATEFUL = tuple(laws.KERNEL_COMMANDS[i][0] for i in laws.STATEFUL)  # laws with a state: no four partials
 
 
 def model(law, **values):

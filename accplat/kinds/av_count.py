@@ -90,7 +90,3 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         progress(j + 1, len(sw.counts))
     table = pd.DataFrame(rows)
     return table, dict(kernel_runs=len(rows), engage_at=t_on)
-
-
-# the readings' columns, both windows
-COLUMNS = tuple(f"{w}_{key}" for w in ("before", "after") for key in road.DAMPENING_READINGS)

@@ -90,9 +90,6 @@ def command(g_l, inv_gap, v_catch, inv_gamma, dx_s0, inv_ts, inv_tv, c7, H, v, v
                          0.0, 0.0)[0]
 
 
-INLINED = ()
-
-
 def equilibrium_headway(m, v):
     """Behind a vehicle at its own speed v, with U = v_cmd = v: every gap up to g_l holds (v_target = U there, and
     the blend is v), a continuum; g_l, the largest, is returned."""

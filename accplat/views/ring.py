@@ -57,16 +57,13 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
 
 
 def _dampening_text(meta: dict) -> str:
-    """The readings before and after the controller engages, as one sentence (empty without one)."""
+    """The readings before and after the controller engages, as the claims' evidence gives them (empty without
+    one)."""
     if meta.get("engage_at") is None or "before_speed_std" not in meta:
         return ""
-    b, a = (lambda key: meta[f"before_{key}"]), (lambda key: meta[f"after_{key}"])
-    return (f" Before t_on = {meta['engage_at']:g} s -> last window: speed std {b('speed_std'):.2f} -> "
-            f"{a('speed_std'):.2f} m/s ({meta['speed_std_reduction']:.0%} less), braking events "
-            f"{b('braking_events_per_vehicle_hour'):.0f} -> {a('braking_events_per_vehicle_hour'):.0f} per vehicle-h, "
-            f"mean speed {b('mean_speed'):.2f} -> {a('mean_speed'):.2f} m/s, throughput "
-            f"{b('throughput_veh_h'):.0f} -> {a('throughput_veh_h'):.0f} veh/h, positive work "
-            f"{b('positive_work_j_kg_km'):.0f} -> {a('positive_work_j_kg_km'):.0f} J/(kg km).")
+    from ..claims import dampening_evidence
+
+    return f" Before t_on = {meta['engage_at']:g} s -> the last window: " + dampening_evidence(meta) + "."
 
 
 def _readings_text(meta: dict) -> str:
