@@ -39,7 +39,8 @@ from typing import Any
 
 from .config import ConfigError, Leader, Numerics  # standard library and NumPy: no numba, no matplotlib
 
-__all__ = ["ConfigError", "Result", "Trajectory", "dotted", "load", "run", "simulate", "stability"]
+__all__ = ["Calibration", "ConfigError", "Result", "Trajectory", "calibrate", "dotted", "load", "run", "simulate",
+           "stability"]
 
 # The top-level keys an override may set without a section (config.apply_overrides).
 TOP_LEVEL_KEYS = ("title", "caption", "vehicles")
@@ -391,3 +392,141 @@ def stability(alpha: float | None = None, k: float | None = None, h: float | Non
         tm = float(st.tau_max(model.alpha, model.k, model.h, model.xi))
         out["tau_max_at_td0"] = None if tm != tm else tm
     return out
+
+
+# ---------------------------------------------------------------------------------------------- calibrate
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """A stored calibration (kind `calibration`, `accplat calibrate`): `report` is what `--json` prints (the
+    fitted `parameters`, `rmse_gap` [m], `rmse_speed` [m/s], `uncertainty`, `validation`, `string_stable`,
+    `peak_gain`, `evaluations`, `seconds`, ...; on a ring the `readings`, `distance` and `reached`); `table` the
+    measured and fitted series (on a ring the best run's time series); `path`, `hash`, `cache_hit`, `recording` as
+    a Result's."""
+
+    report: dict
+    table: Any  # pandas.DataFrame
+    path: Path
+    hash: str
+    cache_hit: bool
+    recording: Path | None
+    config: dict = field(repr=False)
+
+    def __repr__(self) -> str:
+        """One line: the parameters and the fit's error."""
+        r = self.report
+        fitted = ", ".join(f"{k}={v:.4g}" for k, v in r["parameters"].items())
+        error = (f"rmse_gap={r['rmse_gap']:.4g} m" if "rmse_gap" in r else
+                 f"distance={r['distance']}, reached={r['reached']}")
+        return f"Calibration({fitted}; {error}; hash={self.hash!r}, cache_hit={self.cache_hit})"
+
+
+def _pairs_text(value: Any, where: str) -> str:
+    """A dict ({"alpha": (0.1, 2)} or {"wave_speed_kmh": -20}) or its text ("alpha=0.1:2") as the text."""
+    if value is None:
+        return ""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, dict):
+        return ",".join(f"{k}={':'.join(map(repr, map(float, v))) if isinstance(v, (list, tuple)) else v}"
+                        for k, v in value.items())
+    raise ConfigError(f"{where} = {value!r}: allowed a dict or NAME=VALUE text")
+
+
+def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | list[str], *, bounds: Any = None,
+                       objective: str = "gap", follower: int = 0, validate: float = 0.0, columns: Any = None,
+                       seed: int = 0, ring: float | None = None, vehicles: int | None = None, target: Any = None,
+                       options: dict[str, Any] | None = None) -> dict:
+    """The raw `calibration` config that `accplat calibrate` and `calibrate` run (arguments as `calibrate`'s).
+    A trace fit's model.vehicles is the trace's fitted followers and its numerics.duration the trace's span unless
+    given; a ring fit starts from the uniform flow with vehicle 1 set back 0.5 m (ext07's perturbation) and runs
+    900 s unless given."""
+    import dataclasses
+
+    import numpy as np
+
+    from . import calibrate as cal
+    from .kinds.calibration import Sweep
+
+    fit_text = fit if isinstance(fit, str) else ",".join(fit)
+    sweep = dict(fit=fit_text, bounds=_pairs_text(bounds, "bounds"), objective=objective, follower=follower,
+                 validate=validate, columns=_pairs_text(columns, "columns"), seed=seed,
+                 target=_pairs_text(target, "target"))
+    raw: dict = dict(kind="calibration", model=dict(law=law), numerics={}, sweep=sweep)
+    sweep_keys = {f.name for f in dataclasses.fields(Sweep)}
+    numerics = {f.name for f in dataclasses.fields(Numerics)}
+    for key, value in (options or {}).items():
+        if "__" in key:
+            section, _, name = key.partition("__")
+            if section not in ("model", "numerics", "perturbation", "sweep") or not name or "__" in name:
+                raise ConfigError(f"{key}: unknown keyword; section__key takes a section of model, numerics, "
+                                  "perturbation, sweep")
+            raw.setdefault(section, {})[name] = value
+        elif key in sweep_keys:
+            sweep[key] = value
+        elif key in numerics:
+            raw["numerics"][key] = value
+        else:
+            raw["model"][key] = value
+    if ring is not None:
+        if trace is not None:
+            raise ConfigError("trace: a ring calibration fits ring readings (target), not a trace; leave one out")
+        raw["road"] = dict(kind="ring", length=ring)
+        raw["model"].setdefault("vehicles", 22 if vehicles is None else vehicles)
+        raw.setdefault("perturbation", {}).setdefault("dx", -0.5)
+        raw["numerics"].setdefault("duration", 900.0)
+        return raw
+    if trace is None:
+        raise ConfigError("trace: give the measured trace to fit (CSV or Parquet), or ring=LENGTH for a ring fit")
+    if vehicles is not None:
+        raise ConfigError("vehicles: a trace fit simulates the trace's followers; vehicles is for a ring")
+    sweep["trace"] = str(trace)
+    if not isinstance(follower, int) or isinstance(follower, bool) or follower < 0:
+        raise ConfigError(f"follower = {follower!r}: allowed an integer >= 0 (0: every follower)")
+    tr = cal.read_trace(Path(trace), cal.parse_columns(sweep["columns"]))
+    if follower >= tr.vehicles:
+        raise ConfigError(f"follower = {follower}: the trace has followers 1..{tr.vehicles - 1}")
+    raw["model"].setdefault("vehicles", tr.vehicles - 1 if follower == 0 else 1)
+    first = tr.time[int(np.flatnonzero(~np.isnan(tr.position[:, max(follower, 1)]))[0])]
+    raw["numerics"].setdefault("duration", float(tr.time[-1] - first))
+    return raw
+
+
+@_one_line_errors
+def calibrate(trace: str | os.PathLike | None = None, *, law: str = "davis", fit: str | list[str] = "",
+              bounds: Any = None, objective: str = "gap", follower: int = 0, validate: float = 0.0,
+              columns: Any = None, seed: int = 0, ring: float | None = None, vehicles: int | None = None,
+              target: Any = None, results_dir: str | os.PathLike | None = None, force: bool = False,
+              record: bool = True, yes: bool = False, **options: Any) -> Calibration:
+    """Fit `law`'s parameters `fit` (["alpha", "k", "h"] or "alpha,k,h") to a measured trace, as `accplat
+    calibrate TRACE` does, and store the fit as a `calibration` table (results_dir/calibrate/<hash>.parquet, the
+    trace's sha256 in its config): the same fit again is a cache hit.
+
+    `trace`: CSV or Parquet, columns time, vehicle (0 = the leader), position, speed (`columns`: {"speed":
+    "Speed1"} where they are named otherwise). `bounds`: {"alpha": (0.1, 3)} (default: each parameter's declared
+    fit range). `objective`: gap, speed or mixed. `follower`: 0 fits every follower with one parameter set behind
+    the recorded leader, n fits vehicle n behind the recorded vehicle n - 1. `validate`: the share of the trace
+    held back at its end. `seed`: the search's and the bootstrap's. A ring fit instead: `ring` (the circumference
+    [m]), `vehicles`, and `target` ({"wave_speed_kmh": -20}). `options`: the search's settings (popsize, maxiter,
+    tol, polish, bootstrap, segment, tolerance, every, window), any [numerics] field, any model parameter (D,
+    a_max, ...), or section__key. Errors are ConfigErrors with the CLI's one-line message.
+    """
+    from . import config, experiments
+
+    raw = calibration_config(trace, law, fit, bounds=bounds, objective=objective, follower=follower,
+                             validate=validate, columns=columns, seed=seed, ring=ring, vehicles=vehicles,
+                             target=target, options=options)
+    exp = config.resolve(config.apply_overrides(raw, []), "calibrate", base_dir=Path.cwd())
+    result = experiments.run(exp, _results_dir(results_dir), force=force, record=record, yes=yes)
+    table, meta = result.stored.read()
+    report = {k: meta[k] for k in CALIBRATION_REPORT if k in meta}
+    return Calibration(report, table, result.path, result.hash, result.cache_hit, result.recording, exp.to_dict())
+
+
+# The report's keys, in the order `accplat calibrate --json` prints them (the calibration kind's info).
+CALIBRATION_REPORT = ("parameters", "rmse_gap", "rmse_speed", "objective", "objective_value", "uncertainty",
+                      "uncertainty_method", "validation", "string_stable", "peak_gain", "mean_speed", "targets",
+                      "readings", "distance", "reached", "tolerance", "bounds", "at_bounds", "evaluations",
+                      "generations", "polish_iterations", "seconds", "followers", "t0", "t_split", "samples_fit",
+                      "samples_validation", "trace_sha256")

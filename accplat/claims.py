@@ -659,3 +659,73 @@ def verdict(name: str, exp: Experiment, table: pd.DataFrame, meta: dict, others:
     else:
         out = CLAIMS[name](exp, table, meta)
     return dict(out, holds=None if out["holds"] is None else bool(out["holds"]))
+
+
+# --- ext16-ext17: calibration (docs/calibration.md) --------------------------------------------------------------
+
+# ext16's synthetic trace (examples/ext16_trace.py makes it from these): the followers' IDM parameters and the
+# measurement noise of each position [m] and speed [m/s].
+EXT16_TRUTH = dict(a_idm=1.2, b_idm=1.8, T=1.3, s0=2.5, v0=28.0, delta=4.0)
+EXT16_SIGMA_POSITION, EXT16_SIGMA_SPEED = 0.1, 0.05
+EXT16_RECOVERED = 0.01  # the IDM fit's parameters within this share of the truth
+EXT16_MISFIT = 5.0  # a misspecified law's gap RMSE is more than this many times the noise floor
+EXT16_OTHERS = {"ext16_davis": "davis", "ext16_cacc": "cacc", "ext16_ovm": "ovm"}
+
+
+def _gap_noise_floor() -> float:
+    """The RMSE of the gap a perfect fit leaves: two positions' independent noise, sqrt(2) sigma [m]."""
+    return float(np.sqrt(2.0) * EXT16_SIGMA_POSITION)
+
+
+def _ext16_idm(e: Experiment, t: pd.DataFrame, meta: dict, others: dict) -> dict:
+    """ext16 (idm): the law that made the trace recovers its parameters, fits down to the noise floor, and fits the
+    held-back part better than every misspecified law; open without their tables."""
+    truth = {n: EXT16_TRUTH[n] for n in meta["parameters"]}
+    errors = {n: meta["parameters"][n] / truth[n] - 1.0 for n in truth}
+    recovered = all(abs(x) <= EXT16_RECOVERED for x in errors.values())
+    floor = _gap_noise_floor()
+    at_floor = meta["rmse_gap"] <= 1.05 * floor
+    mine = meta["validation"]["rmse_gap"]
+    evidence = (", ".join(f"{n} {meta['parameters'][n]:.4g} (truth {truth[n]:g}, {errors[n]:+.2%})" for n in truth)
+                + f"; RMSE gap {meta['rmse_gap']:.3f} m against the noise floor {floor:.3f} m; validation "
+                  f"{mine:.3f} m")
+    if any(others.get(name) is None for name in EXT16_OTHERS):
+        holds, versus = None, " (compare with the other ext16 fits in the README)"
+    else:
+        theirs = {law: others[name][1]["validation"]["rmse_gap"] for name, law in EXT16_OTHERS.items()}
+        holds = recovered and at_floor and all(mine < v for v in theirs.values())
+        versus = "; the others' validation: " + ", ".join(f"{law} {v:.2f} m" for law, v in theirs.items())
+    return dict(claim=f"fitted to its own synthetic trace, IDM recovers every fitted parameter within "
+                      f"{EXT16_RECOVERED:.0%}, fits down to the measurement noise, and predicts the held-back 30 % "
+                      "better than davis, cacc and ovm", holds=holds, evidence=evidence + versus)
+
+
+def _ext16_misfit(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext16 (davis, cacc, ovm): a law that did not make the trace cannot fit it to the noise."""
+    floor = _gap_noise_floor()
+    ratio = meta["rmse_gap"] / floor
+    return dict(claim=f"{e.model.law} cannot reproduce the IDM trace: its best gap RMSE exceeds {EXT16_MISFIT:g} "
+                      "times the measurement noise",
+                holds=bool(ratio > EXT16_MISFIT),
+                evidence=", ".join(f"{n} = {v:.4g}" for n, v in meta["parameters"].items())
+                + f"; RMSE gap {meta['rmse_gap']:.2f} m = {ratio:.1f} x the noise floor {floor:.3f} m; validation "
+                  f"{meta['validation']['rmse_gap']:.2f} m")
+
+
+SUGIYAMA_WAVE_KMH = -20.0  # Sugiyama et al. (2008): the jam travelled backwards at about 20 km/h
+
+
+def _ext17(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext17: parameters within the searched ranges bring IDM's wave to Sugiyama's speed."""
+    got = (meta.get("readings") or {}).get("wave_speed_kmh")
+    inside = all(lo <= meta["parameters"][n] <= hi for n, (lo, hi) in meta["bounds"].items())
+    fitted = ", ".join(f"{n} = {v:.3g}" for n, v in meta["parameters"].items())
+    return dict(claim=f"within the searched ranges IDM's jam travels at Sugiyama et al.'s {SUGIYAMA_WAVE_KMH:g} "
+                      f"km/h (within {meta['tolerance']:g} km/h)",
+                holds=bool(meta["reached"] and inside and meta["targets"]["wave_speed_kmh"] == SUGIYAMA_WAVE_KMH),
+                evidence=f"{fitted}: wave speed {got:+.2f} km/h" if got is not None else f"{fitted}: no wave")
+
+
+CLAIMS.update(ext16_idm=_ext16_idm, ext16_davis=_ext16_misfit, ext16_cacc=_ext16_misfit, ext16_ovm=_ext16_misfit,
+              ext17=_ext17)
+REFERENCES["ext16_idm"] = tuple(EXT16_OTHERS)

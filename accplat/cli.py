@@ -203,6 +203,14 @@ def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, sc
     from . import experiments
 
     exp = experiments.load_experiment(name, overrides)
+    return exp, _run_loaded(exp, force, yes, scheduler)
+
+
+def _run_loaded(exp, force: bool, yes: bool = False, scheduler: str | None = None):
+    """Run a resolved experiment with a progress bar; return its RunResult."""
+    from . import experiments
+
+    name = exp.name
 
     def report(done, total):
         """Progress from the kind, and the Ctrl-C check."""
@@ -214,7 +222,7 @@ def _run_one(name: str, overrides: list[str], force: bool, yes: bool = False, sc
     with _Interrupts() as interrupts, checking(interrupts.check), _progress() as progress:
         task = progress.add_task(name, total=None)
         result = experiments.run(exp, STATE["results"], force=force, yes=yes, scheduler=scheduler, progress=report)
-    return exp, result
+    return result
 
 
 def _report(name: str, result) -> None:
@@ -702,6 +710,98 @@ def simulate(
     for n, min_h, at, peak, v_lo, v_hi in zip(*(table[c] for c in ("vehicle", "min_headway", "min_headway_time",
                                                                     "peak_abs_a", "min_speed", "max_speed"))):
         typer.echo(f"{n:7d} {min_h:11.4g} {at:9.2f} {peak:8.4f} {v_lo:8.3f} {v_hi:8.3f}")
+
+
+@app.command()
+@user_errors
+def calibrate(
+        trace: Annotated[Optional[Path], typer.Argument(
+            help="The measured trace, CSV (a header line; # comments) or Parquet: columns time [s], vehicle (0 = the "
+                 "leader), position [m] (front bumper), speed [m/s]. Leave it out with --ring.")] = None,
+        law: Annotated[str, typer.Option(help="The law to fit (`accplat laws`).")] = "davis",
+        fit: Annotated[str, typer.Option(help="The parameters to fit, comma-separated, e.g. alpha,k,h.")] = "",
+        bounds: Annotated[str, typer.Option(
+            help="Search ranges NAME=LO:HI,... inside each parameter's declared range (default: its fit range, "
+                 "`docs/calibration.md`).")] = "",
+        objective: Annotated[str, typer.Option(help="The RMSE minimised: gap (default), speed, or mixed (both, "
+                                                    "each over its measured RMS).")] = "gap",
+        follower: Annotated[int, typer.Option(help="0: every follower, one parameter set, behind the recorded "
+                                                   "leader; N: vehicle N alone behind recorded vehicle N-1.")] = 0,
+        validate: Annotated[float, typer.Option(help="Hold back this share of the trace, at its end, and report "
+                                                     "the fit's RMSE there (e.g. 0.3).")] = 0.0,
+        columns: Annotated[str, typer.Option(help="The trace's column names where they differ: "
+                                                  "time=Time,speed=Speed1,...")] = "",
+        seed: Annotated[int, typer.Option(help="The seed of the search and of the bootstrap.")] = 0,
+        ring: Annotated[Optional[float], typer.Option(
+            "--ring", metavar="LENGTH", help="Fit ring readings instead of a trace: a ring of this circumference "
+                                             "[m], with --vehicles and --target.")] = None,
+        vehicles: Annotated[Optional[int], typer.Option(help="Vehicles on the ring (default 22).")] = None,
+        target: Annotated[str, typer.Option(help="Ring readings to reach, NAME=VALUE,..., e.g. "
+                                                 "wave_speed_kmh=-20.")] = "",
+        set_: Annotated[Optional[list[str]], typer.Option(
+            "--set", help="Any other value of the fit's config, e.g. --set model.D=4.5 --set numerics.dt=0.05 "
+                          "--set sweep.popsize=20 (fixed parameters of the law: --set model.v_max=30).")] = None,
+        as_json: Annotated[bool, typer.Option("--json", help="Print the report as one JSON object.")] = False,
+        force: Annotated[bool, typer.Option("--force", help="Fit again even if this fit is stored.")] = False,
+        yes: Annotated[bool, typer.Option("--yes", help="Allow a fit above 2e10 vehicle-steps.")] = False):
+    """Fit a law's parameters to a measured car-following trace (or a ring's readings to a target).
+
+    The leader is driven by its recorded speed (linear between samples); the followers start from their recorded
+    gap and speed and run at the model's dt; the fit minimises the RMSE at the trace's sample times by
+    differential evolution (each generation one kernel batch) and an L-BFGS-B polish. The fit is stored as
+    results/calibrate/<hash>.parquet (the trace's sha256 in its metadata) with a Rerun recording; the report
+    gives the parameters, their bootstrap uncertainty, the RMSEs, the validation RMSE and the fitted law's string
+    stability at the trace's mean speed. docs/calibration.md has the method and its limits.
+    """
+    from . import api, config, experiments
+
+    raw = api.calibration_config(trace, law, fit, bounds=bounds, objective=objective, follower=follower,
+                                 validate=validate, columns=columns, seed=seed, ring=ring, vehicles=vehicles,
+                                 target=target)
+    exp = config.resolve(config.apply_overrides(raw, set_ or []), "calibrate", base_dir=Path.cwd())
+    result = _run_loaded(exp, force, yes)
+    meta = result.stored.meta
+    report = {k: meta[k] for k in api.CALIBRATION_REPORT if k in meta}
+    if as_json:
+        typer.echo(json.dumps(dict(report, table=str(result.path), recording=str(result.recording) if
+                                   result.recording else None, hash=result.hash, cache_hit=result.cache_hit)))
+        return
+    _report("calibrate", result)
+    from .kinds.calibration import names
+
+    width = max(len(n) for n in report["parameters"])
+    unc = report.get("uncertainty") or {}
+    for n in names(exp):
+        u = unc.get(n)
+        typer.echo(f"  {n:>{width}} = {report['parameters'][n]:.6g}" + (f"  +- {u:.2g}" if u is not None else "") +
+                   f"  (searched {report['bounds'][n][0]:g} to {report['bounds'][n][1]:g}"
+                   + (", AT ITS BOUND: the optimum may lie outside" if n in report.get("at_bounds", ()) else "")
+                   + ")")
+    if "rmse_gap" in report:
+        typer.echo(f"RMSE gap {report['rmse_gap']:.4g} m, speed {report['rmse_speed']:.4g} m/s over the fitted "
+                   f"part ({report['samples_fit']} samples)")
+        if report.get("validation"):
+            v = report["validation"]
+            typer.echo(f"validation (the last {v['share']:.0%}): RMSE gap {v['rmse_gap']:.4g} m, speed "
+                       f"{v['rmse_speed']:.4g} m/s")
+        if report.get("string_stable") is not None:
+            typer.echo(f"at the trace's mean speed {report['mean_speed']:.3g} m/s the fitted law is "
+                       f"{'string stable' if report['string_stable'] else 'string UNSTABLE'} (peak gain "
+                       f"{report['peak_gain']:.4f})")
+        typer.echo(f"uncertainty: {report['uncertainty_method']}")
+    else:
+        got = ", ".join(f"{k} = {v:.4g}" if v is not None else f"{k}: none" for k, v in
+                        (report.get("readings") or {k: None for k in report["targets"]}).items())
+        if report["reached"]:
+            typer.echo(f"target reached within {report['tolerance']:g}: {got} (distance {report['distance']:.3g})")
+        elif report["distance"] is None:
+            typer.echo(f"no parameters in the ranges give the readings at all ({got}): no target reached")
+        else:
+            typer.echo(f"target NOT reached: the closest within the ranges gives {got}, distance "
+                       f"{report['distance']:.3g} (tolerance {report['tolerance']:g})")
+    typer.echo(f"the search: {report['evaluations']} kernel runs in {report['seconds']:.1f} s")
+    fig, _ = experiments.plot(exp, STATE["results"], result.stored)
+    typer.echo(f"calibrate: figure -> {fig}")
 
 
 @app.command()

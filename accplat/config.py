@@ -253,6 +253,8 @@ class Experiment:
             d.pop("noise")  # no noise: the config of the deterministic experiment, its hash unchanged
         if self.comm == Comm():
             d.pop("comm")
+        if d["sweep"].get("trace"):  # a kind's own trace file (sweep.trace): its path beside the config, not in it
+            d["trace_path"] = d["sweep"].pop("trace")
         return d
 
     def numeric_dict(self) -> dict:
@@ -260,6 +262,7 @@ class Experiment:
         d = self.to_dict()
         for presentation in ("name", "title", "caption"):
             d.pop(presentation)
+        d.pop("trace_path", None)  # where a kind's trace lies is provenance: its content hash keys the numbers
         return d
 
 
@@ -404,6 +407,7 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
         raise ConfigError(f"kind = {kind!r}: allowed values are {', '.join(kinds.KINDS)}")
     sections = {s: build_section(cls, s, raw.get(s, {})) for s, cls in SECTIONS.items()}
     sweep = build_section(kinds.KINDS[kind].Sweep, "sweep", raw.get("sweep", {}))
+    sweep, sweep_sha = _resolve_sweep_trace(sweep, base_dir)
     for key in ("title", "caption"):
         if not isinstance(raw.get(key, ""), str):
             raise ConfigError(f"{key}: must be a string")
@@ -429,6 +433,10 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
     b_given = isinstance(raw.get("model"), dict) and "b_max" in raw["model"]
     overrides = parse_vehicles(raw.get("vehicles", []), model, num, b_given)
     leader, trace_sha = _resolve_trace(leader, model, base_dir)
+    if sweep_sha and trace_sha:
+        raise ConfigError("leader.profile = 'csv': this kind drives the leader from sweep.trace; leave out the "
+                          "leader's trace")
+    trace_sha = sweep_sha or trace_sha
     check_comm(sections["comm"], model, overrides, num)
     exp = Experiment(name=name, kind=kind, model=model, leader=leader, numerics=num, perturbation=pert, sweep=sweep,
                      title=raw.get("title", ""), caption=raw.get("caption", ""), trace_sha256=trace_sha,
@@ -446,7 +454,8 @@ def from_dict(d: dict) -> Experiment:
 
     sections = {s: build_section(cls, s, d.get(s, {})) for s, cls in SECTIONS.items()}  # to_dict drops the unused
     sections["model"] = with_b_max(sections["model"])
-    sweep = build_section(kinds.KINDS[d["kind"]].Sweep, "sweep", d["sweep"])
+    sweep = build_section(kinds.KINDS[d["kind"]].Sweep, "sweep", {**d["sweep"], **(
+        {"trace": d["trace_path"]} if "trace_path" in d else {})})
     overrides = parse_vehicles(d.get("vehicles", []), sections["model"], sections["numerics"], True)
     return Experiment(name=d["name"], kind=d["kind"], sweep=sweep, title=d.get("title", ""),
                       caption=d.get("caption", ""), trace_sha256=d.get("trace_sha256", ""), vehicles=overrides,
@@ -693,6 +702,23 @@ def _resolve_trace(leader: Leader, model: Model, base_dir: Path | None) -> tuple
     if "v_max" in params.LAW_PARAMS[model.law] and v_start > model.v_max:
         raise ConfigError(f"leader.trace: initial speed {v_start!r} is out of range: allowed <= model.v_max")
     return dataclasses.replace(leader, trace=str(path.resolve()), v0=float(v_start)), trace_sha
+
+
+def _resolve_sweep_trace(sweep, base_dir: Path | None):
+    """A kind's own trace file (sweep.trace, a calibration's measured trace): its absolute path (a relative one is
+    taken from the experiment file's folder) and its content hash, which keys the table instead of the path."""
+    if not getattr(sweep, "trace", ""):
+        return sweep, ""
+    path = Path(sweep.trace)
+    if base_dir is not None and not path.is_absolute():
+        path = base_dir / path
+    if not path.is_file():
+        raise ConfigError(f"sweep.trace = {sweep.trace!r}: file not found")
+    try:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as e:
+        raise ConfigError(f"sweep.trace = {sweep.trace!r}: cannot read: {e.strerror}") from None
+    return dataclasses.replace(sweep, trace=str(path.resolve())), sha
 
 
 def legal_value(param: str, value: float, dt: float) -> float:

@@ -162,6 +162,7 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
     from .views import VIEWS
 
     spec = VIEWS[exp.kind].record(exp, table)
+    known = {**(spec.trajectories or {}), **(known or {})}
     runs = spec.runs or [("base parameters", exp.model, exp.perturbation)]  # no boundary to straddle
     _, a_lead = simulate.leader(exp)
     # A recording holds about 50 bytes per vehicle and recorded row; keep the largest under ~20 MB by recording

@@ -870,9 +870,11 @@ def _lanes_noise(step, n_veh, mixed, accel_noise, headway_noise, speed_noise, ke
 @njit(**JIT)
 def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
                  history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle, min_headway,
-                 min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+                 min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway, every, rec_H, rec_v):
     """Advance the runs `runs` (1 to LANES indices into the batch, all with the same law, nd, ff and mode vehicle
-    by vehicle: `lane_chunks`) together, one per lane, and write their outputs as `_run_batch` does. Lanes past
+    by vehicle: `lane_chunks`) together, one per lane, and write their outputs as `_run_batch` does; with
+    every > 0 also each follower's headway and speed every `every`-th step (t = 0 first) into rec_H[r, row, i] and
+    rec_v[r, row, i] (the rows a run reaches before it stops; a calibration's samples). Lanes past
     the last run repeat the first run; their outputs are dropped. A run that stops has its outputs written at once
     (a collision with stop_at_collision) or its status set to STATUS_RERUN (a divergence: `_run_lanes` then runs
     it through `_run_one`), and its lane is parked on a harmless state (zero coefficients and limits, at rest,
@@ -1009,6 +1011,10 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
                              min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed,
                              final_headway)
     parked = n_done > 0
+    if every > 0:
+        for ln in range(n_real):
+            for i in range(n_veh):
+                rec_H[runs[ln], 0, i], rec_v[runs[ln], 0, i] = st[i + 1, F_H, ln], st[i + 1, F_V, ln]
     for step in range(n_steps):
         if n_done == LANES:
             break
@@ -1131,6 +1137,12 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             for i in range(n_veh):  # on a ring vehicle 0 hears vehicle N-1's acceleration of this step
                 _lanes_copy(st_flat, acc0 + _U(acc_slot * n_veh + i) * _LANES, st_flat,
                             _U(n_veh if on_ring and i == 0 else i) * _BLOCK + _ACC)
+        if every > 0 and (step + 1) % every == 0:  # a recorded row: the state at t, lane by lane
+            row = (step + 1) // every
+            for ln in range(n_real):
+                if not done[ln]:
+                    for i in range(n_veh):
+                        rec_H[runs[ln], row, i], rec_v[runs[ln], row, i] = st[i + 1, F_H, ln], st[i + 1, F_V, ln]
     for ln in range(n_real):
         if not done[ln]:
             _lanes_write(st, ln, runs[ln], lane_status[ln], lane_t[ln], lane_n[ln], status, event_time, event_vehicle,
@@ -1139,10 +1151,15 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
 
 def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit,
                speed_floor, threshold, history_initial, on_ring, stop_at_collision, status, event_time, event_vehicle,
-               min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway):
+               min_headway, min_headway_time, peak_abs_a, min_speed, max_speed, final_speed, final_headway,
+               every=0, rec_H=None, rec_v=None):
     """`_run_batch` through the lanes path, the same outputs bit for bit: chunk c is the runs
     order[chunk_lo[c]:chunk_hi[c]] (see `lane_chunks`), a few chunks per thread at a time (`_in_threads`); a run
-    the lanes hand back (it diverged) then goes through the scalar loop."""
+    the lanes hand back (it diverged) then goes through the scalar loop, which records no rows for it. With
+    every > 0 each run's headways and speeds every `every`-th step go into rec_H and rec_v (runs, rows, vehicles)
+    as `_lanes_chunk` records them."""
+    if every <= 0:
+        rec_H = rec_v = np.empty((0, 0, 0))
     outputs = (status, event_time, event_vehicle, min_headway, min_headway_time, peak_abs_a, min_speed, max_speed,
                final_speed, final_headway)
     common = (params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_implicit, speed_floor, threshold,
@@ -1152,7 +1169,7 @@ def _run_lanes(order, chunk_lo, chunk_hi, params, delay_steps, H0, v0, a0, v_lea
 
     def piece(j):
         for c in range(bounds[j], bounds[j + 1]):
-            _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], *common, *outputs)
+            _lanes_chunk(order[chunk_lo[c]:chunk_hi[c]], *common, *outputs, every, rec_H, rec_v)
     _in_threads(piece, bounds.size - 1)
     runs = np.concatenate([order[a:b] for a, b in zip(chunk_lo, chunk_hi)]) if chunk_lo.size else order[:0]
     rerun = runs[status[runs] == STATUS_RERUN]

@@ -19,3 +19,7 @@ class Param:
     le: float | None = None
     sweepable: bool = False  # a sweep may vary it (an axis, a bisected row, a panel)
     per_vehicle: bool = True  # a [[vehicles]] override may set it for one vehicle or a range (a mixed platoon)
+    # The range a calibration searches when it is not given bounds (accplat.calibrate; docs/calibration.md): a
+    # plausible span inside the declared one, wide enough for the values published for the law. None: not searched
+    # without --bounds.
+    fit: tuple[float, float] | None = None

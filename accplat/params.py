@@ -14,12 +14,15 @@ from .parameter import Param
 
 # The actuator every law's command goes through: clip to [-b_max, a_max], feedback xi, delay t_d, lag tau.
 ACTUATOR_PARAMS = (
-    Param("a_max", "a_{max}", "m/s^2", "acceleration limit a_max", 1.0, gt=0.0, le=100.0),
+    Param("a_max", "a_{max}", "m/s^2", "acceleration limit a_max", 1.0, gt=0.0, le=100.0, fit=(0.2, 5.0)),
     # None: equal to a_max (the paper's symmetric limit); config.resolve fills it in, so the resolved config states it
-    Param("b_max", "b_{max}", "m/s^2", "braking limit b_max (default: a_max)", None, gt=0.0, le=100.0),
-    Param("tau", r"\tau", "s", "mechanical lag tau", 0.0, ge=0.0, le=100.0, sweepable=True),
+    Param("b_max", "b_{max}", "m/s^2", "braking limit b_max (default: a_max)", None, gt=0.0, le=100.0,
+          fit=(0.2, 10.0)),
+    Param("tau", r"\tau", "s", "mechanical lag tau", 0.0, ge=0.0, le=100.0, sweepable=True,
+          fit=(0.0, 2.0)),
     Param("td", "t_d", "s", "explicit delay t_d", 0.0, ge=0.0, le=100.0, sweepable=True),
-    Param("xi", r"\xi", "", "acceleration-feedback gain xi", 0.0, gt=-1.0, le=100.0, sweepable=True),
+    Param("xi", r"\xi", "", "acceleration-feedback gain xi", 0.0, gt=-1.0, le=100.0, sweepable=True,
+          fit=(0.0, 2.0)),
 )
 
 

@@ -175,6 +175,35 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     (`kernel._run_lanes`) in chunks of kernel.LANES; what is left of a group below MIN_LANES_RUNS goes through
     the scalar one. Per run the numbers are the same bits either way.
     """
+    args, outputs, out, on_ring = _batch(platoons, a_lead, num, stop_at_collision)
+    status, event_time, event_vehicle = outputs[:3]
+    params, nd = args[:2]
+    order, lo, hi = kernel.lane_chunks(params, nd)
+    # The lanes advance each vehicle's speed and headway in one pass, front to back; on a ring in the semi-implicit
+    # order vehicle 1's headway needs vehicle N's new speed first, which the scalar loop computes: runs go there.
+    wide = (hi - lo >= MIN_LANES_RUNS) & (not (on_ring and semi_implicit_order(num)))
+    # Calls of about `chunk` runs: the kernel holds the GIL-free loop for a call at a time, so Ctrl-C and
+    # progress are seen between calls rather than after the whole batch. Runs are independent: this changes
+    # nothing in the numbers.
+    lo_w, hi_w = lo[wide], hi[wide]
+    per_call = max(1, chunk // kernel.LANES)
+    for c in range(0, lo_w.size, per_call):
+        kernel._run_lanes(order, lo_w[c:c + per_call], hi_w[c:c + per_call], *args, *outputs)
+        if between_calls is not None:  # e.g. a Ctrl-C check (accplat.executors.checking)
+            between_calls()
+    narrow = np.concatenate([order[a:b] for a, b in zip(lo[~wide], hi[~wide])]) if (~wide).any() else order[:0]
+    for c in range(0, narrow.size, chunk):
+        kernel._run_runs(narrow[c:c + chunk], *args, *outputs)
+        if between_calls is not None:
+            between_calls()
+    out = {name: out[name] for name in SWEEP_FIELDS}  # the scalar kernel fills the others; the lanes do not
+    out.update(_outputs(status, event_time, event_vehicle))
+    return out
+
+
+def _batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics, stop_at_collision: bool) -> tuple:
+    """A batch's kernel arguments, its output arrays (status, event time, event vehicle, then BATCH_FIELDS), the
+    summaries by name, and whether it is on a ring."""
     R = len(platoons)
     N = platoons[0].H0.size
     if any(p.H0.size != N for p in platoons):
@@ -202,27 +231,35 @@ def run_batch(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics,
     args = (params, nd, H0, v0, a0, v_lead0, a_lead, float(num.dt), semi, floor, float(num.collision_threshold),
             hist, on_ring, bool(stop_at_collision))
     outputs = (status, event_time, event_vehicle, *(out[name] for name in BATCH_FIELDS))
+    return args, outputs, out, on_ring
+
+
+def run_sampled(platoons: list[Platoon], a_lead: np.ndarray, num: Numerics, every: int) -> dict[str, np.ndarray]:
+    """Many open-road platoons (as `run_batch`: the same leader, the lanes where a group fills them) with each
+    follower's headway and speed every `every`-th step, t = 0 first: H and v (runs, rows, N), and per run
+    `complete`, whether it ran to the end (a diverged run stops; its rows past the stop are NaN). Runs go on through
+    a collision. What a calibration compares with a trace (accplat.calibrate)."""
+    args, outputs, _, on_ring = _batch(platoons, a_lead, num, False)
+    if on_ring:
+        raise ValueError("run_sampled runs platoons on the open road")
+    params, nd = args[:2]
+    R, N = nd.shape
+    rows = a_lead.size // every + 1
+    rec_H, rec_v = np.full((R, rows, N), np.nan), np.full((R, rows, N), np.nan)
     order, lo, hi = kernel.lane_chunks(params, nd)
-    # The lanes advance each vehicle's speed and headway in one pass, front to back; on a ring in the semi-implicit
-    # order vehicle 1's headway needs vehicle N's new speed first, which the scalar loop computes: runs go there.
-    wide = (hi - lo >= MIN_LANES_RUNS) & (not (on_ring and semi_implicit_order(num)))
-    # Calls of about `chunk` runs: the kernel holds the GIL-free loop for a call at a time, so Ctrl-C and
-    # progress are seen between calls rather than after the whole batch. Runs are independent: this changes
-    # nothing in the numbers.
-    lo_w, hi_w = lo[wide], hi[wide]
-    per_call = max(1, chunk // kernel.LANES)
-    for c in range(0, lo_w.size, per_call):
-        kernel._run_lanes(order, lo_w[c:c + per_call], hi_w[c:c + per_call], *args, *outputs)
-        if between_calls is not None:  # e.g. a Ctrl-C check (accplat.executors.checking)
-            between_calls()
+    wide = hi - lo >= MIN_LANES_RUNS
+    kernel._run_lanes(order, lo[wide], hi[wide], *args, *outputs, np.int64(every), rec_H, rec_v)
+    status = outputs[0]
     narrow = np.concatenate([order[a:b] for a, b in zip(lo[~wide], hi[~wide])]) if (~wide).any() else order[:0]
-    for c in range(0, narrow.size, chunk):
-        kernel._run_runs(narrow[c:c + chunk], *args, *outputs)
-        if between_calls is not None:
-            between_calls()
-    out = {name: out[name] for name in SWEEP_FIELDS}  # the scalar kernel fills the others; the lanes do not
-    out.update(_outputs(status, event_time, event_vehicle))
-    return out
+
+    def one(j):
+        """A run the lanes did not take: the scalar loop's recording."""
+        r = int(narrow[j])
+        got = run_trajectory(platoons[r], a_lead, num, every=every)
+        rec_H[r, :got["rows"]], rec_v[r, :got["rows"]] = got["H"], got["v"]
+        status[r] = got["status"]
+    kernel._in_threads(one, narrow.size)
+    return dict(H=rec_H, v=rec_v, complete=status != kernel.STATUS_DIVERGED)
 
 
 def run_trajectory(p: Platoon, a_lead: np.ndarray, num: Numerics, every: int = 1, D: float = 0.0,

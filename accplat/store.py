@@ -33,7 +33,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 # orchestration (experiments.py, executors.py, cli.py) are not among them. A table's key adds its own kind's module
 # and the kind modules that one imports (`kind_modules`), so adding a kind, or editing another, leaves it as it is.
 CORE_MODULES = ("kernel.py", "elementary.py", "random.py", "simulate.py", "leaders.py", "road.py", "stability.py",
-                "config.py", "params.py", "parameter.py", "search.py", "ensemble.py",
+                "config.py", "params.py", "parameter.py", "search.py", "ensemble.py", "calibrate.py",
                 *sorted(f"laws/{p.name}" for p in (PACKAGE_DIR / "laws").glob("*.py")))
 NUMERIC_MODULES = CORE_MODULES + tuple(sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
 

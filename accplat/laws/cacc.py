@@ -22,7 +22,7 @@ from . import davis
 
 PARAMS = davis.PARAMS + (
     Param("kappa", r"\kappa", "", "feed-forward gain kappa on the predecessor's acceleration", 1.0, ge=0.0, le=10.0,
-          sweepable=True),
+          sweepable=True, fit=(0.0, 2.0)),
     Param("theta", r"\theta", "s", "communication delay theta (a multiple of dt)", 0.0, ge=0.0, le=100.0,
           sweepable=True),
 )

@@ -15,9 +15,11 @@ import numpy as np
 from ..parameter import Param
 
 PARAMS = (
-    Param("alpha", r"\alpha", "1/s", "sensitivity alpha", 2.0, gt=0.0, le=1000.0, sweepable=True),
-    Param("k", "k", "1/s", "relative-velocity gain k", 1.0, ge=-100.0, le=100.0, sweepable=True),
-    Param("h", "h", "s", "headway time h", 1.0, gt=0.0, le=100.0),
+    Param("alpha", r"\alpha", "1/s", "sensitivity alpha", 2.0, gt=0.0, le=1000.0, sweepable=True,
+          fit=(0.05, 5.0)),
+    Param("k", "k", "1/s", "relative-velocity gain k", 1.0, ge=-100.0, le=100.0, sweepable=True,
+          fit=(0.0, 5.0)),
+    Param("h", "h", "s", "headway time h", 1.0, gt=0.0, le=100.0, fit=(0.3, 3.0)),
     Param("v_max", "v_{max}", "m/s", "speed limit v_max of V_op", 32.0, gt=0.0, le=1000.0, per_vehicle=False),
 )
 

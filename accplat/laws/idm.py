@@ -25,12 +25,14 @@ from .. import elementary
 from ..parameter import Param
 
 PARAMS = (
-    Param("a_idm", "a", "m/s^2", "IDM maximum acceleration a", 0.73, gt=0.0, le=100.0, sweepable=True),
-    Param("b_idm", "b", "m/s^2", "IDM comfortable deceleration b", 1.67, gt=0.0, le=100.0, sweepable=True),
-    Param("v0", "v_0", "m/s", "IDM desired speed v0", 120.0 / 3.6, gt=0.0, le=1000.0),
-    Param("T", "T", "s", "IDM safe time headway T", 1.6, gt=0.0, le=100.0, sweepable=True),
-    Param("s0", "s_0", "m", "IDM jam distance s0", 2.0, ge=0.0, le=1000.0),
-    Param("delta", r"\delta", "", "IDM acceleration exponent delta", 4.0, gt=0.0, le=100.0),
+    Param("a_idm", "a", "m/s^2", "IDM maximum acceleration a", 0.73, gt=0.0, le=100.0, sweepable=True,
+          fit=(0.1, 4.0)),
+    Param("b_idm", "b", "m/s^2", "IDM comfortable deceleration b", 1.67, gt=0.0, le=100.0, sweepable=True,
+          fit=(0.1, 5.0)),
+    Param("v0", "v_0", "m/s", "IDM desired speed v0", 120.0 / 3.6, gt=0.0, le=1000.0, fit=(5.0, 50.0)),
+    Param("T", "T", "s", "IDM safe time headway T", 1.6, gt=0.0, le=100.0, sweepable=True, fit=(0.3, 3.0)),
+    Param("s0", "s_0", "m", "IDM jam distance s0", 2.0, ge=0.0, le=1000.0, fit=(0.0, 6.0)),
+    Param("delta", r"\delta", "", "IDM acceleration exponent delta", 4.0, gt=0.0, le=100.0, fit=(1.0, 8.0)),
 )
 
 

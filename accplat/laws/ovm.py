@@ -21,11 +21,11 @@ from .. import elementary
 from ..parameter import Param
 
 PARAMS = (
-    Param("a_ov", "a", "1/s", "OVM sensitivity a", 2.0, gt=0.0, le=1000.0, sweepable=True),
-    Param("V1", "V_1", "m/s", "OVM V1", 6.75, ge=-1000.0, le=1000.0),
-    Param("V2", "V_2", "m/s", "OVM V2", 7.91, gt=0.0, le=1000.0),
-    Param("C1", "C_1", "1/m", "OVM C1", 0.13, gt=0.0, le=100.0),
-    Param("C2", "C_2", "", "OVM C2", 1.57, ge=-100.0, le=100.0),
+    Param("a_ov", "a", "1/s", "OVM sensitivity a", 2.0, gt=0.0, le=1000.0, sweepable=True, fit=(0.1, 5.0)),
+    Param("V1", "V_1", "m/s", "OVM V1", 6.75, ge=-1000.0, le=1000.0, fit=(0.0, 20.0)),
+    Param("V2", "V_2", "m/s", "OVM V2", 7.91, gt=0.0, le=1000.0, fit=(1.0, 20.0)),
+    Param("C1", "C_1", "1/m", "OVM C1", 0.13, gt=0.0, le=100.0, fit=(0.02, 1.0)),
+    Param("C2", "C_2", "", "OVM C2", 1.57, ge=-100.0, le=100.0, fit=(0.0, 5.0)),
 )
 
 

@@ -18,12 +18,15 @@ class Recorded:
     optionally the run's own [[vehicles]] overrides in place of the experiment's), the
     map points behind the figure (x, y, verdict class per point, x_label, y_label, class names), the step between
     recorded rows (None: the caller's choice), and whether the figure is about the acceleration limit being
-    reached (Figs. 3, 9), so the recording marks the moments a vehicle saturates."""
+    reached (Figs. 3, 9), so the recording marks the moments a vehicle saturates. `trajectories` maps a run's label
+    to its time series where the table already holds it (a calibration's measured and fitted series), in
+    accplat.simulate.run_trajectory's form: that run is not simulated again."""
 
     runs: list
     points: dict | None = None
     every: int | None = None
     saturation: bool = False
+    trajectories: dict | None = None
 
 
 def new_figure(height: float = 5.6):

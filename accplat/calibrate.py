@@ -1,0 +1,714 @@
+"""Calibration (docs/calibration.md): the parameters of a law that best reproduce a measured car-following trace,
+or a ring's readings, by a global search over the parameters' ranges and a local polish.
+
+A trace is the tidy table `accplat.api.simulate` returns: time [s], vehicle (0 = the leader, 1 = the first
+follower, ...), position [m] (front bumper) and speed [m/s] (`read_trace`). A fit drives the leader of the fitted
+vehicles by its recorded speed, linear between samples, starts each fitted follower from its recorded gap and speed
+at the first sample, runs the kernel at the model's dt and compares the simulated gaps and speeds with the recorded
+ones at the trace's sample times (`TraceFit`). The search is SciPy's differential evolution with `vectorized=True`:
+a generation's whole population is one batch of kernel runs, spread over the kernel's threads, and so is each
+gradient of the bounded local polish that follows (L-BFGS-B with forward differences). Runs are independent and
+every deviate of the search comes from its seed, so a fit gives the same bits on any number of threads.
+
+The uncertainty of each fitted parameter is a segment (block) bootstrap, linearised: the trace's samples are cut
+into segments of `segment` seconds, and each replicate reweights the residuals by how often it drew each segment;
+its parameter shift is the Gauss-Newton step of the reweighted least squares from the optimum, with the Jacobian
+of the residuals taken once, by forward differences. The standard deviation of the shifts is the stated
+uncertainty (`block_bootstrap`).
+
+On a ring there is no trace: the same search minimises the distance of the ring's readings
+(accplat.kinds.ring.readings: wave_speed_kmh, period_s, ...) from targets (`RingFit`).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, Experiment, Model, legal_value
+
+TRACE_COLUMNS = ("time", "vehicle", "position", "speed")
+OBJECTIVES = ("gap", "speed", "mixed")
+# Fitted only as whole steps of dt, which a continuous search cannot move through: never fitted.
+WHOLE_STEPS = ("td", "theta")
+# The objective of a candidate whose run diverged (a non-finite state) or that the road cannot hold: larger than any
+# error a run that finishes can make, so that the search leaves it, and finite, so that its statistics stay numbers.
+PENALTY = 1e6
+# A sample time within this fraction of a step of the dt grid is on it (decimal times such as 0.1 s are not exact
+# multiples of 0.01 in binary).
+ON_GRID = 1e-6
+# The search's absolute tolerance on the objective, as a share of the measured quantity's root mean square
+# (`search`).
+ABS_TOL = 1e-3
+# The forward-difference step of the polish's gradient and of the bootstrap's Jacobian, as a share of each
+# parameter's search range: small against the range, large against round-off in a 1e5-step run.
+FD_STEP = 1e-6
+
+
+# ---------------------------------------------------------------------------------------------- the trace
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A measured trace on vehicle 0's sample times: `position` and `speed` are (samples, vehicles) with NaN where a
+    vehicle has no sample; `sha256` is the file's content hash."""
+
+    path: str
+    sha256: str
+    time: np.ndarray
+    position: np.ndarray
+    speed: np.ndarray
+
+    @property
+    def vehicles(self) -> int:
+        """Vehicles in the trace, the leader included."""
+        return self.position.shape[1]
+
+    def gap(self, D: float) -> np.ndarray:
+        """(samples, vehicles - 1): each follower's gap x_{n-1} - x_n - D (Eq. 4.14), NaN where either is missing."""
+        return self.position[:, :-1] - self.position[:, 1:] - D
+
+
+def parse_pairs(text: str, what: str) -> dict[str, str]:
+    """'a=x,b=y' as {'a': 'x', 'b': 'y'} (spaces around names and values ignored); '' is {}."""
+    out = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise ConfigError(f"{what} = {text!r}: expected NAME=VALUE[,NAME=VALUE...], got {item!r}")
+        if name.strip() in out:
+            raise ConfigError(f"{what} = {text!r}: {name.strip()} is given twice")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def parse_columns(text: str) -> dict[str, str]:
+    """--columns time=Time,speed=Speed1: the trace's column name for each of TRACE_COLUMNS (default: the same)."""
+    given = parse_pairs(text, "columns")
+    for name in given:
+        if name not in TRACE_COLUMNS:
+            raise ConfigError(f"columns = {text!r}: {name!r} is not a trace column; allowed {', '.join(TRACE_COLUMNS)}")
+    return {name: given.get(name, name) for name in TRACE_COLUMNS}
+
+
+def _read_rows(path: Path, names: dict[str, str]) -> dict[str, list]:
+    """The trace's four columns as lists of raw values, from CSV (a header line; # comments allowed) or Parquet."""
+    where = f"trace {path}"
+    if path.suffix.lower() in (".parquet", ".pq"):
+        import pyarrow.parquet as pq
+
+        try:
+            table = pq.read_table(path)
+        except OSError as e:
+            raise ConfigError(f"{where}: cannot read: {getattr(e, 'strerror', None) or str(e).splitlines()[0]}") \
+                from None
+        except Exception as e:  # pyarrow's own errors: not a Parquet file
+            raise ConfigError(f"{where}: not a readable Parquet file ({str(e).splitlines()[0]})") from None
+        header = table.column_names
+        missing = [n for n in TRACE_COLUMNS if names[n] not in header]
+        if missing:
+            raise _missing(where, missing[0], names, header)
+        return {n: table.column(names[n]).to_pylist() for n in TRACE_COLUMNS}
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    except UnicodeDecodeError:
+        raise ConfigError(f"{where}: not UTF-8 text (a CSV, or a .parquet file)") from None
+    except OSError as e:
+        raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
+    if not rows:
+        raise ConfigError(f"{where}: no header line and no rows")
+    header = [h.strip() for h in rows[0]]
+    missing = [n for n in TRACE_COLUMNS if names[n] not in header]
+    if missing:
+        raise _missing(where, missing[0], names, header)
+    index = {n: header.index(names[n]) for n in TRACE_COLUMNS}
+    out = {n: [] for n in TRACE_COLUMNS}
+    for row in rows[1:]:
+        for n, i in index.items():
+            out[n].append(row[i] if i < len(row) else "")
+    return out
+
+
+def _missing(where: str, name: str, names: dict[str, str], header) -> ConfigError:
+    """The error of a missing column, naming the columns there are and how to map one."""
+    return ConfigError(f"{where}: no column {names[name]!r} (the {name}); its columns are "
+                       f"{', '.join(map(str, header)) or 'none'}; name it with --columns {name}=COLUMN")
+
+
+def _numbers(where: str, name: str, column: str, values: list) -> np.ndarray:
+    """A column as finite floats, or the one-line error naming the first data row that is not one."""
+    out = np.empty(len(values))
+    for i, raw in enumerate(values):
+        try:
+            x = float(raw)
+        except (TypeError, ValueError):
+            x = math.nan
+        if not math.isfinite(x):
+            raise ConfigError(f"{where}: column {column!r} (the {name}) at data row {i + 1} is {raw!r}: allowed a "
+                              "finite number")
+        out[i] = x
+    return out
+
+
+def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace:
+    """Read and check a trace (module docstring): each vehicle's times strictly increasing, speeds >= 0, vehicles
+    numbered 0, 1, ... without a gap, and every follower's sample times among those of the vehicle ahead."""
+    path = Path(path)
+    names = columns or {n: n for n in TRACE_COLUMNS}
+    where = f"trace {path}"
+    if not path.is_file():
+        raise ConfigError(f"{where}: file not found")
+    raw = _read_rows(path, names)
+    t, veh, x, v = (_numbers(where, n, names[n], raw[n]) for n in TRACE_COLUMNS)
+    if t.size < 2:
+        raise ConfigError(f"{where}: needs at least two rows")
+    if np.any(veh != np.round(veh)) or np.any(veh < 0):
+        i = int(np.flatnonzero((veh != np.round(veh)) | (veh < 0))[0])
+        raise ConfigError(f"{where}: column {names['vehicle']!r} at data row {i + 1} is {veh[i]!r}: allowed an "
+                          "integer >= 0 (0 = the leader)")
+    if np.any(v < 0):
+        i = int(np.flatnonzero(v < 0)[0])
+        raise ConfigError(f"{where}: column {names['speed']!r} at data row {i + 1} is {v[i]!r}: allowed a speed >= 0")
+    ids = np.unique(veh).astype(int)
+    if ids[0] != 0 or ids.size < 2 or np.any(np.diff(ids) != 1):
+        raise ConfigError(f"{where}: vehicles must be numbered 0 (the leader), 1, 2, ... without a gap; found "
+                          f"{', '.join(map(str, ids[:8]))}{' ...' if ids.size > 8 else ''}")
+    rows = [np.flatnonzero(veh == n) for n in ids]
+    for n, r in enumerate(rows):
+        back = np.flatnonzero(np.diff(t[r]) <= 0)
+        if back.size:
+            i = r[back[0] + 1]
+            raise ConfigError(f"{where}: vehicle {n}'s time does not increase at data row {i + 1} ({t[i]!r} s after "
+                              f"{t[r[back[0]]]!r} s)")
+    grid = t[rows[0]]
+    position, speed = np.full((grid.size, ids.size), np.nan), np.full((grid.size, ids.size), np.nan)
+    position[:, 0], speed[:, 0] = x[rows[0]], v[rows[0]]
+    for n in range(1, ids.size):
+        tn = t[rows[n]]
+        j = np.clip(np.searchsorted(grid, tn), 0, grid.size - 1)
+        j_left = np.clip(j - 1, 0, grid.size - 1)
+        j = np.where(np.abs(grid[j_left] - tn) < np.abs(grid[j] - tn), j_left, j)
+        off = np.abs(grid[j] - tn) > 1e-9 * np.maximum(1.0, np.abs(tn))
+        ahead_missing = off | np.isnan(position[j, n - 1])
+        if ahead_missing.any():
+            k = int(np.flatnonzero(ahead_missing)[0])
+            raise ConfigError(f"{where}: vehicle {n} has a sample at t = {tn[k]!r} s where vehicle {n - 1} (the "
+                              "vehicle ahead) has none; every follower needs the vehicle ahead at its sample times")
+        position[j, n], speed[j, n] = x[rows[n]], v[rows[n]]
+    return Trace(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), grid, position, speed)
+
+
+def check_gaps(trace: Trace, D: float) -> None:
+    """No two vehicles overlap: every recorded gap (vehicle length D) is > 0."""
+    gap = trace.gap(D)
+    bad = np.argwhere(gap <= 0)  # NaN compares False: a missing sample is no overlap
+    if bad.size:
+        s, n = bad[0]
+        raise ConfigError(f"trace {trace.path}: vehicle {n + 1} overlaps vehicle {n} at t = {trace.time[s]!r} s (gap "
+                          f"{gap[s, n]:.4g} m with model.D = {D!r} m); allowed a gap > 0 (check model.D and the "
+                          "positions' reference point, the front bumper)")
+
+
+# ---------------------------------------------------------------------------------------------- what is fitted
+
+
+def fittable(law: str) -> tuple[str, ...]:
+    """The parameters a fit of `law` may search: the law's and the actuator's, but those that move in whole steps."""
+    from . import params
+
+    names = params.LAW_PARAMS[law] + tuple(p.name for p in params.ACTUATOR_PARAMS)
+    return tuple(n for n in names if n not in WHOLE_STEPS)
+
+
+def parse_fit(text: str, law: str) -> tuple[str, ...]:
+    """--fit alpha,k,h: the fitted names, each one the law has (`fittable`), none twice."""
+    names = tuple(filter(None, (n.strip() for n in text.split(","))))
+    if not names:
+        raise ConfigError(f"fit = {text!r}: name at least one parameter to fit; {law}'s are "
+                          f"{', '.join(fittable(law))}")
+    for n in names:
+        if n in WHOLE_STEPS:
+            raise ConfigError(f"fit: {n} is a whole number of steps of dt, which a continuous search cannot fit; fix "
+                              "it with --set model.{n}=...".replace("{n}", n))
+        if n not in fittable(law):
+            raise ConfigError(f"fit: law {law!r} has no parameter {n!r}; its parameters are "
+                              f"{', '.join(fittable(law))}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"fit = {text!r}: a parameter is named twice")
+    return names
+
+
+def parse_bounds(text: str, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+    """Each fitted parameter's search range: --bounds NAME=LO:HI where given, else the parameter's declared `fit`
+    range; refused outside the parameter's declared range, with LO >= HI, or for a name not fitted."""
+    from . import params
+    from .config import _range_text
+
+    given = parse_pairs(text, "bounds")
+    for name in given:
+        if name not in names:
+            raise ConfigError(f"bounds: {name!r} is not fitted (fit = {', '.join(names)})")
+    out = {}
+    for name in names:
+        p = params.BY_NAME[name]
+        allowed = _range_text(dict(gt=p.gt, ge=p.ge, le=p.le))
+        if name in given:
+            lo_hi = given[name].split(":")
+            try:
+                lo, hi = (float(x) for x in lo_hi)
+            except ValueError:
+                raise ConfigError(f"bounds: {name}={given[name]!r}: expected LO:HI, two numbers") from None
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
+                raise ConfigError(f"bounds: {name}={given[name]!r}: expected finite LO < HI")
+            inside = all((p.gt is None or x > p.gt) and (p.ge is None or x >= p.ge) and (p.le is None or x <= p.le)
+                         for x in (lo, hi))
+            if not inside:
+                raise ConfigError(f"bounds: {name}={given[name]!r} is outside {name}'s declared range: allowed "
+                                  f"{allowed}")
+            out[name] = (lo, hi)
+        elif p.fit is None:
+            raise ConfigError(f"bounds: {name} has no default search range; give --bounds {name}=LO:HI within "
+                              f"{allowed}")
+        else:
+            out[name] = p.fit
+    return out
+
+
+def candidate(model: Model, names: tuple[str, ...], x, dt: float) -> Model:
+    """The model with the fitted parameters set to x (a lag below dt taken as dt, as a sweep takes it)."""
+    return replace(model, **{n: legal_value(n, float(value), dt) for n, value in zip(names, x)})
+
+
+# ---------------------------------------------------------------------------------------------- the search
+
+
+@dataclass
+class Counter:
+    """Kernel runs so far, and the progress callback (done, total) the search reports to."""
+
+    total: int
+    progress: object = None
+    runs: int = 0
+
+    def add(self, n: int) -> None:
+        """Count n more runs and report them."""
+        self.runs += n
+        if self.progress is not None:
+            self.progress(min(self.runs, self.total), self.total)
+
+
+@dataclass(frozen=True)
+class Search:
+    """The optimiser's settings (the calibration kind's sweep): differential evolution's population (per
+    parameter), generations, relative tolerance and seed, the polish's iterations (0: none)."""
+
+    popsize: int = 15
+    maxiter: int = 100
+    tol: float = 0.01
+    seed: int = 0
+    polish: int = 50
+
+    def planned_runs(self, n_params: int) -> int:
+        """An upper estimate of kernel runs: every generation and the initial population, every polish gradient."""
+        return self.popsize * n_params * (self.maxiter + 1) + self.polish * (n_params + 1) * 2
+
+
+def search(squared, bounds: list[tuple[float, float]], s: Search, atol: float, gradient=None) -> tuple[np.ndarray,
+                                                                                                    dict]:
+    """Minimise `squared` (the objective squared: (n_params, population) -> (population,)) over `bounds`:
+    differential evolution, each generation one call, until the population's objectives squared spread by less than
+    atol + s.tol times their mean (SciPy's criterion: `atol` ends a fit whose optimum is an exact one, where the
+    mean goes to 0 with the spread), then (with `gradient`, (x) -> (value, gradient)) L-BFGS-B from its best point
+    for at most s.polish iterations, on the objective squared divided by its value there, so that the polish's
+    tolerances do not depend on the objective's unit. Returns the best x and what happened."""
+    from scipy.optimize import differential_evolution, minimize
+
+    de = differential_evolution(squared, bounds, popsize=s.popsize, maxiter=s.maxiter, tol=s.tol, atol=atol,
+                                seed=s.seed, vectorized=True, updating="deferred", polish=False,
+                                init="latinhypercube")
+    x, value = np.asarray(de.x, dtype=float), float(de.fun)
+    info = dict(generations=int(de.nit), search_value=math.sqrt(value), search_converged=bool(de.success))
+    if gradient is not None and s.polish > 0 and value > 0:
+        def scaled(z):
+            """The objective squared and its gradient, relative to the search's best value."""
+            f, g = gradient(z)
+            return f / value, g / value
+
+        res = minimize(scaled, x, jac=True, method="L-BFGS-B", bounds=bounds, options=dict(maxiter=s.polish))
+        if float(res.fun) * value <= value:  # the polish never makes it worse
+            x, value = np.asarray(res.x, dtype=float), float(res.fun) * value
+        info.update(polish_iterations=int(res.nit))
+    info["value"] = math.sqrt(max(value, 0.0))
+    return x, info
+
+
+def at_bounds(names: tuple[str, ...], x: np.ndarray, bounds: list[tuple[float, float]]) -> list[str]:
+    """The parameters the search left at an end of its range (within a millionth of the range): their optimum may
+    lie outside it."""
+    return [n for n, value, (lo, hi) in zip(names, x, bounds) if min(value - lo, hi - value) <= 1e-6 * (hi - lo)]
+
+
+def fd_points(x: np.ndarray, bounds: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """x and x + h_i e_i for each parameter i (columns), with h_i = FD_STEP times its range, stepping down where x_i
+    is at its upper bound; and the h_i (signed)."""
+    h = np.array([FD_STEP * (hi - lo) for lo, hi in bounds])
+    h = np.where(x + h > np.array([hi for _, hi in bounds]), -h, h)
+    pts = np.repeat(x[:, None], x.size + 1, axis=1)
+    pts[np.arange(x.size), np.arange(1, x.size + 1)] += h
+    return pts, h
+
+
+def block_bootstrap(J: np.ndarray, r: np.ndarray, blocks: np.ndarray, replicates: int, seed: int) -> np.ndarray:
+    """The linearised segment bootstrap's standard deviation of each parameter (module docstring).
+
+    J (M, p): the residuals' Jacobian at the optimum; r (M,): the residuals there; blocks (M,): each residual's
+    segment (0 .. K-1). Each replicate draws K segments with replacement, weights each residual by its segment's
+    count w, and takes the Gauss-Newton step -(J' W J)^-1 J' W r; returns the (ddof = 1) standard deviation of the
+    steps over the replicates, NaN for a parameter the weighted normal equations cannot resolve (singular)."""
+    K = int(blocks.max()) + 1
+    rng = np.random.default_rng(seed)
+    steps = np.full((replicates, J.shape[1]), np.nan)
+    for b in range(replicates):
+        w = np.bincount(rng.integers(0, K, K), minlength=K)[blocks].astype(float)
+        A = J.T @ (w[:, None] * J)
+        try:
+            steps[b] = -np.linalg.solve(A, J.T @ (w * r))
+        except np.linalg.LinAlgError:
+            continue
+    ok = np.isfinite(steps).all(axis=1)
+    if ok.sum() < 2:
+        return np.full(J.shape[1], np.nan)
+    return steps[ok].std(axis=0, ddof=1)
+
+
+# ---------------------------------------------------------------------------------------------- a trace fit
+
+
+@dataclass(frozen=True)
+class Window:
+    """One simulation of the fitted vehicles over part of the trace: the leader's accelerations per step, the
+    followers' start, and for each compared sample its recorded row and weight (linear between rows where a sample
+    time is off the dt grid)."""
+
+    a_lead: np.ndarray
+    v_lead0: float
+    H0: np.ndarray
+    v0: np.ndarray
+    every: int
+    row: np.ndarray  # (K,) the row at or before each sample
+    w: np.ndarray  # (K,) the weight of the next row
+    samples: np.ndarray  # (K,) indices into the trace's samples
+
+
+@dataclass
+class TraceFit:
+    """A fit of `names` of `model` to `trace` (module docstring). `follower` 0 fits every follower with one shared
+    parameter set behind the recorded leader (vehicle 0); n >= 1 fits vehicle n alone behind the recorded vehicle
+    n - 1. `validate`: the share of the trace's time held back from the fit, at its end. `duration`: the trace's
+    time used, from its first sample of the fitted vehicles."""
+
+    trace: Trace
+    model: Model
+    num: object  # config.Numerics
+    names: tuple[str, ...]
+    bounds: dict[str, tuple[float, float]]
+    objective: str = "gap"
+    follower: int = 0
+    validate: float = 0.0
+    duration: float = math.inf
+    counter: Counter = field(default_factory=lambda: Counter(0))
+
+    def __post_init__(self):
+        """Which vehicles, which samples, and the scales of the mixed objective."""
+        tr = self.trace
+        if self.follower >= tr.vehicles:
+            raise ConfigError(f"sweep.follower = {self.follower}: the trace has followers 1..{tr.vehicles - 1}")
+        self.fitted = np.arange(1, tr.vehicles) if self.follower == 0 else np.array([self.follower])
+        self.ahead = self.fitted[0] - 1
+        have = ~np.isnan(tr.position[:, self.fitted[0]])
+        s0 = int(np.flatnonzero(have)[0])
+        missing = [int(n) for n in self.fitted if np.isnan(tr.position[s0, n])]
+        if missing:
+            raise ConfigError(f"trace {tr.path}: vehicle {missing[0]} has no sample at t = {tr.time[s0]!r} s, the "
+                              f"first sample of vehicle {self.fitted[0]}; the fitted vehicles start together")
+        self.t0 = float(tr.time[s0])
+        t_end = min(float(tr.time[-1]), self.t0 + self.duration)
+        self.t_split = self.t0 + (1.0 - self.validate) * (t_end - self.t0)
+        used = (tr.time >= self.t0) & (tr.time <= t_end + 1e-9)
+        # Every fitted sample: the fit's up to t_split, the validation's after it.
+        self.fit_samples = np.flatnonzero(used & (tr.time <= self.t_split + 1e-9))
+        self.validation_samples = np.flatnonzero(used & (tr.time > self.t_split + 1e-9))
+        if self.fit_samples.size < 2:
+            raise ConfigError(f"trace {tr.path}: fewer than two samples to fit before the validation part")
+        self.gap = tr.gap(self.model.D)[:, self.fitted - 1]
+        self.speed = tr.speed[:, self.fitted]
+        fit_rows = self.fit_samples
+        # The mixed objective's scales: the root mean square of the measured gap and speed over the fitted part.
+        self.scale_gap = float(np.sqrt(np.nanmean(self.gap[fit_rows] ** 2)))
+        self.scale_speed = float(np.sqrt(np.nanmean(self.speed[fit_rows] ** 2)))
+        if self.objective == "mixed" and not (self.scale_gap > 0 and self.scale_speed > 0):
+            raise ConfigError("objective = 'mixed': the trace's gaps and speeds must not all be 0")
+
+    # -- the simulation
+
+    def window(self, samples: np.ndarray) -> Window:
+        """The simulation from t0 through the last of `samples`."""
+        tr, dt = self.trace, self.num.dt
+        t_last = float(tr.time[samples[-1]])
+        steps = int(math.ceil((t_last - self.t0) / dt - ON_GRID))
+        lead = ~np.isnan(tr.speed[:, self.ahead])
+        t_lead, v_lead = tr.time[lead], tr.speed[lead, self.ahead]
+        speed = np.interp(self.t0 + np.arange(steps + 1) * dt, t_lead, v_lead)
+        s0 = int(np.searchsorted(tr.time, self.t0))
+        at = (tr.time[samples] - self.t0) / dt  # each sample's position on the step grid
+        on_grid = np.all(np.abs(at - np.round(at)) <= ON_GRID)
+        if on_grid:
+            k = np.round(at).astype(np.int64)
+            every = int(np.gcd.reduce(np.r_[k, steps])) or 1
+            row, w = k // every, np.zeros(k.size)
+        else:
+            every = 1
+            row = np.minimum(np.floor(at).astype(np.int64), steps)
+            w = at - row
+        return Window(np.diff(speed) / dt, float(speed[0]), self.gap[s0].copy(), self.speed[s0].copy(), every, row,
+                      w, samples)
+
+    def simulate(self, xs: np.ndarray, win: Window) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Run each candidate (columns of xs) over the window, one batch (accplat.simulate.run_sampled: the lanes);
+        its simulated gaps and speeds at the window's samples, (candidates, K, fitted), and whether it ran to the
+        end (a diverged run is penalised)."""
+        from . import simulate as sim
+        from .config import check_timing
+
+        num = self.num
+        n = self.fitted.size
+        platoons = []
+        for j in range(xs.shape[1]):
+            m = candidate(self.model, self.names, xs[:, j], num.dt)
+            platoons.append(sim.Platoon(sim.param_row(m, num), check_timing(m.tau, m.td, num.dt, "round"), win.H0,
+                                        win.v0, np.zeros(n), win.v_lead0))
+        got = sim.run_sampled(platoons, win.a_lead, num, win.every)
+        self.counter.add(len(platoons))
+        H, v = got["H"][:, win.row], got["v"][:, win.row]
+        if win.w.any():  # samples off the dt grid: linear between the rows either side
+            nxt = np.minimum(win.row + 1, got["H"].shape[1] - 1)
+            w = win.w[None, :, None]
+            H, v = (1.0 - w) * H + w * got["H"][:, nxt], (1.0 - w) * v + w * got["v"][:, nxt]
+        return H, v, got["complete"]
+
+    # -- the objective
+
+    def residuals(self, gap: np.ndarray, speed: np.ndarray, samples: np.ndarray) -> np.ndarray:
+        """(candidates, M): the residuals whose mean square is the objective squared (NaN-free: a missing sample
+        is left out). gap: simulated minus measured gap; speed: the same for speed; mixed: both, each divided by its
+        measured root mean square, one after the other, so that the mean square over all is the mean of the two
+        normalised mean squares."""
+        have = ~np.isnan(self.gap[samples])
+        rg = (gap - self.gap[samples])[:, have]
+        rs = (speed - self.speed[samples])[:, have]
+        if self.objective == "gap":
+            return rg
+        if self.objective == "speed":
+            return rs
+        return np.concatenate([rg / self.scale_gap, rs / self.scale_speed], axis=1)
+
+    def squared(self, xs: np.ndarray, win: Window | None = None) -> np.ndarray:
+        """The objective squared of each candidate (columns of xs) over the fit's samples; PENALTY^2 for a
+        candidate whose run diverged."""
+        win = win or self._fit_window
+        gap, speed, ok = self.simulate(np.atleast_2d(np.asarray(xs, dtype=float).T).T, win)
+        r = self.residuals(gap, speed, win.samples)
+        return np.where(ok, np.mean(r * r, axis=1) if r.shape[1] else 0.0, PENALTY ** 2)
+
+    def rmse(self, x: np.ndarray, samples: np.ndarray) -> dict:
+        """rmse_gap [m] and rmse_speed [m/s] of one parameter set over `samples`, and its series there."""
+        win = self.window(samples)
+        gap, speed, ok = self.simulate(x[:, None], win)
+        have = ~np.isnan(self.gap[samples])
+        if not ok[0]:
+            return dict(rmse_gap=math.inf, rmse_speed=math.inf, gap=gap[0], speed=speed[0])
+        return dict(rmse_gap=float(np.sqrt(np.mean((gap[0] - self.gap[samples])[have] ** 2))),
+                    rmse_speed=float(np.sqrt(np.mean((speed[0] - self.speed[samples])[have] ** 2))),
+                    gap=gap[0], speed=speed[0])
+
+    def series(self, x: np.ndarray) -> dict:
+        """The measured and the fitted series of one parameter set at every used sample (fit and validation), from
+        one run of the scalar loop (accplat.simulate.run_trajectory: the lanes' numbers, bit for bit), with the
+        vehicle ahead of the fitted ones (`ahead`) as recorded and as simulated (its recorded speed interpolated,
+        its position integrated from its recorded one at t0). Arrays (samples, vehicles) over [ahead, *fitted]."""
+        from . import simulate as sim
+        from .config import check_timing
+
+        samples = np.r_[self.fit_samples, self.validation_samples]
+        win = self.window(samples)
+        m = candidate(self.model, self.names, x, self.num.dt)
+        n = self.fitted.size
+        p = sim.Platoon(sim.param_row(m, self.num), check_timing(m.tau, m.td, self.num.dt, "round"), win.H0, win.v0,
+                        np.zeros(n), win.v_lead0)
+        tr = sim.run_trajectory(p, win.a_lead, self.num, every=win.every, D=m.D)
+        rows = tr["rows"]
+        nxt = np.minimum(win.row + 1, rows - 1)
+        w = win.w[:, None]
+
+        def at(a):
+            """The run's values at the samples (linear between rows off the dt grid)."""
+            a = a.reshape(rows, -1)
+            return (1.0 - w) * a[np.minimum(win.row, rows - 1)] + w * a[nxt]
+
+        x0 = float(self.trace.position[np.searchsorted(self.trace.time, self.t0), self.ahead])
+        vehicles = np.r_[self.ahead, self.fitted]
+        return dict(time=self.trace.time[samples], vehicles=vehicles,
+                    validation=np.arange(samples.size) >= self.fit_samples.size,
+                    position_measured=self.trace.position[samples][:, vehicles],
+                    speed_measured=self.trace.speed[samples][:, vehicles],
+                    gap_measured=np.c_[np.full(samples.size, np.nan), self.gap[samples]],
+                    position_fitted=x0 + np.c_[at(tr["x_lead"]), at(tr["x"])],
+                    speed_fitted=np.c_[at(tr["v_lead"]), at(tr["v"])],
+                    gap_fitted=np.c_[np.full(samples.size, np.nan), at(tr["H"])],
+                    complete=not tr["stopped"])
+
+    def fit(self, s: Search, bootstrap: int = 200, segment: float = 30.0) -> dict:
+        """Search (module docstring); the report: the fitted parameters, their bootstrap uncertainty, the RMSEs on
+        the fitted and the validation part, and the fitted law's linear string stability at the trace's mean
+        speed."""
+        start = time.perf_counter()
+        bounds = [self.bounds[n] for n in self.names]
+        self._fit_window = self.window(self.fit_samples)
+
+        def value_and_gradient(x):
+            """The objective squared at x and its forward-difference gradient: one batch of p + 1 runs."""
+            pts, h = fd_points(np.asarray(x, dtype=float), bounds)
+            f = self.squared(pts)
+            return float(f[0]), (f[1:] - f[0]) / h
+
+        # the search ends where the population's root mean squares agree to a thousandth of the measured one's
+        scale = {"gap": self.scale_gap, "speed": self.scale_speed, "mixed": 1.0}[self.objective]
+        x, info = search(self.squared, bounds, s, (ABS_TOL * scale) ** 2, value_and_gradient if s.polish else None)
+        # The uncertainty: the residuals and their Jacobian at the optimum, one batch.
+        pts, h = fd_points(x, bounds)
+        gap, speed, ok = self.simulate(pts, self._fit_window)
+        r = self.residuals(gap, speed, self._fit_window.samples)
+        J = (r[1:] - r[0]).T / h
+        t_of = np.repeat(self.trace.time[self._fit_window.samples], self.fitted.size).reshape(-1, self.fitted.size)
+        t_res = t_of[~np.isnan(self.gap[self._fit_window.samples])]
+        if self.objective == "mixed":
+            t_res = np.r_[t_res, t_res]
+        blocks = np.floor((t_res - self.t0) / segment).astype(np.int64)
+        blocks = np.unique(blocks, return_inverse=True)[1].reshape(-1)
+        se = block_bootstrap(J, r[0], blocks, bootstrap, s.seed) if ok.all() and bootstrap > 0 else \
+            np.full(x.size, np.nan)
+        fitted = self.rmse(x, self.fit_samples)
+        report = dict(parameters={n: float(candidate(self.model, self.names, x, self.num.dt).__getattribute__(n))
+                                  for n in self.names},
+                      bounds={n: list(self.bounds[n]) for n in self.names}, objective=self.objective,
+                      objective_value=info["value"], rmse_gap=fitted["rmse_gap"], rmse_speed=fitted["rmse_speed"],
+                      uncertainty={n: (None if not math.isfinite(u) else float(u)) for n, u in zip(self.names, se)},
+                      uncertainty_method=(f"linearised block bootstrap: {bootstrap} replicates of the trace's "
+                                          f"{int(blocks.max()) + 1} segments of {segment:g} s"),
+                      at_bounds=at_bounds(self.names, x, bounds),
+                      generations=info["generations"], polish_iterations=info.get("polish_iterations", 0),
+                      t0=self.t0, t_split=self.t_split, samples_fit=int(self.fit_samples.size),
+                      samples_validation=int(self.validation_samples.size),
+                      followers=[int(n) for n in self.fitted], trace_sha256=self.trace.sha256)
+        if self.validation_samples.size:
+            held = self.rmse(x, np.r_[self.fit_samples, self.validation_samples])
+            k = self.fit_samples.size
+            have = ~np.isnan(self.gap[self.validation_samples])
+            vg = held["gap"][k:] - self.gap[self.validation_samples]
+            vs = held["speed"][k:] - self.speed[self.validation_samples]
+            report["validation"] = dict(share=self.validate, rmse_gap=float(np.sqrt(np.mean(vg[have] ** 2))),
+                                        rmse_speed=float(np.sqrt(np.mean(vs[have] ** 2))))
+        else:
+            report["validation"] = None
+        report.update(self.stability(x))
+        report["evaluations"] = self.counter.runs
+        report["seconds"] = time.perf_counter() - start
+        return dict(report, x=x)
+
+    def stability(self, x: np.ndarray) -> dict:
+        """The fitted law's linear analysis at the trace's mean speed of the fitted vehicles (accplat.stability):
+        string_stable and the peak gain of |G(i omega)|; None for a law without a linearisation."""
+        from . import stability
+
+        v = float(np.nanmean(self.speed[self.fit_samples]))
+        m = candidate(self.model, self.names, x, self.num.dt)
+        r = stability.analyse_model(m, {}, v)
+        peak = float(r["peak_gain"])
+        if not math.isfinite(peak):
+            return dict(mean_speed=v, string_stable=None, peak_gain=None)
+        return dict(mean_speed=v, string_stable=bool(r["string_stable"]), peak_gain=peak)
+
+
+# ---------------------------------------------------------------------------------------------- a ring fit
+
+
+@dataclass
+class RingFit:
+    """A fit of `names` of the ring experiment's model to target readings (accplat.kinds.ring.readings): the
+    search minimises the Euclidean distance of the readings from the targets, in the targets' units; a candidate
+    without a reading (no jam, a collision, a ring that cannot hold the flow) is at PENALTY."""
+
+    exp: Experiment  # a `ring` experiment: road, model, numerics and the window read
+    names: tuple[str, ...]
+    bounds: dict[str, tuple[float, float]]
+    targets: dict[str, float]
+    counter: Counter = field(default_factory=lambda: Counter(0))
+
+    def readings(self, xs: np.ndarray) -> list[dict | None]:
+        """Each candidate's ring readings, None where there are none."""
+        from . import kernel, simulate as sim
+        from .kinds import ring
+
+        out: list = [None] * xs.shape[1]
+        num = self.exp.numerics
+        _, a_lead = sim.leader(self.exp)
+
+        def one(j):
+            """Candidate j's ring run and readings."""
+            exp = replace(self.exp, model=candidate(self.exp.model, self.names, xs[:, j], num.dt))
+            try:
+                p = sim.platoon(exp)
+            except ConfigError:  # the ring cannot hold this flow
+                return
+            tr = sim.run_trajectory(p, a_lead, num, every=exp.sweep.every, D=exp.model.D, stop_at_collision=True)
+            if not (tr["collided"] or tr["diverged"]):
+                out[j] = ring.readings(exp, tr)
+
+        kernel._in_threads(one, xs.shape[1])
+        self.counter.add(xs.shape[1])
+        return out
+
+    def distance(self, got: dict | None) -> float:
+        """The distance of one candidate's readings from the targets (PENALTY without them)."""
+        if got is None or any(got.get(k) is None for k in self.targets):
+            return PENALTY
+        return math.sqrt(sum((float(got[k]) - t) ** 2 for k, t in self.targets.items()))
+
+    def squared(self, xs: np.ndarray) -> np.ndarray:
+        """The distance squared of each candidate (columns of xs)."""
+        return np.array([self.distance(g) ** 2 for g in self.readings(np.atleast_2d(xs.T).T)])
+
+    def fit(self, s: Search, tolerance: float) -> dict:
+        """Differential evolution only: the readings move in steps (a median over slowdowns), with no gradient to
+        polish along. The report: the parameters, their readings, the distance, and whether it is within
+        `tolerance`."""
+        start = time.perf_counter()
+        bounds = [self.bounds[n] for n in self.names]
+        x, info = search(self.squared, bounds, replace(s, polish=0), (tolerance / 10.0) ** 2)
+        got = self.readings(x[:, None])[0]
+        d = self.distance(got)
+        m = candidate(self.exp.model, self.names, x, self.exp.numerics.dt)
+        return dict(parameters={n: float(getattr(m, n)) for n in self.names},
+                    bounds={n: list(self.bounds[n]) for n in self.names}, at_bounds=at_bounds(self.names, x, bounds),
+                    targets=self.targets,
+                    readings=None if got is None else {k: got[k] for k in self.targets},
+                    distance=None if d >= PENALTY else d, reached=bool(d <= tolerance), tolerance=tolerance,
+                    generations=info["generations"], evaluations=self.counter.runs,
+                    seconds=time.perf_counter() - start, x=x, all_readings=got)

@@ -1,0 +1,181 @@
+"""A calibration (accplat.calibrate, docs/calibration.md): the model's parameters named in `fit` that best
+reproduce a measured trace (`trace`) on the open road, or that bring a ring's readings closest to `target` on a
+ring.
+
+On the open road the table is the measured and the fitted series at the trace's samples (time, vehicle, gap and
+speed of each, and whether the sample was held back for validation); on a ring, the time series of the best
+parameters' ring run, as the `ring` kind stores it. The info holds the report (`accplat calibrate --json`): the
+parameters, the RMSEs or the distance from the targets, the uncertainties, the evaluations, the seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .. import calibrate as cal
+from ..config import ConfigError, Experiment, box_corners, choice, integer, number
+from . import ring
+from .common import Progress, no_progress
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: resolving a config never loads it
+    import pandas as pd
+
+ROADS = ("open", "ring")
+# A trace fit's table: per sample and vehicle (the vehicle ahead of the fitted ones first, its gap NaN), as
+# measured and as fitted.
+SERIES = ("position_measured", "position_fitted", "speed_measured", "speed_fitted", "gap_measured", "gap_fitted")
+# The ring readings a target may name: the numbers accplat.kinds.ring.readings reports over its window.
+TARGETS = ("wave_speed_kmh", "period_s", "jams", "stops", "stops_per_vehicle_per_min", "speed_range_window",
+           "min_speed_window", "max_speed_window", "headway_spread_end", "speed_spread_end")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """What is fitted, to what, and the optimiser's settings."""
+
+    fit: str = choice("", doc="the parameters to fit, comma-separated (e.g. alpha,k,h)")
+    bounds: str = choice("", doc="search ranges NAME=LO:HI, comma-separated (default: each parameter's declared "
+                                 "fit range)")
+    trace: str = choice("", doc="the measured trace, CSV or Parquet (open road): time, vehicle, position, speed")
+    columns: str = choice("", doc="the trace's column names where they differ: time=Time,speed=Speed1,...")
+    objective: str = choice("gap", choices=cal.OBJECTIVES, doc="what the fit's RMSE compares: gap, speed or mixed")
+    follower: int = integer(0, ge=0, le=10000, doc="the follower fitted (0: every follower, one parameter set)")
+    validate: float = number(0.0, ge=0.0, le=0.9, doc="the share of the trace's time held back for validation, "
+                                                      "at its end")
+    target: str = choice("", doc="ring readings to reach, NAME=VALUE, comma-separated (e.g. wave_speed_kmh=-20)")
+    tolerance: float = number(0.5, gt=0.0, le=1e6, doc="a ring target is reached within this distance, in its unit")
+    every: int = integer(50, ge=1, le=100000, doc="ring: record every n-th step, the rows the readings read")
+    window: float = number(300.0, gt=0.0, le=1e6, doc="ring: the readings' window, the last this many seconds [s]")
+    seed: int = integer(0, ge=0, le=2**32 - 1, doc="the seed of the search and of the bootstrap")
+    popsize: int = integer(15, ge=4, le=1000, doc="differential evolution's population per fitted parameter")
+    maxiter: int = integer(100, ge=1, le=100000, doc="differential evolution's generations at most")
+    tol: float = number(0.01, gt=0.0, le=1.0, doc="differential evolution's relative tolerance")
+    polish: int = integer(50, ge=0, le=100000, doc="L-BFGS-B iterations of the polish at most (0: none)")
+    bootstrap: int = integer(200, ge=0, le=100000, doc="bootstrap replicates of the uncertainty (0: none)")
+    segment: float = number(30.0, gt=0.0, le=1e6, doc="the bootstrap's segment of the trace [s]")
+
+
+def search_settings(sw: Sweep) -> cal.Search:
+    """The optimiser's settings."""
+    return cal.Search(popsize=sw.popsize, maxiter=sw.maxiter, tol=sw.tol, seed=sw.seed, polish=sw.polish)
+
+
+def names(exp: Experiment) -> tuple[str, ...]:
+    """The fitted parameters."""
+    return cal.parse_fit(exp.sweep.fit, exp.model.law)
+
+
+def bounds(exp: Experiment) -> dict[str, tuple[float, float]]:
+    """Each fitted parameter's search range."""
+    return cal.parse_bounds(exp.sweep.bounds, names(exp))
+
+
+def targets(exp: Experiment) -> dict[str, float]:
+    """The ring's target readings."""
+    out = {}
+    for name, value in cal.parse_pairs(exp.sweep.target, "sweep.target").items():
+        if name not in TARGETS:
+            raise ConfigError(f"sweep.target: {name!r} is not a ring reading; allowed {', '.join(TARGETS)}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ConfigError(f"sweep.target: {name}={value!r}: expected a number") from None
+    return out
+
+
+def trace(exp: Experiment) -> cal.Trace:
+    """The experiment's trace, read and checked (its gaps with the model's D)."""
+    tr = cal.read_trace(exp.sweep.trace, cal.parse_columns(exp.sweep.columns))
+    cal.check_gaps(tr, exp.model.D)
+    return tr
+
+
+def fitted_followers(exp: Experiment, tr: cal.Trace) -> int:
+    """How many followers the fit simulates."""
+    return tr.vehicles - 1 if exp.sweep.follower == 0 else 1
+
+
+def check(exp: Experiment) -> None:
+    """The fitted names and bounds; on the open road a readable trace with the model's vehicles, on a ring the
+    targets and the ring's window."""
+    sw: Sweep = exp.sweep
+    bounds(exp)
+    if exp.vehicles:
+        raise ConfigError("vehicles: a calibration fits one parameter set for a uniform platoon; leave out "
+                          "[[vehicles]]")
+    if exp.road.kind == "ring":
+        if sw.trace:
+            raise ConfigError("sweep.trace: a ring calibration fits ring readings (sweep.target), not a trace")
+        if not targets(exp):
+            raise ConfigError("sweep.target: a ring calibration needs a target reading, e.g. wave_speed_kmh=-20")
+        ring.check(dataclasses.replace(exp, sweep=ring_sweep(sw)))
+        return
+    if sw.target:
+        raise ConfigError("sweep.target: targets are ring readings; on the open road the fit is to sweep.trace")
+    if not sw.trace:
+        raise ConfigError("sweep.trace: the measured trace to fit (CSV or Parquet) is required on the open road")
+    tr = trace(exp)
+    n = fitted_followers(exp, tr)
+    if exp.sweep.follower >= tr.vehicles:
+        raise ConfigError(f"sweep.follower = {sw.follower}: the trace has followers 1..{tr.vehicles - 1}")
+    if exp.model.vehicles != n:
+        raise ConfigError(f"model.vehicles = {exp.model.vehicles}: the fit simulates {n} follower(s) of the trace "
+                          f"(sweep.follower = {sw.follower}); set model.vehicles = {n}")
+
+
+def ring_sweep(sw: Sweep) -> ring.Sweep:
+    """The ring kind's settings of what is read off a ring run."""
+    return ring.Sweep(every=sw.every, window=sw.window)
+
+
+def corners(exp: Experiment) -> list[dict]:
+    """The corners of the search box: config validates the model at each (dt against the law's fastest time)."""
+    return box_corners(bounds(exp))
+
+
+def planned_runs(exp: Experiment) -> int:
+    """An upper estimate: the search's runs, the bootstrap's Jacobian and the reports' runs."""
+    n = len(names(exp))
+    return search_settings(exp.sweep).planned_runs(n) + n + 3
+
+
+def trace_fit(exp: Experiment, progress: Progress = no_progress) -> cal.TraceFit:
+    """The experiment's fit to its trace."""
+    sw: Sweep = exp.sweep
+    return cal.TraceFit(trace(exp), exp.model, exp.numerics, names(exp), bounds(exp), sw.objective, sw.follower,
+                        sw.validate, exp.numerics.duration, cal.Counter(planned_runs(exp), progress))
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """The fit and its table (module docstring)."""
+    import pandas as pd
+
+    sw: Sweep = exp.sweep
+    if exp.road.kind == "ring":
+        rexp = dataclasses.replace(exp, kind="ring", sweep=ring_sweep(sw))
+        fit = cal.RingFit(rexp, names(exp), bounds(exp), targets(exp), cal.Counter(planned_runs(exp), progress))
+        report = fit.fit(search_settings(sw), sw.tolerance)
+        x = report.pop("x")
+        report.pop("all_readings")
+        best = dataclasses.replace(rexp, model=cal.candidate(exp.model, fit.names, x, exp.numerics.dt))
+        table, ring_info = ring.run(best)
+        report["ring"] = ring_info
+        report["kernel_runs"] = report["evaluations"] + 1
+        return table, report
+    fit = trace_fit(exp, progress)
+    report = fit.fit(search_settings(sw), sw.bootstrap, sw.segment)
+    x = report.pop("x")
+    got = fit.series(x)
+    t, vehicles = got["time"], got["vehicles"]
+    n = vehicles.size
+    table = pd.DataFrame({"time": np.repeat(t, n), "vehicle": np.tile(vehicles, t.size),
+                          "validation": np.repeat(got["validation"], n),
+                          **{name: got[name].ravel() for name in SERIES}})
+    # the samples a vehicle has (a follower without one at a time has no row then)
+    table = table[~np.isnan(table["position_measured"].to_numpy())].reset_index(drop=True)
+    report["kernel_runs"] = fit.counter.runs + 1
+    return table, report
