@@ -171,11 +171,12 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
         raise ConfigError(f"{where}: needs at least two rows")
     if np.any(veh != np.round(veh)) or np.any(veh < 0):
         i = int(np.flatnonzero((veh != np.round(veh)) | (veh < 0))[0])
-        raise ConfigError(f"{where}: column {names['vehicle']!r} at data row {i + 1} is {veh[i]!r}: allowed an "
-                          "integer >= 0 (0 = the leader)")
+        raise ConfigError(f"{where}: column {names['vehicle']!r} at data row {i + 1} is {float(veh[i]):g}: allowed "
+                          "an integer >= 0 (0 = the leader)")
     if np.any(v < 0):
         i = int(np.flatnonzero(v < 0)[0])
-        raise ConfigError(f"{where}: column {names['speed']!r} at data row {i + 1} is {v[i]!r}: allowed a speed >= 0")
+        raise ConfigError(f"{where}: column {names['speed']!r} at data row {i + 1} is {float(v[i]):g}: allowed a "
+                          "speed >= 0")
     ids = np.unique(veh).astype(int)
     if ids[0] != 0 or ids.size < 2 or np.any(np.diff(ids) != 1):
         raise ConfigError(f"{where}: vehicles must be numbered 0 (the leader), 1, 2, ... without a gap; found "
@@ -185,8 +186,8 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
         back = np.flatnonzero(np.diff(t[r]) <= 0)
         if back.size:
             i = r[back[0] + 1]
-            raise ConfigError(f"{where}: vehicle {n}'s time does not increase at data row {i + 1} ({t[i]!r} s after "
-                              f"{t[r[back[0]]]!r} s)")
+            raise ConfigError(f"{where}: vehicle {n}'s time does not increase at data row {i + 1} "
+                              f"({float(t[i]):g} s after {float(t[r[back[0]]]):g} s)")
     grid = t[rows[0]]
     position, speed = np.full((grid.size, ids.size), np.nan), np.full((grid.size, ids.size), np.nan)
     position[:, 0], speed[:, 0] = x[rows[0]], v[rows[0]]
@@ -199,7 +200,7 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
         ahead_missing = off | np.isnan(position[j, n - 1])
         if ahead_missing.any():
             k = int(np.flatnonzero(ahead_missing)[0])
-            raise ConfigError(f"{where}: vehicle {n} has a sample at t = {tn[k]!r} s where vehicle {n - 1} (the "
+            raise ConfigError(f"{where}: vehicle {n} has a sample at t = {float(tn[k]):g} s where vehicle {n - 1} (the "
                               "vehicle ahead) has none; every follower needs the vehicle ahead at its sample times")
         position[j, n], speed[j, n] = x[rows[n]], v[rows[n]]
     return Trace(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), grid, position, speed)
@@ -211,9 +212,9 @@ def check_gaps(trace: Trace, D: float) -> None:
     bad = np.argwhere(gap <= 0)  # NaN compares False: a missing sample is no overlap
     if bad.size:
         s, n = bad[0]
-        raise ConfigError(f"trace {trace.path}: vehicle {n + 1} overlaps vehicle {n} at t = {trace.time[s]!r} s (gap "
-                          f"{gap[s, n]:.4g} m with model.D = {D!r} m); allowed a gap > 0 (check model.D and the "
-                          "positions' reference point, the front bumper)")
+        raise ConfigError(f"trace {trace.path}: vehicle {n + 1} overlaps vehicle {n} at t = "
+                          f"{float(trace.time[s]):g} s (gap {gap[s, n]:.4g} m with model.D = {D!r} m); allowed a gap "
+                          "> 0 (check model.D and the positions' reference point, the front bumper)")
 
 
 # ---------------------------------------------------------------------------------------------- what is fitted
@@ -436,8 +437,9 @@ class TraceFit:
         s0 = int(np.flatnonzero(have)[0])
         missing = [int(n) for n in self.fitted if np.isnan(tr.position[s0, n])]
         if missing:
-            raise ConfigError(f"trace {tr.path}: vehicle {missing[0]} has no sample at t = {tr.time[s0]!r} s, the "
-                              f"first sample of vehicle {self.fitted[0]}; the fitted vehicles start together")
+            raise ConfigError(f"trace {tr.path}: vehicle {missing[0]} has no sample at t = "
+                              f"{float(tr.time[s0]):g} s, the first sample of vehicle {self.fitted[0]}; the fitted "
+                              "vehicles start together")
         self.t0 = float(tr.time[s0])
         t_end = min(float(tr.time[-1]), self.t0 + self.duration)
         self.t_split = self.t0 + (1.0 - self.validate) * (t_end - self.t0)
