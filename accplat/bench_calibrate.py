@@ -16,12 +16,19 @@ its own), then L-BFGS-B (SciPy's own forward differences, at most 50 iterations)
 value at the search's best point, as accplat's polish does. Each run starts the follower from the recorded gap and
 speed at t = 0 as accplat's fit does: `api.simulate` starts it at the equilibrium (H = h v0, v = v0, v0 the
 recorded leader's speed), so the perturbation moves it forward by h v0 - H_recorded (accplat.simulate.perturb: its
-headway shrinks by dx) and adds v_recorded - v0.
+headway shrinks by dx) and adds v_recorded - v0. accplat's fit is timed as a user calls it: `api.calibrate` with
+its defaults, so its wall time includes the bootstrap (200 replicates over one Jacobian batch), the fitted series'
+run and storing the table and its recording; the report's own `seconds` (the fit alone) is beside it.
+
+For scale, `kernel_floor` times the one-run kernel path alone (the scalar loop `api.simulate` calls, everything
+around it built once): a one-at-a-time fit's cost per run at the very least; its "implied" fit time is that cost
+times the one-at-a-time fit's runs, an extrapolation, not a timed fit.
 
 Method (a shared machine whose timings swing): the first call of each case (numba's compile or cache load) is timed
-apart and excluded; then `repeats` rounds, each timing accplat's fit on 1 numba thread, on 2 threads and the
-one-at-a-time fit, in that order; medians and min..max over the rounds, the load average before and after each
-round. Every accplat fit's parameters, RMSE and evaluations are compared bit for bit across thread counts and rounds.
+apart and excluded; then `repeats` rounds, each timing accplat's fit on 1 numba thread, on 2 threads, the
+one-at-a-time fit and FLOOR_RUNS one-run kernel calls, in that order; medians and min..max over the rounds, the
+load average before and after each round. Every accplat fit's parameters, RMSE, runs and generations are compared
+bit for bit across thread counts and rounds.
 """
 
 from __future__ import annotations
@@ -58,6 +65,7 @@ FIT = ("alpha", "k", "h")
 BOUNDS = dict(alpha=(0.05, 5.0), k=(0.0, 5.0), h=(0.3, 3.0))  # the parameters' declared fit ranges
 POPSIZE, TOL, SEED, POLISH = 15, 0.01, 0, 50
 THREADS = (1, 2)
+FLOOR_RUNS = 100  # one-run kernel calls timed per round (`kernel_floor`)
 
 
 # ---------------------------------------------------------------------------------------------- the trace
@@ -85,16 +93,14 @@ def make_trace(folder: Path) -> dict:
     table["position"] += noise.normal(0.0, SIGMA_POSITION, len(table))
     table["speed"] = np.maximum(table["speed"] + noise.normal(0.0, SIGMA_SPEED, len(table)), 0.0)
     trace_csv = folder / "trace.csv"
-    table.to_csv(trace_csv, index=False)
-    # read back as a user would (round-trip exact): the numbers accplat's fit reads too
-    table = pd.read_csv(trace_csv, float_precision="round_trip")
+    table.to_csv(trace_csv, index=False)  # shortest round-trip text: accplat's fit reads back these very numbers
     lead, follow = (table[table["vehicle"] == n].reset_index(drop=True) for n in (0, 1))
     leader_csv = folder / "leader_recorded.csv"
     lead[["time", "speed"]].to_csv(leader_csv, index=False)
     D = float(truth.config["model"]["D"])
     return dict(trace_csv=trace_csv, leader_csv=leader_csv, time=lead["time"].to_numpy(),
-                gap=(lead["position"] - follow["position"] - D).to_numpy(), v_lead0=float(lead["speed"][0]),
-                v_follow0=float(follow["speed"][0]), knots=len(knots), D=D)
+                speed_lead=lead["speed"].to_numpy(), gap=(lead["position"] - follow["position"] - D).to_numpy(),
+                v_lead0=float(lead["speed"][0]), v_follow0=float(follow["speed"][0]), knots=len(knots), D=D)
 
 
 # ---------------------------------------------------------------------------------------------- the two fits
@@ -161,6 +167,27 @@ def one_at_a_time_fit(trace: dict) -> dict:
                 parameters=dict(zip(FIT, map(float, x))), rmse_gap=math.sqrt(value))
 
 
+def kernel_floor(trace: dict, runs: int) -> float:
+    """Wall seconds per run of the one-run kernel path alone (accplat.simulate.run_trajectory, the scalar loop that
+    `api.simulate` calls, with the leader, the parameters and the start built once): what any one-at-a-time fit pays
+    per run at least, without `api.simulate`'s config, trace reading and table."""
+    from . import simulate as sim
+    from .config import Model, Numerics, build_section, check_timing
+
+    num = build_section(Numerics, "numerics", dict(dt=DT, duration=DURATION))
+    model = build_section(Model, "model", dict(law="davis", vehicles=1, a_max=A_MAX, **TRUE))
+    steps = int(round(DURATION / DT))
+    speed = np.interp(np.arange(steps + 1) * DT, trace["time"], trace["speed_lead"])
+    a_lead = np.diff(speed) / DT
+    p = sim.Platoon(sim.param_row(model, num), check_timing(model.tau, model.td, DT, "round"),
+                    np.array([trace["gap"][0]]), np.array([trace["v_follow0"]]), np.zeros(1), float(speed[0]))
+    sim.run_trajectory(p, a_lead, num, every=EVERY)  # compiled or loaded from the cache: not timed
+    start = time.perf_counter()
+    for _ in range(runs):
+        sim.run_trajectory(p, a_lead, num, every=EVERY)
+    return (time.perf_counter() - start) / runs
+
+
 # ---------------------------------------------------------------------------------------------- the benchmark
 
 
@@ -190,17 +217,21 @@ def run_bench(repeats: int = 5) -> dict:
         OneAtATime(trace)([TRUE[n] for n in FIT])
         warm["simulate_one_run"] = time.perf_counter() - start
         fits: dict[int, list[dict]] = {n: [] for n in THREADS}
-        baseline, rounds = [], []
+        baseline, floor, rounds = [], [], []
         for _ in range(repeats):
             before = os.getloadavg()
             for n in THREADS:
                 fits[n].append(accplat_fit(trace, results, n))
             baseline.append(one_at_a_time_fit(trace))
+            floor.append(kernel_floor(trace, FLOOR_RUNS))
             rounds.append(dict(loadavg_before=before, loadavg_after=os.getloadavg()))
         best = fits[THREADS[0]][0]["report"]
         check = OneAtATime(trace)([best["parameters"][n] for n in FIT])
 
     ids = {n: [identity(f["report"]) for f in fits[n]] for n in THREADS}
+    b0 = baseline[0]
+    base_walls = [b["wall"] for b in baseline]
+    floor_fit = statistics.median(floor) * b0["runs"]  # the one-at-a-time fit's runs at the kernel floor
     every_id = [i for n in THREADS for i in ids[n]]
     accplat = {}
     for n in THREADS:
@@ -209,9 +240,8 @@ def run_bench(repeats: int = 5) -> dict:
         runs = best["evaluations"]
         accplat[n] = dict(wall_s=spread(walls), fit_seconds_s=spread(seconds), kernel_runs=runs,
                           per_run_ms=1e3 * statistics.median(walls) / runs,
-                          speedup=statistics.median(b["wall"] for b in baseline) / statistics.median(walls))
-    b0 = baseline[0]
-    base_walls = [b["wall"] for b in baseline]
+                          speedup=statistics.median(base_walls) / statistics.median(walls),
+                          speedup_over_kernel_floor=floor_fit / statistics.median(walls))
     return dict(
         command="python -m accplat.bench_calibrate" + (f" --repeats {repeats}" if repeats != 5 else ""),
         machine=dict(cpus=os.cpu_count(), numba_default_threads=numba.get_num_threads(),
@@ -235,6 +265,8 @@ def run_bench(repeats: int = 5) -> dict:
                            rmse_gap=b0["rmse_gap"], per_run_ms=1e3 * statistics.median(base_walls) / b0["runs"],
                            same_result_every_round=len({(tuple(b["parameters"].values()), b["runs"])
                                                         for b in baseline}) == 1),
+        kernel_floor=dict(per_run_ms=spread([1e3 * f for f in floor]), runs_per_round=FLOOR_RUNS,
+                          implied_one_at_a_time_fit_s=floor_fit),
         objective_check=dict(accplat_objective_value=best["objective_value"],
                              one_at_a_time_at_accplat_parameters=math.sqrt(check)),
     )
@@ -246,16 +278,20 @@ def table(s: dict) -> str:
         """median [min..max] seconds"""
         return f"{w['median']:7.2f} s [{w['min']:.2f}..{w['max']:.2f}]"
 
-    a, b = s["accplat"], s["one_at_a_time"]
+    a, b, fl = s["accplat"], s["one_at_a_time"], s["kernel_floor"]
     rows = [f"davis fit of {','.join(s['fit']['parameters'])} to a {s['trace']['duration_s']:g} s trace at dt = "
             f"{s['trace']['dt_s']} s ({s['trace']['samples']} samples); {len(b['wall_s']['values'])} rounds; "
             f"load average {s['loadavg']['start'][0]:.2f} -> {s['loadavg']['end'][0]:.2f}",
-            f"{'case':<28} {'wall: median [min..max]':<28} {'runs':>6} {'ms/run':>8} {'speed-up':>9}"]
+            f"{'case':<28} {'wall: median [min..max]':<28} {'runs':>6} {'ms/run':>8} {'speed-up':>9} "
+            f"{'vs floor':>9}"]
     for n, t in a["threads"].items():
         rows.append(f"{'accplat, ' + n + ' thread(s)':<28} {ms(t['wall_s']):<28} {t['kernel_runs']:>6} "
-                    f"{t['per_run_ms']:>8.3f} {t['speedup']:>8.1f}x")
+                    f"{t['per_run_ms']:>8.3f} {t['speedup']:>8.1f}x {t['speedup_over_kernel_floor']:>8.1f}x")
     rows.append(f"{'api.simulate one at a time':<28} {ms(b['wall_s']):<28} {b['kernel_runs']:>6} "
                 f"{b['per_run_ms']:>8.3f} {1.0:>8.1f}x")
+    rows.append(f"{'one-run kernel floor':<28} {fl['implied_one_at_a_time_fit_s']:7.2f} s (implied) {'':<9} "
+                f"{b['kernel_runs']:>6} {fl['per_run_ms']['median']:>8.3f} "
+                f"[{fl['per_run_ms']['min']:.3f}..{fl['per_run_ms']['max']:.3f}] ms/run")
     fmt = lambda p: ", ".join(f"{k}={v:.6g}" for k, v in p.items())  # noqa: E731
     rows += [f"accplat:       {fmt(a['parameters'])}; rmse_gap {a['rmse_gap']:.5g} m; {a['generations']} "
              f"generations; bit-identical on 1 and 2 threads: {a['bit_identical_1_vs_2_threads']} (every fit: "

@@ -10,11 +10,11 @@ a generation's whole population is one batch of kernel runs, spread over the ker
 gradient of the bounded local polish that follows (L-BFGS-B with forward differences). Runs are independent and
 every deviate of the search comes from its seed, so a fit gives the same bits on any number of threads.
 
-The uncertainty of each fitted parameter is a segment (block) bootstrap, linearised: the trace's samples are cut
-into segments of `segment` seconds, and each replicate reweights the residuals by how often it drew each segment;
-its parameter shift is the Gauss-Newton step of the reweighted least squares from the optimum, with the Jacobian
-of the residuals taken once, by forward differences. The standard deviation of the shifts is the stated
-uncertainty (`block_bootstrap`).
+The uncertainty of each fitted parameter is a segment (block) bootstrap, linearised: the fitted part of the trace is
+cut into equal segments of about `segment` seconds, and each replicate reweights the residuals by how often it drew
+each segment; its parameter shift is the Gauss-Newton step of the reweighted least squares from the optimum, with
+the Jacobian of the residuals taken once, by forward differences. The standard deviation of the shifts is the
+stated uncertainty (`block_bootstrap`).
 
 On a ring there is no trace: the same search minimises the distance of the ring's readings
 (accplat.kinds.ring.readings: wave_speed_kmh, period_s, ...) from targets (`RingFit`).
@@ -343,7 +343,7 @@ def search(squared, bounds: list[tuple[float, float]], s: Search, atol: float, g
             return f / value, g / value
 
         res = minimize(scaled, x, jac=True, method="L-BFGS-B", bounds=bounds, options=dict(maxiter=s.polish))
-        if float(res.fun) * value <= value:  # the polish never makes it worse
+        if float(res.fun) <= 1.0:  # the polish never makes it worse (1: the search's best, scaled)
             x, value = np.asarray(res.x, dtype=float), float(res.fun) * value
         info.update(polish_iterations=int(res.nit))
     info["value"] = math.sqrt(max(value, 0.0))
@@ -602,7 +602,10 @@ class TraceFit:
         t_res = t_of[~np.isnan(self.gap[self._fit_window.samples])]
         if self.objective == "mixed":
             t_res = np.r_[t_res, t_res]
-        blocks = np.floor((t_res - self.t0) / segment).astype(np.int64)
+        # the fitted part's span cut into K equal segments of about `segment` seconds (none of a lone sample)
+        span = float(self.trace.time[self.fit_samples[-1]]) - self.t0
+        K = max(1, round(span / segment))
+        blocks = np.minimum(np.floor((t_res - self.t0) / span * K), K - 1).astype(np.int64)
         blocks = np.unique(blocks, return_inverse=True)[1].reshape(-1)
         se = block_bootstrap(J, r[0], blocks, bootstrap, s.seed) if ok.all() and bootstrap > 0 else \
             np.full(x.size, np.nan)
@@ -613,7 +616,7 @@ class TraceFit:
                       objective_value=info["value"], rmse_gap=fitted["rmse_gap"], rmse_speed=fitted["rmse_speed"],
                       uncertainty={n: (None if not math.isfinite(u) else float(u)) for n, u in zip(self.names, se)},
                       uncertainty_method=(f"linearised block bootstrap: {bootstrap} replicates of the trace's "
-                                          f"{int(blocks.max()) + 1} segments of {segment:g} s"),
+                                          f"{int(blocks.max()) + 1} segments of {span / K:.3g} s"),
                       at_bounds=at_bounds(self.names, x, bounds),
                       generations=info["generations"], polish_iterations=info.get("polish_iterations", 0),
                       t0=self.t0, t_split=self.t_split, samples_fit=int(self.fit_samples.size),

@@ -712,17 +712,14 @@ def _ext16_misfit(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                   f"{meta['validation']['rmse_gap']:.2f} m")
 
 
-SUGIYAMA_WAVE_KMH = -20.0  # Sugiyama et al. (2008): the jam travelled backwards at about 20 km/h
-
-
 def _ext17(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     """ext17: parameters within the searched ranges bring IDM's wave to Sugiyama's speed."""
     got = (meta.get("readings") or {}).get("wave_speed_kmh")
     inside = all(lo <= meta["parameters"][n] <= hi for n, (lo, hi) in meta["bounds"].items())
     fitted = ", ".join(f"{n} = {v:.3g}" for n, v in meta["parameters"].items())
-    return dict(claim=f"within the searched ranges IDM's jam travels at Sugiyama et al.'s {SUGIYAMA_WAVE_KMH:g} "
-                      f"km/h (within {meta['tolerance']:g} km/h)",
-                holds=bool(meta["reached"] and inside and meta["targets"]["wave_speed_kmh"] == SUGIYAMA_WAVE_KMH),
+    return dict(claim=f"within the searched ranges IDM's jam travels backwards at Sugiyama et al.'s "
+                      f"{SUGIYAMA_WAVE_KMH:g} km/h (within {meta['tolerance']:g} km/h)",
+                holds=bool(meta["reached"] and inside and meta["targets"]["wave_speed_kmh"] == -SUGIYAMA_WAVE_KMH),
                 evidence=f"{fitted}: wave speed {got:+.2f} km/h" if got is not None else f"{fitted}: no wave")
 
 

@@ -238,16 +238,31 @@ def test_the_same_result_on_one_and_two_threads(trace, tmp_path):
     assert one["evaluations"] == two["evaluations"]
 
 
-def test_samples_off_the_dt_grid_are_interpolated(trace, tmp_path):
-    """A trace sampled at times off the dt grid (shifted by a third of a step) still fits: the simulated values
-    are taken linearly between the recorded rows either side."""
-    table = pd.read_csv(trace)
-    table["time"] = table["time"] + 0.01 / 3
+def test_samples_off_the_dt_grid_are_interpolated(tmp_path):
+    """A trace sampled off the dt grid (every 0.1 s from t = 0, plus a third of a step after the first sample),
+    read off a run recorded at every step by linear interpolation: the fit takes the simulated values linearly
+    between the rows either side, so the truth fits to the interpolation's own error (~1e-6 m), where taking the
+    row before would leave a gap error of the relative speed times dt / 3 (~1e-3 m)."""
+    traj = api.simulate(law="davis", vehicles=1, duration=60.0, leader="csv",
+                        trace=str(leader_csv(tmp_path / "leader.csv", 60.0)), a_max=2.0, every=1, **TRUTH)
+    fine = traj.table
+    t = np.r_[0.0, np.arange(0.1, 60.0 - 0.05, 0.1) + 0.01 / 3]
+    rows = []
+    for n in (0, 1):
+        one = fine[fine["vehicle"] == n]
+        rows.append(pd.DataFrame({"time": t, "vehicle": n, "position": np.interp(t, one["time"], one["position"]),
+                                  "speed": np.interp(t, one["time"], one["speed"])}))
     path = tmp_path / "off.csv"
-    table.to_csv(path, index=False)
-    r = fit(path, tmp_path).report
-    for name, value in TRUTH.items():
-        assert abs(r["parameters"][name] / value - 1) < 1e-2, r["parameters"]
+    pd.concat(rows).sort_values(["time", "vehicle"]).to_csv(path, index=False)
+    r = fit(path, tmp_path, bounds={n: (0.999 * v, 1.001 * v) for n, v in TRUTH.items()}).report
+    assert r["rmse_gap"] < 1e-4 and r["rmse_speed"] < 1e-4, (r["rmse_gap"], r["rmse_speed"])
+
+
+def test_the_uncertainty_resamples_segments_of_the_stated_length(trace, tmp_path):
+    """The bootstrap cuts the fitted part (the samples from 0 to 84 s) into equal segments of about `segment`
+    seconds: 8 of 10.5 s for 10 s, 84 of 1 s for 1 s, 3 of 28 s for 30 s."""
+    for segment, text in ((10.0, "8 segments of 10.5 s"), (1.0, "84 segments of 1 s"), (30.0, "3 segments of 28 s")):
+        assert text in fit(trace, tmp_path, segment=segment, validate=0.3).report["uncertainty_method"]
 
 
 def test_parquet_and_renamed_columns(trace, tmp_path):

@@ -15,7 +15,8 @@ from conftest import REPO
 PAPER = [f"fig{n:02d}" for n in range(2, 12)]
 BEYOND = ["ext01_brake", "ext01_square", "ext02", "ext03", "ext04_kappa", "ext04_theta", "ext05", "ext06", "ext07_idm",
           "ext07_ovm", "ext08", "ext09", "ext10", "ext11_degrade", "ext11_hold", "ext12", "ext13", "ext14_davis",
-          "ext14_follower_stopper", "ext14_pi_saturation", "ext15"]  # beyond the paper
+          "ext14_follower_stopper", "ext14_pi_saturation", "ext15", "ext16_cacc", "ext16_davis", "ext16_idm",
+          "ext16_ovm", "ext17"]  # beyond the paper
 SHIPPED = sorted([*PAPER, *BEYOND])
 
 

@@ -6,6 +6,8 @@ Fig. 2's claim does not hold on the real table (a finding, tests/smoke/test_clai
 real table with the 10th vehicle's peaks moved just below a_max, which holds, and the doctored ones start from it.
 """
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -652,3 +654,90 @@ def test_ext15_throughput_below_the_humans_fails(stored):
     t.loc[t["controlled"] == 4, "after_throughput_veh_h"] = humans - 2 * 3600.0 / config.from_dict(
         meta["config"]).sweep.window
     assert_fails("ext15", t, meta)
+
+
+def deep(stored, name):
+    """A shipped (table, meta) whose nested metadata (a calibration's parameters, validation) a test may doctor."""
+    t, meta = stored(name)
+    return t, copy.deepcopy(meta)
+
+
+def misfits(stored):
+    """ext16's misspecified fits' (table, meta), the references of the IDM fit's claim."""
+    return {name: deep(stored, name) for name in claims.EXT16_OTHERS}
+
+
+def test_ext16_idm_holds(stored):
+    assert_holds("ext16_idm", *stored("ext16_idm"), misfits(stored))
+
+
+def test_ext16_idm_without_the_other_fits_is_open(stored):
+    assert holds("ext16_idm", *stored("ext16_idm"))[0] is None
+
+
+@pytest.mark.parametrize("name", ["T", "s0", "v0"])
+def test_ext16_idm_a_parameter_off_the_truth_fails(stored, name):
+    t, meta = deep(stored, "ext16_idm")
+    meta["parameters"][name] = claims.EXT16_TRUTH[name] * (1 + 1.5 * claims.EXT16_RECOVERED)
+    assert_fails("ext16_idm", t, meta, misfits(stored))
+
+
+def test_ext16_idm_above_the_noise_floor_fails(stored):
+    t, meta = deep(stored, "ext16_idm")
+    meta["rmse_gap"] = 1.1 * np.sqrt(2.0) * claims.EXT16_SIGMA_POSITION
+    assert_fails("ext16_idm", t, meta, misfits(stored))
+
+
+@pytest.mark.parametrize("other", sorted(claims.EXT16_OTHERS))
+def test_ext16_idm_validated_worse_than_another_law_fails(stored, other):
+    t, meta = deep(stored, "ext16_idm")
+    refs = misfits(stored)
+    refs[other][1]["validation"]["rmse_gap"] = meta["validation"]["rmse_gap"] - 1e-6
+    assert_fails("ext16_idm", t, meta, refs)
+
+
+def _misfit_down_to_the_noise(stored, name):
+    """A misspecified fit doctored to fit just below the misfit threshold."""
+    t, meta = deep(stored, name)
+    meta["rmse_gap"] = 0.99 * claims.EXT16_MISFIT * np.sqrt(2.0) * claims.EXT16_SIGMA_POSITION
+    assert_fails(name, t, meta)
+
+
+def test_ext16_davis_holds(stored):
+    assert_holds("ext16_davis", *stored("ext16_davis"))
+
+
+def test_ext16_davis_down_to_the_noise_fails(stored):
+    _misfit_down_to_the_noise(stored, "ext16_davis")
+
+
+def test_ext16_cacc_holds(stored):
+    assert_holds("ext16_cacc", *stored("ext16_cacc"))
+
+
+def test_ext16_cacc_down_to_the_noise_fails(stored):
+    _misfit_down_to_the_noise(stored, "ext16_cacc")
+
+
+def test_ext16_ovm_holds(stored):
+    assert_holds("ext16_ovm", *stored("ext16_ovm"))
+
+
+def test_ext16_ovm_down_to_the_noise_fails(stored):
+    _misfit_down_to_the_noise(stored, "ext16_ovm")
+
+
+def test_ext17_holds(stored):
+    assert_holds("ext17", *stored("ext17"))
+
+
+def test_ext17_not_reached_fails(stored):
+    t, meta = deep(stored, "ext17")
+    meta["reached"] = False
+    assert_fails("ext17", t, meta)
+
+
+def test_ext17_a_parameter_outside_its_range_fails(stored):
+    t, meta = deep(stored, "ext17")
+    meta["parameters"]["T"] = meta["bounds"]["T"][1] + 0.01
+    assert_fails("ext17", t, meta)
