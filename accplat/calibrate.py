@@ -157,6 +157,11 @@ def _numbers(where: str, name: str, column: str, values: list) -> np.ndarray:
     return out
 
 
+# Traces read in this process, by (path, content hash, column names): a fit reads its trace where its config is
+# built and again where it runs. Their arrays are read-only.
+_READ: dict = {}
+
+
 def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace:
     """Read and check a trace (module docstring): each vehicle's times strictly increasing, speeds >= 0, vehicles
     numbered 0, 1, ... without a gap, and every follower's sample times among those of the vehicle ahead."""
@@ -165,6 +170,20 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
     where = f"trace {path}"
     if not path.is_file():
         raise ConfigError(f"{where}: file not found")
+    try:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as e:
+        raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
+    key = (str(path.resolve()), sha, tuple(names[n] for n in TRACE_COLUMNS))
+    if key not in _READ:
+        _READ.clear()  # one trace at a time is what a process fits
+        _READ[key] = _parse_trace(path, names, sha)
+    return _READ[key]
+
+
+def _parse_trace(path: Path, names: dict[str, str], sha: str) -> Trace:
+    """`read_trace`'s parse and checks of one file."""
+    where = f"trace {path}"
     raw = _read_rows(path, names)
     t, veh, x, v = (_numbers(where, n, names[n], raw[n]) for n in TRACE_COLUMNS)
     if t.size < 2:
@@ -203,7 +222,9 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
             raise ConfigError(f"{where}: vehicle {n} has a sample at t = {float(tn[k]):g} s where vehicle {n - 1} (the "
                               "vehicle ahead) has none; every follower needs the vehicle ahead at its sample times")
         position[j, n], speed[j, n] = x[rows[n]], v[rows[n]]
-    return Trace(str(path), hashlib.sha256(path.read_bytes()).hexdigest(), grid, position, speed)
+    for a in (grid, position, speed):
+        a.setflags(write=False)
+    return Trace(str(path), sha, grid, position, speed)
 
 
 def check_gaps(trace: Trace, D: float) -> None:

@@ -33,9 +33,13 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 # orchestration (experiments.py, executors.py, cli.py) are not among them. A table's key adds its own kind's module
 # and the kind modules that one imports (`kind_modules`), so adding a kind, or editing another, leaves it as it is.
 CORE_MODULES = ("kernel.py", "elementary.py", "random.py", "simulate.py", "leaders.py", "road.py", "stability.py",
-                "config.py", "params.py", "parameter.py", "search.py", "ensemble.py", "calibrate.py",
+                "config.py", "params.py", "parameter.py", "search.py", "ensemble.py",
                 *sorted(f"laws/{p.name}" for p in (PACKAGE_DIR / "laws").glob("*.py")))
-NUMERIC_MODULES = CORE_MODULES + tuple(sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
+# Numeric modules outside the core that only some kinds use: a kind whose modules import one (`from .. import name`,
+# `from ..name import`) has it in its key, the others do not (an edit of the calibration leaves the paper's tables).
+KIND_NUMERIC = ("calibrate.py",)
+NUMERIC_MODULES = CORE_MODULES + KIND_NUMERIC + tuple(sorted(f"kinds/{p.name}" for p in
+                                                             (PACKAGE_DIR / "kinds").glob("*.py")))
 
 
 def package_modules(folder: str, name: str, package_dir: Path | None = None) -> tuple[str, ...]:
@@ -59,9 +63,16 @@ def package_modules(folder: str, name: str, package_dir: Path | None = None) -> 
 
 
 def kind_modules(kind: str, package_dir: Path | None = None) -> tuple[str, ...]:
-    """The kind's module, the registry, and every kind module it imports, transitively: the kind code a table of
-    that kind depends on."""
-    return package_modules("kinds", kind, package_dir)
+    """The kind's module, the registry, and every kind module it imports, transitively, with the KIND_NUMERIC
+    modules they import: the code beyond the core a table of that kind depends on."""
+    import re
+
+    root = package_dir or PACKAGE_DIR
+    own = package_modules("kinds", kind, package_dir)
+    texts = [(root / n).read_text(encoding="utf-8") for n in own if (root / n).is_file()]
+    extra = tuple(m for m in KIND_NUMERIC if any(
+        re.search(rf"^from \.\.{m[:-3]} import|^from \.\. import .*\b{m[:-3]}\b", t, re.M) for t in texts))
+    return own + extra
 
 
 _DIGESTS: dict = {}

@@ -168,6 +168,19 @@ def test_a_tables_key_covers_the_code_its_numbers_depend_on(tmp_path, monkeypatc
         before, family = store.code_version(kind), store.code_version("boundary_family")
 
 
+def test_a_kind_only_module_keys_only_the_kinds_that_import_it(tmp_path, monkeypatch):
+    """accplat/calibrate.py (store.KIND_NUMERIC) is in the calibration kind's key and in no other kind's."""
+    for name in store.NUMERIC_MODULES:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes((store.PACKAGE_DIR / name).read_bytes())
+    monkeypatch.setattr(store, "PACKAGE_DIR", tmp_path)
+    before = {kind: store.code_version(kind) for kind in ("calibration", "ring", "collision_boundary")}
+    (tmp_path / "calibrate.py").write_text((tmp_path / "calibrate.py").read_text() + "\n# edited\n")
+    after = {kind: store.code_version(kind) for kind in before}
+    assert after["calibration"] != before["calibration"]
+    assert after["ring"] == before["ring"] and after["collision_boundary"] == before["collision_boundary"]
+
+
 def test_every_module_a_numeric_module_imports_is_hashed():
     """The key follows the code: whatever accplat module a core module or a kind imports (`from . import x`,
     `from .x import`, `from .. import x`, `from ..x import`) is itself among the hashed modules (NUMERIC_MODULES),

@@ -88,9 +88,17 @@ def targets(exp: Experiment) -> dict[str, float]:
 
 
 def trace(exp: Experiment) -> cal.Trace:
-    """The experiment's trace, read and checked (its gaps with the model's D)."""
-    tr = cal.read_trace(exp.sweep.trace, cal.parse_columns(exp.sweep.columns))
+    """The experiment's trace, read and checked: its gaps with the model's D, the fitted follower among its
+    vehicles, and the model's vehicles those the fit simulates."""
+    sw: Sweep = exp.sweep
+    tr = cal.read_trace(sw.trace, cal.parse_columns(sw.columns))
     cal.check_gaps(tr, exp.model.D)
+    if sw.follower >= tr.vehicles:
+        raise ConfigError(f"sweep.follower = {sw.follower}: the trace has followers 1..{tr.vehicles - 1}")
+    n = fitted_followers(exp, tr)
+    if exp.model.vehicles != n:
+        raise ConfigError(f"model.vehicles = {exp.model.vehicles}: the fit simulates {n} follower(s) of the trace "
+                          f"(sweep.follower = {sw.follower}); set model.vehicles = {n}")
     return tr
 
 
@@ -100,8 +108,9 @@ def fitted_followers(exp: Experiment, tr: cal.Trace) -> int:
 
 
 def check(exp: Experiment) -> None:
-    """The fitted names and bounds; on the open road a readable trace with the model's vehicles, on a ring the
-    targets and the ring's window."""
+    """The fitted names and bounds; on the open road a trace (config has found the file; it is read and checked
+    when the fit runs, `trace_fit`, so that listing experiments never parses one), on a ring the targets and the
+    ring's window."""
     sw: Sweep = exp.sweep
     bounds(exp)
     if exp.vehicles:
@@ -118,13 +127,6 @@ def check(exp: Experiment) -> None:
         raise ConfigError("sweep.target: targets are ring readings; on the open road the fit is to sweep.trace")
     if not sw.trace:
         raise ConfigError("sweep.trace: the measured trace to fit (CSV or Parquet) is required on the open road")
-    tr = trace(exp)
-    n = fitted_followers(exp, tr)
-    if exp.sweep.follower >= tr.vehicles:
-        raise ConfigError(f"sweep.follower = {sw.follower}: the trace has followers 1..{tr.vehicles - 1}")
-    if exp.model.vehicles != n:
-        raise ConfigError(f"model.vehicles = {exp.model.vehicles}: the fit simulates {n} follower(s) of the trace "
-                          f"(sweep.follower = {sw.follower}); set model.vehicles = {n}")
 
 
 def ring_sweep(sw: Sweep) -> ring.Sweep:
