@@ -23,7 +23,6 @@ On a ring there is no trace: the same search minimises the distance of the ring'
 from __future__ import annotations
 
 import csv
-import hashlib
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -31,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, Experiment, Model, legal_value
+from .config import ConfigError, Experiment, Model, file_sha256, legal_value
 
 TRACE_COLUMNS = ("time", "vehicle", "position", "speed")
 OBJECTIVES = ("gap", "speed", "mixed")
@@ -167,13 +166,7 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
     numbered 0, 1, ... without a gap, and every follower's sample times among those of the vehicle ahead."""
     path = Path(path)
     names = columns or {n: n for n in TRACE_COLUMNS}
-    where = f"trace {path}"
-    if not path.is_file():
-        raise ConfigError(f"{where}: file not found")
-    try:
-        sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError as e:
-        raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
+    sha = file_sha256(path, f"trace {path}")
     key = (str(path.resolve()), sha, tuple(names[n] for n in TRACE_COLUMNS))
     if key not in _READ:
         _READ.clear()  # one trace at a time is what a process fits

@@ -95,14 +95,28 @@ def find(name: str) -> Entry:
     return known[name]
 
 
+def _absolute_files(text: str, folder: Path) -> str:
+    """A TOML text whose `trace = "relative/path"` lines name their file under `folder` by its absolute path."""
+    import json
+    import re
+
+    def absolute(m):
+        """One trace line, its path made absolute (a JSON string is a TOML basic string)."""
+        path = Path(json.loads(m.group(2)))
+        return m.group(1) + (json.dumps(str((folder / path).resolve())) if not path.is_absolute() else m.group(2))
+    return re.sub(r'^(trace\s*=\s*)("[^"\n]*")', absolute, text, flags=re.M)
+
+
 def copy_shipped(source: str, name: str, directory: Path | None = None, shadow: bool = False) -> Path:
     """Copy the shipped experiment `source` to `directory`/`name`.toml (default: the user folder,
     $ACCPLAT_EXPERIMENTS or ./experiments, created if missing) and return the new path.
 
     Refuses an invalid name, an unknown source, an existing target, and the name of a shipped experiment unless
     `shadow` (a user file of that name takes the shipped one's place, see `entries`: asked for, never by
-    accident). The copy is written to a temp file and hard-linked into place, which fails rather than overwrites
-    if the target appeared meanwhile: no partial file under the final name, no temp file left behind.
+    accident). A file the experiment names relative to its own folder (a calibration's `trace = "traces/..."`) is
+    named by its absolute path in the copy, so that the copy finds it from anywhere. The copy is written to a temp
+    file and hard-linked into place, which fails rather than overwrites if the target appeared meanwhile: no
+    partial file under the final name, no temp file left behind.
     """
     if not NAME_RE.match(name):
         raise ConfigError(f"NAME = {name!r}: must match [a-z0-9_-]+")
@@ -124,7 +138,8 @@ def copy_shipped(source: str, name: str, directory: Path | None = None, shadow: 
     tmp = directory / f".{target.name}.{os.getpid()}.tmp"
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes((shipped / f"{source}.toml").read_bytes())
+        tmp.write_text(_absolute_files((shipped / f"{source}.toml").read_text(encoding="utf-8"), shipped),
+                       encoding="utf-8")
         os.link(tmp, target)
     except OSError as e:
         if isinstance(e, FileExistsError) and Path(e.filename2 or e.filename) == target:

@@ -720,7 +720,8 @@ def _ext17(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
     return dict(claim=f"within the searched ranges IDM's jam travels backwards at Sugiyama et al.'s "
                       f"{SUGIYAMA_WAVE_KMH:g} km/h (within {meta['tolerance']:g} km/h)",
                 holds=bool(meta["reached"] and inside and meta["targets"]["wave_speed_kmh"] == -SUGIYAMA_WAVE_KMH),
-                evidence=f"{fitted}: wave speed {got:+.2f} km/h" if got is not None else f"{fitted}: no wave")
+                evidence=(f"{fitted}: wave speed {got:+.2f} km/h" if got is not None else f"{fitted}: no wave")
+                + f"; the ring's uniform flow {meta['ring']['flow_speed'] * 3.6:.1f} km/h")
 
 
 CLAIMS.update(ext16_idm=_ext16_idm, ext16_davis=_ext16_misfit, ext16_cacc=_ext16_misfit, ext16_ovm=_ext16_misfit,

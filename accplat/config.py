@@ -712,13 +712,18 @@ def _resolve_sweep_trace(sweep, base_dir: Path | None):
     path = Path(sweep.trace)
     if base_dir is not None and not path.is_absolute():
         path = base_dir / path
-    if not path.is_file():
-        raise ConfigError(f"sweep.trace = {sweep.trace!r}: file not found")
-    try:
-        sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError as e:
-        raise ConfigError(f"sweep.trace = {sweep.trace!r}: cannot read: {e.strerror}") from None
+    sha = file_sha256(path, f"sweep.trace = {sweep.trace!r}")
     return dataclasses.replace(sweep, trace=str(path.resolve())), sha
+
+
+def file_sha256(path: Path, where: str) -> str:
+    """A file's content hash, or the one-line error `where`: file not found, or cannot read (the reason)."""
+    if not path.is_file():
+        raise ConfigError(f"{where}: file not found")
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as e:
+        raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
 
 
 def legal_value(param: str, value: float, dt: float) -> float:

@@ -347,6 +347,8 @@ def test_api_errors_are_config_errors():
         api.calibrate(fit="alpha")
     with pytest.raises(ConfigError, match="a ring calibration needs a target"):
         api.calibrate(ring=230.0, law="idm", fit="T")
+    with pytest.raises(ConfigError, match="sweep.validate: a trace fit's setting"):
+        api.calibrate(ring=230.0, law="idm", fit="T", target="wave_speed_kmh=-20", validate=0.3)
     with pytest.raises(ConfigError, match="no default search range"):
         cal.parse_bounds("", ("v_max",))
 
@@ -384,3 +386,14 @@ def test_a_ring_target_out_of_reach_is_said_so(tmp_path):
     assert r["distance"] == pytest.approx(abs(r["readings"]["wave_speed_kmh"] + 80.0))
     assert 1.4 <= r["parameters"]["T"] <= 1.8
     assert set(c.table.columns) == {"t", "vehicle", "x", "v", "H", "a"}
+
+
+def test_a_copied_calibration_finds_its_trace_and_keeps_its_hash(tmp_path):
+    """`accplat new mine --from ext16_idm` names the shipped trace by its absolute path: the copy resolves from any
+    folder, and its key is the shipped experiment's (the trace's content, not its path, is in the key)."""
+    from accplat import catalog, experiments
+
+    path = catalog.copy_shipped("ext16_idm", "mine", tmp_path / "mine")
+    copy = config.load(path, "mine")
+    assert Path(copy.sweep.trace).is_absolute() and Path(copy.sweep.trace).is_file()
+    assert experiments.key(copy) == experiments.key(experiments.load_experiment("ext16_idm"))

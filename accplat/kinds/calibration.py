@@ -28,6 +28,8 @@ ROADS = ("open", "ring")
 # A trace fit's table: per sample and vehicle (the vehicle ahead of the fitted ones first, its gap NaN), as
 # measured and as fitted.
 SERIES = ("position_measured", "position_fitted", "speed_measured", "speed_fitted", "gap_measured", "gap_fitted")
+# The settings of a fit to a trace, which a ring fit refuses rather than ignores.
+TRACE_ONLY = ("columns", "objective", "follower", "validate", "bootstrap", "segment", "polish")
 # The ring readings a target may name: the numbers accplat.kinds.ring.readings reports over its window.
 TARGETS = ("wave_speed_kmh", "period_s", "jams", "stops", "stops_per_vehicle_per_min", "speed_range_window",
            "min_speed_window", "max_speed_window", "headway_spread_end", "speed_spread_end")
@@ -121,6 +123,9 @@ def check(exp: Experiment) -> None:
             raise ConfigError("sweep.trace: a ring calibration fits ring readings (sweep.target), not a trace")
         if not targets(exp):
             raise ConfigError("sweep.target: a ring calibration needs a target reading, e.g. wave_speed_kmh=-20")
+        given = [f for f in TRACE_ONLY if getattr(sw, f) != getattr(Sweep, f)]
+        if given:
+            raise ConfigError(f"sweep.{given[0]}: a trace fit's setting; a ring calibration fits ring readings")
         ring.check(dataclasses.replace(exp, sweep=ring_sweep(sw)))
         return
     if sw.target:
@@ -167,6 +172,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         table, ring_info = ring.run(best)
         report["ring"] = ring_info
         report["kernel_runs"] = report["evaluations"] + 1
+        progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
         return table, report
     fit = trace_fit(exp, progress)
     report = fit.fit(search_settings(sw), sw.bootstrap, sw.segment)
@@ -180,4 +186,5 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     # the samples a vehicle has (a follower without one at a time has no row then)
     table = table[~np.isnan(table["position_measured"].to_numpy())].reset_index(drop=True)
     report["kernel_runs"] = fit.counter.runs + 1
+    progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
     return table, report

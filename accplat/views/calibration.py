@@ -24,8 +24,8 @@ def _ring(exp: Experiment) -> Experiment:
 
 
 def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
-    """Two panels against time, gap above and speed below: each fitted vehicle measured (thin, grey-black) and
-    fitted (coloured), the validation part shaded; the parameters and the RMSEs in the caption."""
+    """Two panels against time, gap above and speed below: each fitted vehicle fitted (broad, coloured) and
+    measured (thin, black, drawn over it), the validation part shaded; the parameters and the RMSEs in the caption."""
     if exp.road.kind == "ring":
         from . import ring
 
@@ -42,12 +42,12 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
         run = table[table["vehicle"] == n]
         t = run["time"].to_numpy()
         for ax, q in ((gap_ax, "gap"), (speed_ax, "speed")):
-            ax.plot(t, run[f"{q}_measured"], color="0.15", lw=0.6, alpha=0.8)
-            ax.plot(t, run[f"{q}_fitted"], color=color, lw=1.0, label=f"vehicle {n}, fitted")
+            ax.plot(t, run[f"{q}_fitted"], color=color, lw=1.8, alpha=0.75, label=f"vehicle {n}, fitted")
+            ax.plot(t, run[f"{q}_measured"], color="0.1", lw=0.5)  # over the fit: both show where they agree
     ahead = table[table["vehicle"] == min(meta["followers"]) - 1]
     speed_ax.plot(ahead["time"], ahead["speed_measured"], color="0.6", lw=0.8, ls="--",
                   label=f"vehicle {min(meta['followers']) - 1} (drives the fit)")
-    gap_ax.plot([], [], color="0.15", lw=0.6, label="measured")
+    gap_ax.plot([], [], color="0.1", lw=0.5, label="measured")
     for ax in (gap_ax, speed_ax):
         if meta.get("validation"):
             ax.axvspan(meta["t_split"], float(table["time"].max()), color="0.5", alpha=0.12, lw=0)
