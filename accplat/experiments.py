@@ -149,7 +149,8 @@ RECORDED_VEHICLE_ROWS = 360_000  # per recording: ~18 MB
 BAND_MEMBERS, SHOWN_MEMBERS = 50, 3
 
 
-def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = None) -> tuple[list, dict | None]:
+def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = None,
+                  meta: dict | None = None) -> tuple[list, dict | None]:
     """The runs the kind's view records (accplat.recording.Run: the full trajectory every `every`-th step, its
     label, its parameters and its first collision, from the kernel), and the map behind the figure. `known` maps
     a run's label to a trajectory already computed at this `every`, which is then not simulated again."""
@@ -161,7 +162,7 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
     from .recording import Run
     from .views import VIEWS
 
-    spec = VIEWS[exp.kind].record(exp, table)
+    spec = VIEWS[exp.kind].record(exp, table, meta or {})
     known = {**(spec.trajectories or {}), **(known or {})}
     runs = spec.runs or [("base parameters", exp.model, exp.perturbation)]  # no boundary to straddle
     _, a_lead = simulate.leader(exp)
@@ -205,11 +206,13 @@ def recorded_runs(exp: Experiment, table, every: int = 10, known: dict | None = 
     return out, spec.points
 
 
-def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10, known: dict | None = None) -> Path:
-    """The Rerun recording of a table (in memory): the runs that matter for this figure, and its map."""
+def write_recording(exp: Experiment, table, path: Path, h: str, every: int = 10, known: dict | None = None,
+                    meta: dict | None = None) -> Path:
+    """The Rerun recording of a table (in memory, its metadata `meta`): the runs that matter for this figure, and
+    its map."""
     from . import recording
 
-    runs, pts = recorded_runs(exp, table, every, known)
+    runs, pts = recorded_runs(exp, table, every, known, meta)
     return recording.write_recording(path, runs, name=exp.name, config=exp.to_dict(), config_hash=h, map_points=pts)
 
 
@@ -293,7 +296,8 @@ def _record(exp: Experiment, handle: Stored) -> Path:
     """Write the recording of the handle's table and stamp it with its key (`output_key`)."""
     import hashlib
 
-    rrd = write_recording(exp, handle.read()[0], handle.recording, handle.hash)
+    table, meta = handle.read()
+    rrd = write_recording(exp, table, handle.recording, handle.hash, meta=meta)
     store.set_stamp(rrd, key=output_key(exp, "recording"), sha256=hashlib.sha256(rrd.read_bytes()).hexdigest())
     return rrd
 

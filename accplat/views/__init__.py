@@ -1,8 +1,9 @@
 """Presentation, one module per experiment kind, outside the hashed code: restyling never invalidates a table.
 
 A view module defines `draw(exp, table, meta, out)` (the figure, from the stored table only; `None` for a kind
-whose table is the result) and `record(exp, table)` (which runs a recording replays, and the map behind the
-figure). The registry refuses, at import, a kind without a view or a view missing a part.
+whose table is the result) and `record(exp, table, meta)` (which runs a recording replays, and the map behind the
+figure; `meta` is the table's metadata, {} where there is none, as for `accplat simulate --rrd`). The registry
+refuses, at import, a kind without a view or a view missing a part.
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, f"{meta.get('kernel_runs', '?')} kernel runs.")
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Every spacing's run, with its own placement of the ACC vehicles."""
     runs = [(f"acc_share={row.acc_share:.2f} (every {row.spacing}th)" if row.spacing else "acc_share=0 (none)",
              exp.model, None, placed(exp, int(row.spacing))) for row in table.itertuples()]

@@ -36,7 +36,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
                                     f"t_on = {meta.get('engage_at', float('nan')):g} s.")
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Every count's run, with its own placement of the controlled vehicles."""
     runs = [(f"controlled={int(row.controlled)}", exp.model, None, placed(exp, int(row.controlled)))
             for row in table.itertuples()]

@@ -62,7 +62,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, note)
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Per member, both sides of its boundary at the column where the members' boundaries differ most; the
     boundary points, one class per member."""
     sw = exp.sweep

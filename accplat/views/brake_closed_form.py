@@ -36,7 +36,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, "")
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Three runs at k = k_min, near alpha = 0.5, 1 and 2."""
     runs = []
     for target in (0.5, 1.0, 2.0):

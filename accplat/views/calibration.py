@@ -80,15 +80,20 @@ def _text(exp: Experiment, meta: dict) -> str:
     return text + f" {meta['evaluations']} kernel runs; uncertainty: {meta['uncertainty_method']}."
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
-    """The measured and the fitted series as two runs, each behind the vehicle ahead (as recorded, as simulated);
-    a ring fit's best run."""
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
+    """The measured and the fitted series as two runs, each behind the vehicle ahead (as recorded, as simulated),
+    the fitted one with the fitted parameters; a ring fit's best run, with its parameters."""
+    from ..calibrate import candidate
+    from ..kinds.calibration import names
+
+    fitted = candidate(exp.model, names(exp), [meta["parameters"][n] for n in names(exp)], exp.numerics.dt) \
+        if meta.get("parameters") else exp.model
     if exp.road.kind == "ring":
         t = np.unique(table["t"].to_numpy())
         shape = (t.size, -1)
         traj = {q: table[q].to_numpy().reshape(shape) for q in ("x", "v", "H", "a")}
         traj.update(t=t, v_lead=traj["v"][:, 0], x_lead=traj["x"][:, 0], collided=False)
-        return Recorded([("best fit", exp.model, None)], trajectories={"best fit": traj})
+        return Recorded([("best fit", fitted, None)], trajectories={"best fit": traj})
     runs, trajectories = [], {}
     full = table.pivot(index="time", columns="vehicle")  # rows where a vehicle has no sample are NaN
     t = full.index.to_numpy()
@@ -98,5 +103,6 @@ def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
         a = np.gradient(v[:, 1:], t, axis=0) if t.size > 1 else np.zeros_like(v[:, 1:])
         trajectories[part] = dict(t=t, x=x[:, 1:], v=v[:, 1:], H=H, a=a, v_lead=v[:, 0], x_lead=x[:, 0],
                                   collided=False)
-        runs.append((part, dataclasses.replace(exp.model, vehicles=x.shape[1] - 1), None))
+        model = fitted if part == "fitted" else exp.model
+        runs.append((part, dataclasses.replace(model, vehicles=x.shape[1] - 1), None))
     return Recorded(runs, trajectories=trajectories)

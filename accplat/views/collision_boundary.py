@@ -54,7 +54,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, note)
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Both sides of the boundary at up to three columns; the map of collision and safe points."""
     sw = exp.sweep
     ok = table[table["status"] == "boundary"].reset_index(drop=True)

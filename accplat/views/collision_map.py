@@ -90,7 +90,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
                    f"{meta.get('kernel_runs', '?')} kernel runs.", meta["hash"], out, width=170)
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """A cell where the uniform platoon is safe and the mixed one collides (among those where every vehicle's
     loop is internally stable if there are any, the one with the largest y, then the smallest x), run both ways;
     the map of the mixed platoon's verdicts. With no such cell, the uniform and mixed runs at the grid's centre."""

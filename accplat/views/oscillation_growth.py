@@ -25,6 +25,6 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, f"{meta.get('kernel_runs', '?')} runs; {meta.get('runs_collided', 0)} collided.")
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Member 0 of the experiment's platoon."""
     return Recorded([(exp.model.law, exp.model, None)])

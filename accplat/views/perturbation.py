@@ -55,7 +55,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     save_captioned(fig, exp.caption + " " + crit, meta["hash"], out)
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """The perturbed run itself."""
     p = exp.perturbation
     return Recorded([(f"vehicle {p.vehicle}: dx={p.dx:g} m, dv={p.dv:g} m/s", exp.model, p)], every=exp.sweep.every,

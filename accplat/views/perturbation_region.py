@@ -37,7 +37,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, note)
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Per variant, just inside and just outside the boundary along the dx and dv axes; the boundary points."""
     sw = exp.sweep
     models = variants(exp)

@@ -82,7 +82,7 @@ def _readings_text(meta: dict) -> str:
         f"; {meta['stops']} stops, speeds {meta['min_speed_window']:.1f} to {meta['max_speed_window']:.1f} m/s."
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """The run itself."""
     return Recorded([("ring", exp.model, None)])
 

@@ -69,7 +69,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     finish(fig, ax, exp, meta, out, f"{counts}; {meta.get('kernel_runs', '?')} kernel runs.")
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """One run of each outcome that occurs (the middle cell of each class, in table order) on the experiment's
     own ring (model.vehicles), and the map of that ring's outcomes."""
     import dataclasses

@@ -13,6 +13,6 @@ if TYPE_CHECKING:  # pandas and matplotlib are imported where a figure is drawn
 draw = None  # the table is the result
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """The run itself."""
     return Recorded([("run", exp.model, exp.perturbation)])

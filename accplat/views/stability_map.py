@@ -92,7 +92,7 @@ def draw(exp: Experiment, table: pd.DataFrame, meta: dict, out: Path) -> None:
     save_captioned(fig, caption, meta["hash"], out, width=width, dpi=120, y=0.005)
 
 
-def record(exp: Experiment, table: pd.DataFrame) -> Recorded:
+def record(exp: Experiment, table: pd.DataFrame, meta: dict) -> Recorded:
     """Both sides of the boundary at up to three columns of the first panel; that panel's collision map."""
     sw = exp.sweep
     pname = sw.panel or "panel"
