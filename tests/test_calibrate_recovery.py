@@ -116,7 +116,7 @@ def write_trace(path, law, noise_seed=None):
 
 def fit(tmp_path, law, noise_seed=None):
     """The calibration's report of `law`'s TRUTH names, from the default search ranges, 10 s bootstrap segments
-    (31 of them: the sample at 300 s is one of its own)."""
+    (30 of them, over the 300 s)."""
     trace = write_trace(tmp_path / f"{law}.csv", law, noise_seed)
     got = api.calibrate(trace, law=law, fit=",".join(TRUTH[law]), results_dir=tmp_path / "results", segment=10.0,
                         record=False, **FIXED[law])
