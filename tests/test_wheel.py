@@ -49,8 +49,11 @@ def test_wheel_installs_and_reproduces_fig03_from_an_empty_folder(tmp_path):
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
         shipped = {n: z.read(n) for n in names if n.startswith("accplat/_experiments/")}
-    # The package data is the repository's experiments/, file for file, and every module is in the wheel.
-    assert shipped == {f"accplat/_experiments/{p.name}": p.read_bytes() for p in (REPO / "experiments").glob("*.toml")}
+    # The package data is the repository's experiments/ (the TOMLs and the traces they fit), file for file, and
+    # every module is in the wheel.
+    folder = REPO / "experiments"
+    assert shipped == {f"accplat/_experiments/{p.relative_to(folder).as_posix()}": p.read_bytes()
+                       for p in [*folder.glob("*.toml"), *folder.glob("traces/*.csv")]}
     modules = {p.relative_to(REPO).as_posix() for p in (REPO / "accplat").rglob("*.py") if "__pycache__" not in p.parts}
     assert modules and modules <= names, sorted(modules - names)
 
