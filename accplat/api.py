@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .calibrate import REPORT as CALIBRATION_REPORT  # noqa: F401  (accplat calibrate --json's keys)
 from .config import ConfigError, Leader, Numerics  # standard library and NumPy: no numba, no matplotlib
 
 __all__ = ["Calibration", "ConfigError", "Result", "Trajectory", "calibrate", "dotted", "load", "run", "simulate",
@@ -444,7 +445,6 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     900 s unless given."""
     import dataclasses
 
-    import numpy as np
 
     from . import calibrate as cal
     from .kinds.calibration import Sweep
@@ -485,11 +485,9 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     if not isinstance(follower, int) or isinstance(follower, bool) or follower < 0:
         raise ConfigError(f"follower = {follower!r}: allowed an integer >= 0 (0: every follower)")
     tr = cal.read_trace(Path(trace), cal.parse_columns(sweep["columns"]))
-    if follower >= tr.vehicles:
-        raise ConfigError(f"follower = {follower}: the trace has followers 1..{tr.vehicles - 1}")
-    raw["model"].setdefault("vehicles", tr.vehicles - 1 if follower == 0 else 1)
-    first = tr.time[int(np.flatnonzero(~np.isnan(tr.position[:, max(follower, 1)]))[0])]
-    raw["numerics"].setdefault("duration", float(tr.time[-1] - first))
+    fitted, s0 = cal.fitted_vehicles(tr, follower)
+    raw["model"].setdefault("vehicles", int(fitted.size))
+    raw["numerics"].setdefault("duration", float(tr.time[-1] - tr.time[s0]))
     return raw
 
 
@@ -522,11 +520,3 @@ def calibrate(trace: str | os.PathLike | None = None, *, law: str = "davis", fit
     table, meta = result.stored.read()
     report = {k: meta[k] for k in CALIBRATION_REPORT if k in meta}
     return Calibration(report, table, result.path, result.hash, result.cache_hit, result.recording, exp.to_dict())
-
-
-# The report's keys, in the order `accplat calibrate --json` prints them (the calibration kind's info).
-CALIBRATION_REPORT = ("parameters", "rmse_gap", "rmse_speed", "objective", "objective_value", "uncertainty",
-                      "uncertainty_method", "validation", "string_stable", "peak_gain", "mean_speed", "targets",
-                      "readings", "distance", "reached", "tolerance", "bounds", "at_bounds", "evaluations",
-                      "generations", "polish_iterations", "seconds", "followers", "t0", "t_split", "samples_fit",
-                      "samples_validation", "trace_sha256")

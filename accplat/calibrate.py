@@ -33,6 +33,12 @@ import numpy as np
 from .config import ConfigError, Experiment, Model, file_sha256, legal_value
 
 TRACE_COLUMNS = ("time", "vehicle", "position", "speed")
+# A fit's report (the calibration kind's info, `accplat calibrate --json`), in the order it is printed: a trace fit
+# has all but the ring's keys (targets ... tolerance), a ring fit all but the trace's.
+REPORT = ("parameters", "rmse_gap", "rmse_speed", "objective", "objective_value", "uncertainty", "uncertainty_method",
+          "validation", "string_stable", "peak_gain", "mean_speed", "targets", "readings", "distance", "reached",
+          "tolerance", "bounds", "at_bounds", "evaluations", "generations", "polish_iterations", "seconds",
+          "followers", "t0", "t_split", "samples_fit", "samples_validation", "trace_sha256")
 OBJECTIVES = ("gap", "speed", "mixed")
 # Fitted only as whole steps of dt, which a continuous search cannot move through: never fitted.
 WHOLE_STEPS = ("td", "theta")
@@ -96,7 +102,7 @@ def parse_columns(text: str) -> dict[str, str]:
     return {name: given.get(name, name) for name in TRACE_COLUMNS}
 
 
-def _read_rows(path: Path, names: dict[str, str]) -> dict[str, list]:
+def _read_columns(path: Path, names: dict[str, str]) -> dict[str, list]:
     """The trace's four columns as lists of raw values, from CSV (a header line; # comments allowed) or Parquet."""
     where = f"trace {path}"
     if path.suffix.lower() in (".parquet", ".pq"):
@@ -110,50 +116,47 @@ def _read_rows(path: Path, names: dict[str, str]) -> dict[str, list]:
         except Exception as e:  # pyarrow's own errors: not a Parquet file
             raise ConfigError(f"{where}: not a readable Parquet file ({str(e).splitlines()[0]})") from None
         header = table.column_names
-        missing = [n for n in TRACE_COLUMNS if names[n] not in header]
-        if missing:
-            raise _missing(where, missing[0], names, header)
-        return {n: table.column(names[n]).to_pylist() for n in TRACE_COLUMNS}
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
-    except UnicodeDecodeError:
-        raise ConfigError(f"{where}: not UTF-8 text (a CSV, or a .parquet file)") from None
-    except OSError as e:
-        raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
-    if not rows:
-        raise ConfigError(f"{where}: no header line and no rows")
-    header = [h.strip() for h in rows[0]]
+        column = lambda i: table.column(i).to_pylist()  # noqa: E731
+    else:
+        try:
+            with open(path, newline="", encoding="utf-8") as fh:
+                rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+        except UnicodeDecodeError:
+            raise ConfigError(f"{where}: not UTF-8 text (a CSV, or a .parquet file)") from None
+        except OSError as e:
+            raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
+        if not rows:
+            raise ConfigError(f"{where}: no header line and no rows")
+        header = [h.strip() for h in rows[0]]
+        column = lambda i: [row[i] if i < len(row) else "" for row in rows[1:]]  # noqa: E731
     missing = [n for n in TRACE_COLUMNS if names[n] not in header]
     if missing:
-        raise _missing(where, missing[0], names, header)
-    index = {n: header.index(names[n]) for n in TRACE_COLUMNS}
-    out = {n: [] for n in TRACE_COLUMNS}
-    for row in rows[1:]:
-        for n, i in index.items():
-            out[n].append(row[i] if i < len(row) else "")
-    return out
-
-
-def _missing(where: str, name: str, names: dict[str, str], header) -> ConfigError:
-    """The error of a missing column, naming the columns there are and how to map one."""
-    return ConfigError(f"{where}: no column {names[name]!r} (the {name}); its columns are "
-                       f"{', '.join(map(str, header)) or 'none'}; name it with --columns {name}=COLUMN")
+        raise ConfigError(f"{where}: no column {names[missing[0]]!r} (the {missing[0]}); its columns are "
+                          f"{', '.join(map(str, header)) or 'none'}; name it with --columns {missing[0]}=COLUMN")
+    return {n: column(list(header).index(names[n])) for n in TRACE_COLUMNS}
 
 
 def _numbers(where: str, name: str, column: str, values: list) -> np.ndarray:
-    """A column as finite floats, or the one-line error naming the first data row that is not one."""
-    out = np.empty(len(values))
-    for i, raw in enumerate(values):
-        try:
-            x = float(raw)
-        except (TypeError, ValueError):
-            x = math.nan
-        if not math.isfinite(x):
-            raise ConfigError(f"{where}: column {column!r} (the {name}) at data row {i + 1} is {raw!r}: allowed a "
-                              "finite number")
-        out[i] = x
+    """A column as finite floats, or the one-line error naming the first data row that is not one (NumPy parses
+    the column in one call; only a column it refuses is gone through value by value, to name the row)."""
+    try:
+        out = np.array(values, dtype=float)
+    except (TypeError, ValueError):
+        out = np.array([_number(raw) for raw in values])
+    bad = np.flatnonzero(~np.isfinite(out))
+    if bad.size:
+        i = int(bad[0])
+        raise ConfigError(f"{where}: column {column!r} (the {name}) at data row {i + 1} is {values[i]!r}: allowed a "
+                          "finite number")
     return out
+
+
+def _number(raw) -> float:
+    """One raw value as a float, NaN where it is none."""
+    try:
+        return float(raw)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 # Traces read in this process, by (path, content hash, column names): a fit reads its trace where its config is
@@ -177,7 +180,7 @@ def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace
 def _parse_trace(path: Path, names: dict[str, str], sha: str) -> Trace:
     """`read_trace`'s parse and checks of one file."""
     where = f"trace {path}"
-    raw = _read_rows(path, names)
+    raw = _read_columns(path, names)
     t, veh, x, v = (_numbers(where, n, names[n], raw[n]) for n in TRACE_COLUMNS)
     if t.size < 2:
         raise ConfigError(f"{where}: needs at least two rows")
@@ -231,6 +234,20 @@ def check_gaps(trace: Trace, D: float) -> None:
                           "> 0 (check model.D and the positions' reference point, the front bumper)")
 
 
+def fitted_vehicles(trace: Trace, follower: int) -> tuple[np.ndarray, int]:
+    """The vehicles a fit simulates (`follower` 0: every follower; n: vehicle n alone) and the trace's sample at
+    which they start together, the first of the first of them."""
+    if follower >= trace.vehicles:
+        raise ConfigError(f"sweep.follower = {follower}: the trace has followers 1..{trace.vehicles - 1}")
+    fitted = np.arange(1, trace.vehicles) if follower == 0 else np.array([follower])
+    s0 = int(np.flatnonzero(~np.isnan(trace.position[:, fitted[0]]))[0])
+    missing = [int(n) for n in fitted if np.isnan(trace.position[s0, n])]
+    if missing:
+        raise ConfigError(f"trace {trace.path}: vehicle {missing[0]} has no sample at t = {float(trace.time[s0]):g} "
+                          f"s, the first sample of vehicle {fitted[0]}; the fitted vehicles start together")
+    return fitted, s0
+
+
 # ---------------------------------------------------------------------------------------------- what is fitted
 
 
@@ -251,7 +268,7 @@ def parse_fit(text: str, law: str) -> tuple[str, ...]:
     for n in names:
         if n in WHOLE_STEPS:
             raise ConfigError(f"fit: {n} is a whole number of steps of dt, which a continuous search cannot fit; fix "
-                              "it with --set model.{n}=...".replace("{n}", n))
+                              f"it with --set model.{n}=...")
         if n not in fittable(law):
             raise ConfigError(f"fit: law {law!r} has no parameter {n!r}; its parameters are "
                               f"{', '.join(fittable(law))}")
@@ -263,9 +280,12 @@ def parse_fit(text: str, law: str) -> tuple[str, ...]:
 def parse_bounds(text: str, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
     """Each fitted parameter's search range: --bounds NAME=LO:HI where given, else the parameter's declared `fit`
     range; refused outside the parameter's declared range, with LO >= HI, or for a name not fitted."""
-    from . import params
-    from .config import _range_text
+    import dataclasses
 
+    from . import params
+    from .config import _check_value, _range_text
+
+    fields = {f.name: f for f in dataclasses.fields(Model)}
     given = parse_pairs(text, "bounds")
     for name in given:
         if name not in names:
@@ -273,7 +293,6 @@ def parse_bounds(text: str, names: tuple[str, ...]) -> dict[str, tuple[float, fl
     out = {}
     for name in names:
         p = params.BY_NAME[name]
-        allowed = _range_text(dict(gt=p.gt, ge=p.ge, le=p.le))
         if name in given:
             lo_hi = given[name].split(":")
             try:
@@ -282,15 +301,12 @@ def parse_bounds(text: str, names: tuple[str, ...]) -> dict[str, tuple[float, fl
                 raise ConfigError(f"bounds: {name}={given[name]!r}: expected LO:HI, two numbers") from None
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
                 raise ConfigError(f"bounds: {name}={given[name]!r}: expected finite LO < HI")
-            inside = all((p.gt is None or x > p.gt) and (p.ge is None or x >= p.ge) and (p.le is None or x <= p.le)
-                         for x in (lo, hi))
-            if not inside:
-                raise ConfigError(f"bounds: {name}={given[name]!r} is outside {name}'s declared range: allowed "
-                                  f"{allowed}")
+            for x in (lo, hi):  # within the declared range: the model field's own check and message
+                _check_value("bounds", fields[name], x)
             out[name] = (lo, hi)
         elif p.fit is None:
             raise ConfigError(f"bounds: {name} has no default search range; give --bounds {name}=LO:HI within "
-                              f"{allowed}")
+                              f"{_range_text(fields[name].metadata)}")
         else:
             out[name] = p.fit
     return out
@@ -421,6 +437,16 @@ class Window:
     w: np.ndarray  # (K,) the weight of the next row
     samples: np.ndarray  # (K,) indices into the trace's samples
 
+    def at(self, a: np.ndarray) -> np.ndarray:
+        """Recorded values (..., rows, vehicles) at the samples (..., K, vehicles): the row itself on the dt grid,
+        linear between the rows either side off it."""
+        rows = a.shape[-2]
+        value = a[..., np.minimum(self.row, rows - 1), :]
+        if not self.w.any():
+            return value
+        w = self.w[:, None]
+        return (1.0 - w) * value + w * a[..., np.minimum(self.row + 1, rows - 1), :]
+
 
 @dataclass
 class TraceFit:
@@ -443,17 +469,8 @@ class TraceFit:
     def __post_init__(self):
         """Which vehicles, which samples, and the scales of the mixed objective."""
         tr = self.trace
-        if self.follower >= tr.vehicles:
-            raise ConfigError(f"sweep.follower = {self.follower}: the trace has followers 1..{tr.vehicles - 1}")
-        self.fitted = np.arange(1, tr.vehicles) if self.follower == 0 else np.array([self.follower])
+        self.fitted, s0 = fitted_vehicles(tr, self.follower)
         self.ahead = self.fitted[0] - 1
-        have = ~np.isnan(tr.position[:, self.fitted[0]])
-        s0 = int(np.flatnonzero(have)[0])
-        missing = [int(n) for n in self.fitted if np.isnan(tr.position[s0, n])]
-        if missing:
-            raise ConfigError(f"trace {tr.path}: vehicle {missing[0]} has no sample at t = "
-                              f"{float(tr.time[s0]):g} s, the first sample of vehicle {self.fitted[0]}; the fitted "
-                              "vehicles start together")
         self.t0 = float(tr.time[s0])
         t_end = min(float(tr.time[-1]), self.t0 + self.duration)
         self.t_split = self.t0 + (1.0 - self.validate) * (t_end - self.t0)
@@ -512,26 +529,22 @@ class TraceFit:
                                         win.v0, np.zeros(n), win.v_lead0))
         got = sim.run_sampled(platoons, win.a_lead, num, win.every)
         self.counter.add(len(platoons))
-        H, v = got["H"][:, win.row], got["v"][:, win.row]
-        if win.w.any():  # samples off the dt grid: linear between the rows either side
-            nxt = np.minimum(win.row + 1, got["H"].shape[1] - 1)
-            w = win.w[None, :, None]
-            H, v = (1.0 - w) * H + w * got["H"][:, nxt], (1.0 - w) * v + w * got["v"][:, nxt]
-        return H, v, got["complete"]
+        return win.at(got["H"]), win.at(got["v"]), got["complete"]
 
     # -- the objective
 
-    def residuals(self, gap: np.ndarray, speed: np.ndarray, samples: np.ndarray) -> np.ndarray:
-        """(candidates, M): the residuals whose mean square is the objective squared (NaN-free: a missing sample
-        is left out). gap: simulated minus measured gap; speed: the same for speed; mixed: both, each divided by its
-        measured root mean square, one after the other, so that the mean square over all is the mean of the two
-        normalised mean squares."""
+    def residuals(self, gap: np.ndarray, speed: np.ndarray, samples: np.ndarray, objective: str = "") -> np.ndarray:
+        """(candidates, M): the residuals whose mean square is the objective squared (the fit's objective, or the
+        one named; NaN-free: a missing sample is left out). gap: simulated minus measured gap; speed: the same for
+        speed; mixed: both, each divided by its measured root mean square, one after the other, so that the mean
+        square over all is the mean of the two normalised mean squares."""
+        objective = objective or self.objective
         have = ~np.isnan(self.gap[samples])
         rg = (gap - self.gap[samples])[:, have]
         rs = (speed - self.speed[samples])[:, have]
-        if self.objective == "gap":
+        if objective == "gap":
             return rg
-        if self.objective == "speed":
+        if objective == "speed":
             return rs
         return np.concatenate([rg / self.scale_gap, rs / self.scale_speed], axis=1)
 
@@ -543,16 +556,19 @@ class TraceFit:
         r = self.residuals(gap, speed, win.samples)
         return np.where(ok, np.mean(r * r, axis=1) if r.shape[1] else 0.0, PENALTY ** 2)
 
-    def rmse(self, x: np.ndarray, samples: np.ndarray) -> dict:
-        """rmse_gap [m] and rmse_speed [m/s] of one parameter set over `samples`, and its series there."""
-        win = self.window(samples)
-        gap, speed, ok = self.simulate(x[:, None], win)
-        have = ~np.isnan(self.gap[samples])
+    def rmse(self, x: np.ndarray, samples: np.ndarray, scored: np.ndarray | None = None) -> dict:
+        """rmse_gap [m] and rmse_speed [m/s] of one parameter set over `scored` (default: all of `samples`, the
+        samples it is run through): the root mean squares of the gap and the speed objective's residuals."""
+        scored = samples if scored is None else scored
+        gap, speed, ok = self.simulate(x[:, None], self.window(samples))
         if not ok[0]:
-            return dict(rmse_gap=math.inf, rmse_speed=math.inf, gap=gap[0], speed=speed[0])
-        return dict(rmse_gap=float(np.sqrt(np.mean((gap[0] - self.gap[samples])[have] ** 2))),
-                    rmse_speed=float(np.sqrt(np.mean((speed[0] - self.speed[samples])[have] ** 2))),
-                    gap=gap[0], speed=speed[0])
+            return dict(rmse_gap=math.inf, rmse_speed=math.inf)
+        keep = np.isin(samples, scored)
+        rmse = {}
+        for name in ("gap", "speed"):
+            r = self.residuals(gap[:, keep], speed[:, keep], samples[keep], name)
+            rmse[f"rmse_{name}"] = float(np.sqrt(np.mean(r * r)))
+        return rmse
 
     def series(self, x: np.ndarray) -> dict:
         """The measured and the fitted series of one parameter set at every used sample (fit and validation), from
@@ -569,14 +585,10 @@ class TraceFit:
         p = sim.Platoon(sim.param_row(m, self.num), check_timing(m.tau, m.td, self.num.dt, "round"), win.H0, win.v0,
                         np.zeros(n), win.v_lead0)
         tr = sim.run_trajectory(p, win.a_lead, self.num, every=win.every, D=m.D)
-        rows = tr["rows"]
-        nxt = np.minimum(win.row + 1, rows - 1)
-        w = win.w[:, None]
 
         def at(a):
-            """The run's values at the samples (linear between rows off the dt grid)."""
-            a = a.reshape(rows, -1)
-            return (1.0 - w) * a[np.minimum(win.row, rows - 1)] + w * a[nxt]
+            """The run's values at the samples."""
+            return win.at(a.reshape(tr["rows"], -1))
 
         x0 = float(self.trace.position[np.searchsorted(self.trace.time, self.t0), self.ahead])
         vehicles = np.r_[self.ahead, self.fitted]
@@ -624,8 +636,8 @@ class TraceFit:
         se = block_bootstrap(J, r[0], blocks, bootstrap, s.seed) if ok.all() and bootstrap > 0 else \
             np.full(x.size, np.nan)
         fitted = self.rmse(x, self.fit_samples)
-        report = dict(parameters={n: float(candidate(self.model, self.names, x, self.num.dt).__getattribute__(n))
-                                  for n in self.names},
+        m = candidate(self.model, self.names, x, self.num.dt)
+        report = dict(parameters={n: float(getattr(m, n)) for n in self.names},
                       bounds={n: list(self.bounds[n]) for n in self.names}, objective=self.objective,
                       objective_value=info["value"], rmse_gap=fitted["rmse_gap"], rmse_speed=fitted["rmse_speed"],
                       uncertainty={n: (None if not math.isfinite(u) else float(u)) for n, u in zip(self.names, se)},
@@ -636,16 +648,10 @@ class TraceFit:
                       t0=self.t0, t_split=self.t_split, samples_fit=int(self.fit_samples.size),
                       samples_validation=int(self.validation_samples.size),
                       followers=[int(n) for n in self.fitted], trace_sha256=self.trace.sha256)
-        if self.validation_samples.size:
-            held = self.rmse(x, np.r_[self.fit_samples, self.validation_samples])
-            k = self.fit_samples.size
-            have = ~np.isnan(self.gap[self.validation_samples])
-            vg = held["gap"][k:] - self.gap[self.validation_samples]
-            vs = held["speed"][k:] - self.speed[self.validation_samples]
-            report["validation"] = dict(share=self.validate, rmse_gap=float(np.sqrt(np.mean(vg[have] ** 2))),
-                                        rmse_speed=float(np.sqrt(np.mean(vs[have] ** 2))))
-        else:
-            report["validation"] = None
+        # the validation: the whole trace run from t0, scored on the held-back samples
+        report["validation"] = dict(share=self.validate, **self.rmse(
+            x, np.r_[self.fit_samples, self.validation_samples], self.validation_samples)) \
+            if self.validation_samples.size else None
         report.update(self.stability(x))
         report["evaluations"] = self.counter.runs
         report["seconds"] = time.perf_counter() - start
@@ -714,20 +720,23 @@ class RingFit:
         """The distance squared of each candidate (columns of xs)."""
         return np.array([self.distance(g) ** 2 for g in self.readings(np.atleast_2d(xs.T).T)])
 
-    def fit(self, s: Search, tolerance: float) -> dict:
+    def fit(self, s: Search, tolerance: float) -> tuple[dict, object]:
         """Differential evolution only: the readings move in steps (a median over slowdowns), with no gradient to
-        polish along. The report: the parameters, their readings, the distance, and whether it is within
-        `tolerance`."""
+        polish along. Returns the report (the parameters, their readings, the distance and whether it is within
+        `tolerance`, and the best run's ring info under `ring`) and the best run's table (accplat.kinds.ring.run,
+        whose readings are the search's: the same run)."""
+        from .kinds import ring
+
         start = time.perf_counter()
         bounds = [self.bounds[n] for n in self.names]
         x, info = search(self.squared, bounds, replace(s, polish=0), (tolerance / 10.0) ** 2)
-        got = self.readings(x[:, None])[0]
-        d = self.distance(got)
         m = candidate(self.exp.model, self.names, x, self.exp.numerics.dt)
+        table, got = ring.run(replace(self.exp, model=m))
+        self.counter.add(1)
+        d = self.distance(None if got["collided"] else got)
         return dict(parameters={n: float(getattr(m, n)) for n in self.names},
                     bounds={n: list(self.bounds[n]) for n in self.names}, at_bounds=at_bounds(self.names, x, bounds),
-                    targets=self.targets,
-                    readings=None if got is None else {k: got[k] for k in self.targets},
+                    targets=self.targets, readings={k: got.get(k) for k in self.targets},
                     distance=None if d >= PENALTY else d, reached=bool(d <= tolerance), tolerance=tolerance,
                     generations=info["generations"], evaluations=self.counter.runs,
-                    seconds=time.perf_counter() - start, x=x, all_readings=got)
+                    seconds=time.perf_counter() - start, ring=got), table

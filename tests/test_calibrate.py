@@ -13,10 +13,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from accplat import api, calibrate as cal, config, simulate as sim
+from accplat import api, calibrate as cal, config, simulate as sim, store
 from accplat.config import ConfigError
 
 CLI = [sys.executable, "-m", "accplat"]
+RING_REPORT = ("targets", "readings", "distance", "reached", "tolerance")  # a ring fit's own report keys
+# what every stored table's metadata holds besides its kind's info (accplat.experiments.run)
+STORE_KEYS = {"config", "hash", "package_version", "code_version", "git_commit", "timings", "environment",
+              "data_sha256"}
 TRUTH = dict(alpha=0.8, k=0.6, h=1.3)
 
 
@@ -150,6 +154,9 @@ def test_fit_recovers_the_kernels_own_trace_and_reports_everything(trace, tmp_pa
     assert r["string_stable"] == expected["string_stable"]
     assert r["peak_gain"] == pytest.approx(expected["peak_gain"], rel=1e-3)
     assert set(c.table["vehicle"]) == {0, 1, 2}
+    assert set(c.report) == set(cal.REPORT) - set(RING_REPORT)  # every key the fit reports, and only those
+    _, meta = store.read_table(c.path)
+    assert set(meta) - STORE_KEYS - {"kernel_runs"} <= set(cal.REPORT)  # nothing reported outside the report
     fitted = c.table[c.table["vehicle"] > 0]
     assert np.abs(fitted["gap_fitted"] - fitted["gap_measured"]).max() < 1e-2
     assert fitted["validation"].any() and not fitted["validation"].all()
@@ -313,7 +320,8 @@ BAD_TRACES = [
     ("no leader sample", _no_leader, ["--fit", "alpha"], "vehicle 1 has a sample at t = 2 s where vehicle 0"),
     ("negative gap", _overlap, ["--fit", "alpha"], "vehicle 2 overlaps vehicle 1 at t = 1 s"),
     ("unknown fit name", None, ["--fit", "alpha,T"], "law 'davis' has no parameter 'T'"),
-    ("bounds outside", None, ["--fit", "alpha", "--bounds", "alpha=-1:2"], "outside alpha's declared range"),
+    ("bounds outside", None, ["--fit", "alpha", "--bounds", "alpha=-1:2"], "bounds.alpha = -1.0 is out of range: "
+     "allowed > 0 and <= 1000"),
     ("bounds reversed", None, ["--fit", "alpha", "--bounds", "alpha=2:1"], "expected finite LO < HI"),
     ("a delay fitted", None, ["--fit", "td"], "td is a whole number of steps"),
     ("follower out of range", None, ["--fit", "alpha", "--follower", "3"], "followers 1..2"),
@@ -364,7 +372,7 @@ def test_cli_json_report_figure_and_recording(trace, tmp_path):
                               "0.3", "--json"], tmp_path)
     assert code == 0, err
     r = json.loads(out)
-    assert set(api.CALIBRATION_REPORT) - set(r) <= {"targets", "readings", "distance", "reached", "tolerance"}
+    assert set(api.CALIBRATION_REPORT) - set(r) <= set(RING_REPORT)
     assert Path(r["table"]).is_file() and Path(r["recording"]).stat().st_size > 10_000
     for name, value in TRUTH.items():
         assert abs(r["parameters"][name] / value - 1) < 1e-3
@@ -386,6 +394,9 @@ def test_a_ring_target_out_of_reach_is_said_so(tmp_path):
     assert r["distance"] == pytest.approx(abs(r["readings"]["wave_speed_kmh"] + 80.0))
     assert 1.4 <= r["parameters"]["T"] <= 1.8
     assert set(c.table.columns) == {"t", "vehicle", "x", "v", "H", "a"}
+    _, meta = store.read_table(c.path)
+    assert set(meta) - STORE_KEYS - {"kernel_runs", "ring"} <= set(cal.REPORT)
+    assert meta["ring"]["wave_speed_kmh"] == r["readings"]["wave_speed_kmh"]  # the table's run is the reported one
 
 
 def test_a_copied_calibration_finds_its_trace_and_keeps_its_hash(tmp_path):

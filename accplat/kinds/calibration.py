@@ -95,18 +95,11 @@ def trace(exp: Experiment) -> cal.Trace:
     sw: Sweep = exp.sweep
     tr = cal.read_trace(sw.trace, cal.parse_columns(sw.columns))
     cal.check_gaps(tr, exp.model.D)
-    if sw.follower >= tr.vehicles:
-        raise ConfigError(f"sweep.follower = {sw.follower}: the trace has followers 1..{tr.vehicles - 1}")
-    n = fitted_followers(exp, tr)
+    n = cal.fitted_vehicles(tr, sw.follower)[0].size
     if exp.model.vehicles != n:
         raise ConfigError(f"model.vehicles = {exp.model.vehicles}: the fit simulates {n} follower(s) of the trace "
                           f"(sweep.follower = {sw.follower}); set model.vehicles = {n}")
     return tr
-
-
-def fitted_followers(exp: Experiment, tr: cal.Trace) -> int:
-    """How many followers the fit simulates."""
-    return tr.vehicles - 1 if exp.sweep.follower == 0 else 1
 
 
 def check(exp: Experiment) -> None:
@@ -165,13 +158,8 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
     if exp.road.kind == "ring":
         rexp = dataclasses.replace(exp, kind="ring", sweep=ring_sweep(sw))
         fit = cal.RingFit(rexp, names(exp), bounds(exp), targets(exp), cal.Counter(planned_runs(exp), progress))
-        report = fit.fit(search_settings(sw), sw.tolerance)
-        x = report.pop("x")
-        report.pop("all_readings")
-        best = dataclasses.replace(rexp, model=cal.candidate(exp.model, fit.names, x, exp.numerics.dt))
-        table, ring_info = ring.run(best)
-        report["ring"] = ring_info
-        report["kernel_runs"] = report["evaluations"] + 1
+        report, table = fit.fit(search_settings(sw), sw.tolerance)
+        report["kernel_runs"] = report["evaluations"]
         progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
         return table, report
     fit = trace_fit(exp, progress)
