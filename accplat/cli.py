@@ -26,6 +26,10 @@ app = typer.Typer(
     "under results/<name>/<config-hash>.parquet, figures under results/figures/.",
     no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
+from .cli_data import app as data_app  # noqa: E402
+
+app.add_typer(data_app, name="data")
+
 STATE = {"results": Path(os.environ.get("ACCPLAT_RESULTS", "results")), "progress": "auto"}
 
 
