@@ -445,7 +445,6 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     900 s unless given."""
     import dataclasses
 
-
     from . import calibrate as cal
     from .kinds.calibration import Sweep
 
@@ -484,10 +483,19 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     sweep["trace"] = str(trace)
     if not isinstance(follower, int) or isinstance(follower, bool) or follower < 0:
         raise ConfigError(f"follower = {follower!r}: allowed an integer >= 0 (0: every follower)")
-    tr = cal.read_trace(Path(trace), cal.parse_columns(sweep["columns"]))
-    fitted, s0 = cal.fitted_vehicles(tr, follower)
+    from . import traces
+    from .kinds.calibration import read_options
+
+    defaults = Sweep()
+    tr = cal.read_trace(Path(trace), read_options(dataclasses.replace(
+        defaults, **{k: sweep[k] for k in ("format", "columns", "circumference") if k in sweep})))
+    span = traces.parse_span(str(sweep.get("span", "")))
+    if span is not None:
+        tr = tr.span(*span)
+    fitted = cal.fitted_vehicles(tr, follower)
     raw["model"].setdefault("vehicles", int(fitted.size))
-    raw["numerics"].setdefault("duration", float(tr.time[-1] - tr.time[s0]))
+    # the whole span: a fit ends at its last stretch
+    raw["numerics"].setdefault("duration", float(tr.time[-1] - tr.time[0]))
     return raw
 
 

@@ -22,7 +22,6 @@ On a ring there is no trace: the same search minimises the distance of the ring'
 
 from __future__ import annotations
 
-import csv
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -30,15 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, Experiment, Model, file_sha256, legal_value
+from . import traces
+from .config import ConfigError, Experiment, Model, legal_value
 
-TRACE_COLUMNS = ("time", "vehicle", "position", "speed")
 # A fit's report (the calibration kind's info, `accplat calibrate --json`), in the order it is printed: a trace fit
 # has all but the ring's keys (targets ... tolerance), a ring fit all but the trace's.
 REPORT = ("parameters", "rmse_gap", "rmse_speed", "objective", "objective_value", "uncertainty", "uncertainty_method",
           "validation", "string_stable", "peak_gain", "mean_speed", "targets", "readings", "distance", "reached",
           "tolerance", "bounds", "at_bounds", "evaluations", "generations", "polish_iterations", "seconds",
-          "followers", "t0", "t_split", "samples_fit", "samples_validation", "trace_sha256")
+          "followers", "leader", "gap_source", "stretches", "format", "t0", "t_split", "samples_fit",
+          "samples_validation", "trace_sha256")
 OBJECTIVES = ("gap", "speed", "mixed")
 # Fitted only as whole steps of dt, which a continuous search cannot move through: never fitted.
 WHOLE_STEPS = ("td", "theta")
@@ -59,27 +59,6 @@ FD_STEP = 1e-6
 # ---------------------------------------------------------------------------------------------- the trace
 
 
-@dataclass(frozen=True)
-class Trace:
-    """A measured trace on vehicle 0's sample times: `position` and `speed` are (samples, vehicles) with NaN where a
-    vehicle has no sample; `sha256` is the file's content hash."""
-
-    path: str
-    sha256: str
-    time: np.ndarray
-    position: np.ndarray
-    speed: np.ndarray
-
-    @property
-    def vehicles(self) -> int:
-        """Vehicles in the trace, the leader included."""
-        return self.position.shape[1]
-
-    def gap(self, D: float) -> np.ndarray:
-        """(samples, vehicles - 1): each follower's gap x_{n-1} - x_n - D (Eq. 4.14), NaN where either is missing."""
-        return self.position[:, :-1] - self.position[:, 1:] - D
-
-
 def parse_pairs(text: str, what: str) -> dict[str, str]:
     """'a=x,b=y' as {'a': 'x', 'b': 'y'} (spaces around names and values ignored); '' is {}."""
     out = {}
@@ -93,159 +72,39 @@ def parse_pairs(text: str, what: str) -> dict[str, str]:
     return out
 
 
-def parse_columns(text: str) -> dict[str, str]:
-    """--columns time=Time,speed=Speed1: the trace's column name for each of TRACE_COLUMNS (default: the same)."""
-    given = parse_pairs(text, "columns")
-    for name in given:
-        if name not in TRACE_COLUMNS:
-            raise ConfigError(f"columns = {text!r}: {name!r} is not a trace column; allowed {', '.join(TRACE_COLUMNS)}")
-    return {name: given.get(name, name) for name in TRACE_COLUMNS}
-
-
-def _read_columns(path: Path, names: dict[str, str]) -> dict[str, list]:
-    """The trace's four columns as lists of raw values, from CSV (a header line; # comments allowed) or Parquet."""
-    where = f"trace {path}"
-    if path.suffix.lower() in (".parquet", ".pq"):
-        import pyarrow.parquet as pq
-
-        try:
-            table = pq.read_table(path)
-        except OSError as e:
-            raise ConfigError(f"{where}: cannot read: {getattr(e, 'strerror', None) or str(e).splitlines()[0]}") \
-                from None
-        except Exception as e:  # pyarrow's own errors: not a Parquet file
-            raise ConfigError(f"{where}: not a readable Parquet file ({str(e).splitlines()[0]})") from None
-        header = table.column_names
-        column = lambda i: table.column(i).to_pylist()  # noqa: E731
-    else:
-        try:
-            with open(path, newline="", encoding="utf-8") as fh:
-                rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
-        except UnicodeDecodeError:
-            raise ConfigError(f"{where}: not UTF-8 text (a CSV, or a .parquet file)") from None
-        except OSError as e:
-            raise ConfigError(f"{where}: cannot read: {e.strerror}") from None
-        if not rows:
-            raise ConfigError(f"{where}: no header line and no rows")
-        header = [h.strip() for h in rows[0]]
-        column = lambda i: [row[i] if i < len(row) else "" for row in rows[1:]]  # noqa: E731
-    missing = [n for n in TRACE_COLUMNS if names[n] not in header]
-    if missing:
-        raise ConfigError(f"{where}: no column {names[missing[0]]!r} (the {missing[0]}); its columns are "
-                          f"{', '.join(map(str, header)) or 'none'}; name it with --columns {missing[0]}=COLUMN")
-    return {n: column(list(header).index(names[n])) for n in TRACE_COLUMNS}
-
-
-def _numbers(where: str, name: str, column: str, values: list) -> np.ndarray:
-    """A column as finite floats, or the one-line error naming the first data row that is not one (NumPy parses
-    the column in one call; only a column it refuses is gone through value by value, to name the row)."""
-    try:
-        out = np.array(values, dtype=float)
-    except (TypeError, ValueError):
-        out = np.array([_number(raw) for raw in values])
-    bad = np.flatnonzero(~np.isfinite(out))
-    if bad.size:
-        i = int(bad[0])
-        raise ConfigError(f"{where}: column {column!r} (the {name}) at data row {i + 1} is {values[i]!r}: allowed a "
-                          "finite number")
-    return out
-
-
-def _number(raw) -> float:
-    """One raw value as a float, NaN where it is none."""
-    try:
-        return float(raw)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-# Traces read in this process, by (path, content hash, column names): a fit reads its trace where its config is
+# Traces read in this process, by (path, content hash, reading options): a fit reads its trace where its config is
 # built and again where it runs. Their arrays are read-only.
 _READ: dict = {}
 
 
-def read_trace(path: str | Path, columns: dict[str, str] | None = None) -> Trace:
-    """Read and check a trace (module docstring): each vehicle's times strictly increasing, speeds >= 0, vehicles
-    numbered 0, 1, ... without a gap, and every follower's sample times among those of the vehicle ahead."""
+def read_trace(path: str | Path, options: traces.Options = traces.Options()) -> traces.Trace:
+    """Read and check a trace of any format (accplat.traces), once per process."""
     path = Path(path)
-    names = columns or {n: n for n in TRACE_COLUMNS}
-    sha = file_sha256(path, f"trace {path}")
-    key = (str(path.resolve()), sha, tuple(names[n] for n in TRACE_COLUMNS))
+    key = (str(path.resolve()), traces.content_sha256(path), options)
     if key not in _READ:
         _READ.clear()  # one trace at a time is what a process fits
-        _READ[key] = _parse_trace(path, names, sha)
+        _READ[key] = traces.read(path, options)
     return _READ[key]
 
 
-def _parse_trace(path: Path, names: dict[str, str], sha: str) -> Trace:
-    """`read_trace`'s parse and checks of one file."""
-    where = f"trace {path}"
-    raw = _read_columns(path, names)
-    t, veh, x, v = (_numbers(where, n, names[n], raw[n]) for n in TRACE_COLUMNS)
-    if t.size < 2:
-        raise ConfigError(f"{where}: needs at least two rows")
-    if np.any(veh != np.round(veh)) or np.any(veh < 0):
-        i = int(np.flatnonzero((veh != np.round(veh)) | (veh < 0))[0])
-        raise ConfigError(f"{where}: column {names['vehicle']!r} at data row {i + 1} is {float(veh[i]):g}: allowed "
-                          "an integer >= 0 (0 = the leader)")
-    if np.any(v < 0):
-        i = int(np.flatnonzero(v < 0)[0])
-        raise ConfigError(f"{where}: column {names['speed']!r} at data row {i + 1} is {float(v[i]):g}: allowed a "
-                          "speed >= 0")
-    ids = np.unique(veh).astype(int)
-    if ids[0] != 0 or ids.size < 2 or np.any(np.diff(ids) != 1):
-        raise ConfigError(f"{where}: vehicles must be numbered 0 (the leader), 1, 2, ... without a gap; found "
-                          f"{', '.join(map(str, ids[:8]))}{' ...' if ids.size > 8 else ''}")
-    rows = [np.flatnonzero(veh == n) for n in ids]
-    for n, r in enumerate(rows):
-        back = np.flatnonzero(np.diff(t[r]) <= 0)
-        if back.size:
-            i = r[back[0] + 1]
-            raise ConfigError(f"{where}: vehicle {n}'s time does not increase at data row {i + 1} "
-                              f"({float(t[i]):g} s after {float(t[r[back[0]]]):g} s)")
-    grid = t[rows[0]]
-    position, speed = np.full((grid.size, ids.size), np.nan), np.full((grid.size, ids.size), np.nan)
-    position[:, 0], speed[:, 0] = x[rows[0]], v[rows[0]]
-    for n in range(1, ids.size):
-        tn = t[rows[n]]
-        j = np.clip(np.searchsorted(grid, tn), 0, grid.size - 1)
-        j_left = np.clip(j - 1, 0, grid.size - 1)
-        j = np.where(np.abs(grid[j_left] - tn) < np.abs(grid[j] - tn), j_left, j)
-        off = np.abs(grid[j] - tn) > 1e-9 * np.maximum(1.0, np.abs(tn))
-        ahead_missing = off | np.isnan(position[j, n - 1])
-        if ahead_missing.any():
-            k = int(np.flatnonzero(ahead_missing)[0])
-            raise ConfigError(f"{where}: vehicle {n} has a sample at t = {float(tn[k]):g} s where vehicle {n - 1} (the "
-                              "vehicle ahead) has none; every follower needs the vehicle ahead at its sample times")
-        position[j, n], speed[j, n] = x[rows[n]], v[rows[n]]
-    for a in (grid, position, speed):
-        a.setflags(write=False)
-    return Trace(str(path), sha, grid, position, speed)
-
-
-def check_gaps(trace: Trace, D: float) -> None:
-    """No two vehicles overlap: every recorded gap (vehicle length D) is > 0."""
-    gap = trace.gap(D)
-    bad = np.argwhere(gap <= 0)  # NaN compares False: a missing sample is no overlap
-    if bad.size:
-        s, n = bad[0]
-        raise ConfigError(f"trace {trace.path}: vehicle {n + 1} overlaps vehicle {n} at t = "
-                          f"{float(trace.time[s]):g} s (gap {gap[s, n]:.4g} m with model.D = {D!r} m); allowed a gap "
-                          "> 0 (check model.D and the positions' reference point, the front bumper)")
-
-
-def fitted_vehicles(trace: Trace, follower: int) -> tuple[np.ndarray, int]:
-    """The vehicles a fit simulates (`follower` 0: every follower; n: vehicle n alone) and the trace's sample at
-    which they start together, the first of the first of them."""
-    if follower >= trace.vehicles:
-        raise ConfigError(f"sweep.follower = {follower}: the trace has followers 1..{trace.vehicles - 1}")
-    fitted = np.arange(1, trace.vehicles) if follower == 0 else np.array([follower])
-    s0 = int(np.flatnonzero(~np.isnan(trace.position[:, fitted[0]]))[0])
-    missing = [int(n) for n in fitted if np.isnan(trace.position[s0, n])]
-    if missing:
-        raise ConfigError(f"trace {trace.path}: vehicle {missing[0]} has no sample at t = {float(trace.time[s0]):g} "
-                          f"s, the first sample of vehicle {fitted[0]}; the fitted vehicles start together")
-    return fitted, s0
+def fitted_vehicles(trace: traces.Trace, follower: int) -> np.ndarray:
+    """The columns of the vehicles a fit simulates: `follower` 0, the platoon of the first vehicle and every vehicle
+    that follows it in an unbroken chain (Trace.chain) but the first, one shared parameter set; n, vehicle n (the
+    file's own number) alone behind its recorded leader."""
+    if follower == 0:
+        chain = trace.chain()
+        if len(chain) < 2:
+            why = trace.fittable(trace.vehicles[1].number) if len(trace.vehicles) > 1 else "it has one vehicle"
+            raise ConfigError(f"trace {trace.path}: no vehicle can be fitted behind the first one ({why})")
+        return np.array(chain[1:])
+    if follower not in trace.numbers:
+        can = [v.number for v in trace.vehicles if not trace.fittable(v.number)]
+        raise ConfigError(f"follower = {follower}: the trace has no vehicle {follower}; the vehicles that can be "
+                          f"fitted are {', '.join(map(str, can)) or 'none'} (0: the platoon, one shared set)")
+    why = trace.fittable(follower)
+    if why:
+        raise ConfigError(f"follower = {follower}: cannot be fitted: {why}")
+    return np.array([trace.index(follower)])
 
 
 # ---------------------------------------------------------------------------------------------- what is fitted
@@ -450,12 +309,14 @@ class Window:
 
 @dataclass
 class TraceFit:
-    """A fit of `names` of `model` to `trace` (module docstring). `follower` 0 fits every follower with one shared
-    parameter set behind the recorded leader (vehicle 0); n >= 1 fits vehicle n alone behind the recorded vehicle
-    n - 1. `validate`: the share of the trace's time held back from the fit, at its end. `duration`: the trace's
-    time used, from its first sample of the fitted vehicles."""
+    """A fit of `names` of `model` to `trace` (module docstring). `follower` 0 fits the platoon of the trace's
+    first vehicle (Trace.chain) with one shared parameter set behind the recorded first vehicle; n >= 1 fits
+    vehicle n (the file's own number) alone behind its recorded leader. The fit runs over the trace's stretches
+    (accplat.traces.stretches: at least `min_stretch` seconds where everything it needs is recorded and every gap
+    is > 0), each restarted from its recorded state. `validate`: the share of the used time held back from the fit,
+    at its end. `duration`: the trace's time used, from the first stretch's start."""
 
-    trace: Trace
+    trace: traces.Trace
     model: Model
     num: object  # config.Numerics
     names: tuple[str, ...]
@@ -464,23 +325,37 @@ class TraceFit:
     follower: int = 0
     validate: float = 0.0
     duration: float = math.inf
+    min_stretch: float = traces.MIN_STRETCH
     counter: Counter = field(default_factory=lambda: Counter(0))
 
     def __post_init__(self):
-        """Which vehicles, which samples, and the scales of the mixed objective."""
+        """Which vehicles, which stretches and samples, and the scales of the mixed objective."""
         tr = self.trace
-        self.fitted, s0 = fitted_vehicles(tr, self.follower)
-        self.ahead = self.fitted[0] - 1
-        self.t0 = float(tr.time[s0])
-        t_end = min(float(tr.time[-1]), self.t0 + self.duration)
+        self.fitted = fitted_vehicles(tr, self.follower)
+        self.ahead = tr.ahead_index(int(self.fitted[0]))
+        gap = tr.following_gap(self.model.D)
+        found = traces.stretches(tr, [int(c) for c in self.fitted], gap, self.min_stretch)
+        if not found:
+            longest = traces.stretches(tr, [int(c) for c in self.fitted], gap, 0.0)
+            best = max((st.seconds(tr) for st in longest), default=0.0)
+            raise ConfigError(f"trace {tr.path}: no stretch of at least {self.min_stretch:g} s where vehicle(s) "
+                              f"{', '.join(str(tr.vehicles[c].number) for c in self.fitted)} and the leader are all "
+                              f"recorded with gaps > 0 (the longest is {best:.3g} s); lower --min-stretch")
+        self.t0 = float(tr.time[found[0].first])
+        t_end = min(float(tr.time[found[-1].last]), self.t0 + self.duration)
         self.t_split = self.t0 + (1.0 - self.validate) * (t_end - self.t0)
-        used = (tr.time >= self.t0) & (tr.time <= t_end + 1e-9)
+        self.stretch_of = np.full(tr.time.size, -1)
+        for k, st in enumerate(found):
+            self.stretch_of[st.first:st.last + 1] = k
+        self.all_stretches = found
+        used = (self.stretch_of >= 0) & (tr.time >= self.t0) & (tr.time <= t_end + 1e-9)
         # Every fitted sample: the fit's up to t_split, the validation's after it.
         self.fit_samples = np.flatnonzero(used & (tr.time <= self.t_split + 1e-9))
         self.validation_samples = np.flatnonzero(used & (tr.time > self.t_split + 1e-9))
         if self.fit_samples.size < 2:
             raise ConfigError(f"trace {tr.path}: fewer than two samples to fit before the validation part")
-        self.gap = tr.gap(self.model.D)[:, self.fitted - 1]
+        self.stretches = [st for k, st in enumerate(found) if np.any(used & (self.stretch_of == k))]
+        self.gap = gap[:, self.fitted]
         self.speed = tr.speed[:, self.fitted]
         fit_rows = self.fit_samples
         # The mixed objective's scales: the root mean square of the measured gap and speed over the fitted part.
@@ -489,18 +364,24 @@ class TraceFit:
         if self.objective == "mixed" and not (self.scale_gap > 0 and self.scale_speed > 0):
             raise ConfigError("objective = 'mixed': the trace's gaps and speeds must not all be 0")
 
+    @property
+    def numbers(self) -> list[int]:
+        """The fitted vehicles' numbers (the file's own)."""
+        return [self.trace.vehicles[int(c)].number for c in self.fitted]
+
     # -- the simulation
 
-    def window(self, samples: np.ndarray) -> Window:
-        """The simulation from t0 through the last of `samples`."""
+    def window(self, samples: np.ndarray, first: int) -> Window:
+        """The simulation from sample `first` (a stretch's start: the recorded state there) through the last of
+        `samples`."""
         tr, dt = self.trace, self.num.dt
+        t_start = float(tr.time[first])
         t_last = float(tr.time[samples[-1]])
-        steps = int(math.ceil((t_last - self.t0) / dt - ON_GRID))
+        steps = int(math.ceil((t_last - t_start) / dt - ON_GRID))
         lead = ~np.isnan(tr.speed[:, self.ahead])
         t_lead, v_lead = tr.time[lead], tr.speed[lead, self.ahead]
-        speed = np.interp(self.t0 + np.arange(steps + 1) * dt, t_lead, v_lead)
-        s0 = int(np.searchsorted(tr.time, self.t0))
-        at = (tr.time[samples] - self.t0) / dt  # each sample's position on the step grid
+        speed = np.interp(t_start + np.arange(steps + 1) * dt, t_lead, v_lead)
+        at = (tr.time[samples] - t_start) / dt  # each sample's position on the step grid
         on_grid = np.all(np.abs(at - np.round(at)) <= ON_GRID)
         if on_grid:
             k = np.round(at).astype(np.int64)
@@ -510,8 +391,18 @@ class TraceFit:
             every = 1
             row = np.minimum(np.floor(at).astype(np.int64), steps)
             w = at - row
-        return Window(np.diff(speed) / dt, float(speed[0]), self.gap[s0].copy(), self.speed[s0].copy(), every, row,
-                      w, samples)
+        return Window(np.diff(speed) / dt, float(speed[0]), self.gap[first].copy(), self.speed[first].copy(), every,
+                      row, w, samples)
+
+    def windows(self, samples: np.ndarray) -> list[Window]:
+        """One simulation per stretch that `samples` reach beyond its first sample, each from the stretch's start."""
+        out = []
+        for k in np.unique(self.stretch_of[samples]):
+            part = samples[self.stretch_of[samples] == k]
+            first = self.all_stretches[int(k)].first
+            if part[-1] > first:
+                out.append(self.window(part, first))
+        return out
 
     def simulate(self, xs: np.ndarray, win: Window) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run each candidate (columns of xs) over the window, one batch (accplat.simulate.run_sampled: the lanes);
@@ -548,59 +439,79 @@ class TraceFit:
             return rs
         return np.concatenate([rg / self.scale_gap, rs / self.scale_speed], axis=1)
 
-    def squared(self, xs: np.ndarray, win: Window | None = None) -> np.ndarray:
+    def stacked(self, xs: np.ndarray, wins: list[Window]) -> tuple[np.ndarray, np.ndarray]:
+        """The residuals of each candidate over all the windows, one after the other (candidates, M), and whether
+        each candidate ran to the end of every window."""
+        parts, ok = [], np.ones(xs.shape[1], bool)
+        for win in wins:
+            gap, speed, done = self.simulate(xs, win)
+            ok &= done
+            parts.append(self.residuals(gap, speed, win.samples))
+        return (parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)), ok
+
+    def squared(self, xs: np.ndarray, wins: list[Window] | None = None) -> np.ndarray:
         """The objective squared of each candidate (columns of xs) over the fit's samples; PENALTY^2 for a
         candidate whose run diverged."""
-        win = win or self._fit_window
-        gap, speed, ok = self.simulate(np.atleast_2d(np.asarray(xs, dtype=float).T).T, win)
-        r = self.residuals(gap, speed, win.samples)
+        wins = wins or self._fit_windows
+        r, ok = self.stacked(np.atleast_2d(np.asarray(xs, dtype=float).T).T, wins)
         return np.where(ok, np.mean(r * r, axis=1) if r.shape[1] else 0.0, PENALTY ** 2)
 
     def rmse(self, x: np.ndarray, samples: np.ndarray, scored: np.ndarray | None = None) -> dict:
         """rmse_gap [m] and rmse_speed [m/s] of one parameter set over `scored` (default: all of `samples`, the
         samples it is run through): the root mean squares of the gap and the speed objective's residuals."""
         scored = samples if scored is None else scored
-        gap, speed, ok = self.simulate(x[:, None], self.window(samples))
-        if not ok[0]:
-            return dict(rmse_gap=math.inf, rmse_speed=math.inf)
-        keep = np.isin(samples, scored)
+        parts: dict = {"gap": [], "speed": []}
+        for win in self.windows(samples):
+            gap, speed, ok = self.simulate(x[:, None], win)
+            if not ok[0]:
+                return dict(rmse_gap=math.inf, rmse_speed=math.inf)
+            keep = np.isin(win.samples, scored)
+            for name in parts:
+                parts[name].append(self.residuals(gap[:, keep], speed[:, keep], win.samples[keep], name))
         rmse = {}
-        for name in ("gap", "speed"):
-            r = self.residuals(gap[:, keep], speed[:, keep], samples[keep], name)
+        for name, r in parts.items():
+            r = np.concatenate(r, axis=1)
             rmse[f"rmse_{name}"] = float(np.sqrt(np.mean(r * r)))
         return rmse
 
     def series(self, x: np.ndarray) -> dict:
-        """The measured and the fitted series of one parameter set at every used sample (fit and validation), from
-        one run of the scalar loop (accplat.simulate.run_trajectory: the lanes' numbers, bit for bit), with the
-        vehicle ahead of the fitted ones (`ahead`) as recorded and as simulated (its recorded speed interpolated,
-        its position integrated from its recorded one at t0). Arrays (samples, vehicles) over [ahead, *fitted]."""
+        """The measured and the fitted series of one parameter set at every used sample (fit and validation), one
+        run of the scalar loop per stretch (accplat.simulate.run_trajectory: the lanes' numbers, bit for bit), with
+        the vehicle ahead of the fitted ones (`ahead`) as recorded and as simulated (its recorded speed
+        interpolated, its position integrated from its recorded one at the stretch's start). Arrays (samples,
+        vehicles) over [ahead, *fitted]."""
         from . import simulate as sim
         from .config import check_timing
 
-        samples = np.r_[self.fit_samples, self.validation_samples]
-        win = self.window(samples)
         m = candidate(self.model, self.names, x, self.num.dt)
         n = self.fitted.size
-        p = sim.Platoon(sim.param_row(m, self.num), check_timing(m.tau, m.td, self.num.dt, "round"), win.H0, win.v0,
-                        np.zeros(n), win.v_lead0)
-        tr = sim.run_trajectory(p, win.a_lead, self.num, every=win.every, D=m.D)
+        cols = np.r_[self.ahead, self.fitted]
+        got: dict = {k: [] for k in ("samples", "position", "speed", "gap")}
+        complete = True
+        for win in self.windows(np.r_[self.fit_samples, self.validation_samples]):
+            p = sim.Platoon(sim.param_row(m, self.num), check_timing(m.tau, m.td, self.num.dt, "round"), win.H0,
+                            win.v0, np.zeros(n), win.v_lead0)
+            tr = sim.run_trajectory(p, win.a_lead, self.num, every=win.every, D=m.D)
 
-        def at(a):
-            """The run's values at the samples."""
-            return win.at(a.reshape(tr["rows"], -1))
+            def at(a):
+                """The run's values at the samples."""
+                return win.at(a.reshape(tr["rows"], -1))
 
-        x0 = float(self.trace.position[np.searchsorted(self.trace.time, self.t0), self.ahead])
-        vehicles = np.r_[self.ahead, self.fitted]
-        return dict(time=self.trace.time[samples], vehicles=vehicles,
-                    validation=np.arange(samples.size) >= self.fit_samples.size,
-                    position_measured=self.trace.position[samples][:, vehicles],
-                    speed_measured=self.trace.speed[samples][:, vehicles],
+            first = int(self.all_stretches[int(self.stretch_of[win.samples[0]])].first)
+            x0 = float(self.trace.position[first, self.ahead])
+            got["samples"].append(win.samples)
+            got["position"].append(x0 + np.c_[at(tr["x_lead"]), at(tr["x"])])
+            got["speed"].append(np.c_[at(tr["v_lead"]), at(tr["v"])])
+            got["gap"].append(np.c_[np.full(win.samples.size, np.nan), at(tr["H"])])
+            complete &= not tr["stopped"]
+        samples = np.concatenate(got["samples"])
+        return dict(time=self.trace.time[samples], vehicles=np.array([self.trace.vehicles[c].number for c in cols]),
+                    validation=np.isin(samples, self.validation_samples),
+                    position_measured=self.trace.position[samples][:, cols],
+                    speed_measured=self.trace.speed[samples][:, cols],
                     gap_measured=np.c_[np.full(samples.size, np.nan), self.gap[samples]],
-                    position_fitted=x0 + np.c_[at(tr["x_lead"]), at(tr["x"])],
-                    speed_fitted=np.c_[at(tr["v_lead"]), at(tr["v"])],
-                    gap_fitted=np.c_[np.full(samples.size, np.nan), at(tr["H"])],
-                    complete=not tr["stopped"])
+                    position_fitted=np.concatenate(got["position"]), speed_fitted=np.concatenate(got["speed"]),
+                    gap_fitted=np.concatenate(got["gap"]), complete=bool(complete))
 
     def fit(self, s: Search, bootstrap: int = 200, segment: float = 30.0) -> dict:
         """Search (module docstring); the report: the fitted parameters, their bootstrap uncertainty, the RMSEs on
@@ -608,7 +519,7 @@ class TraceFit:
         speed."""
         start = time.perf_counter()
         bounds = [self.bounds[n] for n in self.names]
-        self._fit_window = self.window(self.fit_samples)
+        self._fit_windows = self.windows(self.fit_samples)
 
         def value_and_gradient(x):
             """The objective squared at x and its forward-difference gradient: one batch of p + 1 runs."""
@@ -619,13 +530,15 @@ class TraceFit:
         # the search ends where the population's root mean squares agree to a thousandth of the measured one's
         scale = {"gap": self.scale_gap, "speed": self.scale_speed, "mixed": 1.0}[self.objective]
         x, info = search(self.squared, bounds, s, (ABS_TOL * scale) ** 2, value_and_gradient if s.polish else None)
-        # The uncertainty: the residuals and their Jacobian at the optimum, one batch.
+        # The uncertainty: the residuals and their Jacobian at the optimum, one batch per stretch.
         pts, h = fd_points(x, bounds)
-        gap, speed, ok = self.simulate(pts, self._fit_window)
-        r = self.residuals(gap, speed, self._fit_window.samples)
+        r, ok = self.stacked(pts, self._fit_windows)
         J = (r[1:] - r[0]).T / h
-        t_of = np.repeat(self.trace.time[self._fit_window.samples], self.fitted.size).reshape(-1, self.fitted.size)
-        t_res = t_of[~np.isnan(self.gap[self._fit_window.samples])]
+        t_res = []
+        for win in self._fit_windows:
+            t_of = np.repeat(self.trace.time[win.samples], self.fitted.size).reshape(-1, self.fitted.size)
+            t_res.append(t_of[~np.isnan(self.gap[win.samples])])
+        t_res = np.concatenate(t_res)
         if self.objective == "mixed":
             t_res = np.r_[t_res, t_res]
         # the fitted part's span cut into K equal segments of about `segment` seconds (none of a lone sample)
@@ -637,6 +550,7 @@ class TraceFit:
             np.full(x.size, np.nan)
         fitted = self.rmse(x, self.fit_samples)
         m = candidate(self.model, self.names, x, self.num.dt)
+        tr = self.trace
         report = dict(parameters={n: float(getattr(m, n)) for n in self.names},
                       bounds={n: list(self.bounds[n]) for n in self.names}, objective=self.objective,
                       objective_value=info["value"], rmse_gap=fitted["rmse_gap"], rmse_speed=fitted["rmse_speed"],
@@ -647,8 +561,11 @@ class TraceFit:
                       generations=info["generations"], polish_iterations=info.get("polish_iterations", 0),
                       t0=self.t0, t_split=self.t_split, samples_fit=int(self.fit_samples.size),
                       samples_validation=int(self.validation_samples.size),
-                      followers=[int(n) for n in self.fitted], trace_sha256=self.trace.sha256)
-        # the validation: the whole trace run from t0, scored on the held-back samples
+                      followers=self.numbers, trace_sha256=tr.sha256, format=tr.format,
+                      leader=tr.vehicles[self.ahead].number,
+                      gap_source={str(n): tr.vehicles[int(c)].gap_source for n, c in zip(self.numbers, self.fitted)},
+                      stretches=[[float(tr.time[st.first]), float(tr.time[st.last])] for st in self.stretches])
+        # the validation: each stretch run from its start, scored on the held-back samples
         report["validation"] = dict(share=self.validate, **self.rmse(
             x, np.r_[self.fit_samples, self.validation_samples], self.validation_samples)) \
             if self.validation_samples.size else None

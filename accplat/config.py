@@ -712,7 +712,9 @@ def _resolve_sweep_trace(sweep, base_dir: Path | None):
     path = Path(sweep.trace)
     if base_dir is not None and not path.is_absolute():
         path = base_dir / path
-    sha = file_sha256(path, f"sweep.trace = {sweep.trace!r}")
+    from .traces import content_sha256  # a folder (ARED) or a .gz: the hash of what the reader reads
+
+    sha = content_sha256(path, f"sweep.trace = {sweep.trace!r}")
     return dataclasses.replace(sweep, trace=str(path.resolve())), sha
 
 

@@ -317,14 +317,17 @@ BAD_TRACES = [
     ("missing column", lambda rows: [r[:3] for r in rows], ["--fit", "alpha"], "no column 'speed'"),
     ("NaN", _nan, ["--fit", "alpha"], "'speed' (the speed) at data row 8 is 'nan'"),
     ("time not increasing", _backwards, ["--fit", "alpha"], "vehicle 0's time does not increase"),
-    ("no leader sample", _no_leader, ["--fit", "alpha"], "vehicle 1 has a sample at t = 2 s where vehicle 0"),
-    ("negative gap", _overlap, ["--fit", "alpha"], "vehicle 2 overlaps vehicle 1 at t = 1 s"),
+    # a missing sample or a gap <= 0 ends a stretch (tests/test_traces.py); this 5 s trace has none of 20 s
+    ("no leader sample", _no_leader, ["--fit", "alpha"], "no stretch of at least 20 s where vehicle(s) 1, 2 and the "
+     "leader are all recorded with gaps > 0 (the longest is 2.8 s)"),
+    ("negative gap", _overlap, ["--fit", "alpha", "--set", "sweep.min_stretch=4"], "(the longest is 3.8 s)"),
     ("unknown fit name", None, ["--fit", "alpha,T"], "law 'davis' has no parameter 'T'"),
     ("bounds outside", None, ["--fit", "alpha", "--bounds", "alpha=-1:2"], "bounds.alpha = -1.0 is out of range: "
      "allowed > 0 and <= 1000"),
     ("bounds reversed", None, ["--fit", "alpha", "--bounds", "alpha=2:1"], "expected finite LO < HI"),
     ("a delay fitted", None, ["--fit", "td"], "td is a whole number of steps"),
-    ("follower out of range", None, ["--fit", "alpha", "--follower", "3"], "followers 1..2"),
+    ("follower out of range", None, ["--fit", "alpha", "--follower", "3"], "the trace has no vehicle 3; the vehicles "
+     "that can be fitted are 1, 2"),
 ]
 
 

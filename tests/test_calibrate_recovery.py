@@ -181,7 +181,7 @@ def test_the_objective_is_aligned_with_the_samples(tmp_path, law):
     exp = config.resolve(config.apply_overrides(raw, []), "alignment", base_dir=tmp_path)
     tf = calibration.trace_fit(exp)
     x = np.array([TRUTH[law][n] for n in tf.names])
-    squared = tf.squared(x[:, None], tf.window(tf.fit_samples))
+    squared = tf.squared(x[:, None], tf.windows(tf.fit_samples))
     assert squared.shape == (1,) and math.sqrt(squared[0]) < 1e-6
     got = tf.rmse(x, tf.fit_samples)
     assert got["rmse_gap"] < 1e-6 and got["rmse_speed"] < 1e-6

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import calibrate as cal
+from .. import calibrate as cal, traces
 from ..config import ConfigError, Experiment, box_corners, choice, integer, number
 from . import ring
 from .common import Progress, no_progress
@@ -29,7 +29,8 @@ ROADS = ("open", "ring")
 # measured and as fitted.
 SERIES = ("position_measured", "position_fitted", "speed_measured", "speed_fitted", "gap_measured", "gap_fitted")
 # The settings of a fit to a trace, which a ring fit refuses rather than ignores.
-TRACE_ONLY = ("columns", "objective", "follower", "validate", "bootstrap", "segment", "polish")
+TRACE_ONLY = ("columns", "objective", "follower", "validate", "bootstrap", "segment", "polish", "format", "span",
+              "min_stretch", "circumference")
 # The ring readings a target may name: the numbers accplat.kinds.ring.readings reports over its window.
 TARGETS = ("wave_speed_kmh", "period_s", "jams", "stops", "stops_per_vehicle_per_min", "speed_range_window",
            "min_speed_window", "max_speed_window", "headway_spread_end", "speed_spread_end")
@@ -42,8 +43,16 @@ class Sweep:
     fit: str = choice("", doc="the parameters to fit, comma-separated (e.g. alpha,k,h)")
     bounds: str = choice("", doc="search ranges NAME=LO:HI, comma-separated (default: each parameter's declared "
                                  "fit range)")
-    trace: str = choice("", doc="the measured trace, CSV or Parquet (open road): time, vehicle, position, speed")
-    columns: str = choice("", doc="the trace's column names where they differ: time=Time,speed=Speed1,...")
+    trace: str = choice("", doc="the measured trace (open road): a file or an ARED folder in any format of "
+                                "accplat.traces (docs/data.md)")
+    format: str = choice("", choices=("",) + traces.FORMATS, doc="the trace's format ('': detected from the file)")
+    columns: str = choice("", doc="a tidy trace's column names where they differ: time=Time,speed=Speed1,...")
+    span: str = choice("", doc="the part of the trace used, T0:T1 in the file's own seconds, both ends included "
+                               "('': all of it)")
+    min_stretch: float = number(traces.MIN_STRETCH, ge=0.0, le=1e6, doc="the shortest stretch of the trace a fit "
+                                                                      "keeps [s]")
+    circumference: float = number(0.0, ge=0.0, le=1e6, doc="a ring trace's circumference [m] (0: the format's "
+                                                          "default, ARED 260 m)")
     objective: str = choice("gap", choices=cal.OBJECTIVES, doc="what the fit's RMSE compares: gap, speed or mixed")
     follower: int = integer(0, ge=0, le=10000, doc="the follower fitted (0: every follower, one parameter set)")
     validate: float = number(0.0, ge=0.0, le=0.9, doc="the share of the trace's time held back for validation, "
@@ -89,13 +98,23 @@ def targets(exp: Experiment) -> dict[str, float]:
     return out
 
 
-def trace(exp: Experiment) -> cal.Trace:
-    """The experiment's trace, read and checked: its gaps with the model's D, the fitted follower among its
-    vehicles, and the model's vehicles those the fit simulates."""
+def read_options(sw: Sweep) -> traces.Options:
+    """How the sweep's trace is read."""
+    from ..traces import tidy
+
+    columns = tuple(tidy.parse_columns(sw.columns).items()) if sw.columns else ()
+    return traces.Options(sw.format, columns, sw.circumference)
+
+
+def trace(exp: Experiment) -> traces.Trace:
+    """The experiment's trace, read and checked (its `span` only), with the model's vehicles those the fit
+    simulates."""
     sw: Sweep = exp.sweep
-    tr = cal.read_trace(sw.trace, cal.parse_columns(sw.columns))
-    cal.check_gaps(tr, exp.model.D)
-    n = cal.fitted_vehicles(tr, sw.follower)[0].size
+    tr = cal.read_trace(sw.trace, read_options(sw))
+    span = traces.parse_span(sw.span)
+    if span is not None:
+        tr = tr.span(*span)
+    n = cal.fitted_vehicles(tr, sw.follower).size
     if exp.model.vehicles != n:
         raise ConfigError(f"model.vehicles = {exp.model.vehicles}: the fit simulates {n} follower(s) of the trace "
                           f"(sweep.follower = {sw.follower}); set model.vehicles = {n}")
@@ -124,7 +143,9 @@ def check(exp: Experiment) -> None:
     if sw.target:
         raise ConfigError("sweep.target: targets are ring readings; on the open road the fit is to sweep.trace")
     if not sw.trace:
-        raise ConfigError("sweep.trace: the measured trace to fit (CSV or Parquet) is required on the open road")
+        raise ConfigError("sweep.trace: the measured trace to fit (a file or an ARED folder) is required on the open "
+                          "road")
+    traces.parse_span(sw.span)
 
 
 def ring_sweep(sw: Sweep) -> ring.Sweep:
@@ -147,7 +168,7 @@ def trace_fit(exp: Experiment, progress: Progress = no_progress) -> cal.TraceFit
     """The experiment's fit to its trace."""
     sw: Sweep = exp.sweep
     return cal.TraceFit(trace(exp), exp.model, exp.numerics, names(exp), bounds(exp), sw.objective, sw.follower,
-                        sw.validate, exp.numerics.duration, cal.Counter(planned_runs(exp), progress))
+                        sw.validate, exp.numerics.duration, sw.min_stretch, cal.Counter(planned_runs(exp), progress))
 
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
@@ -172,7 +193,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
                           "validation": np.repeat(got["validation"], n),
                           **{name: got[name].ravel() for name in SERIES}})
     # the samples a vehicle has (a follower without one at a time has no row then)
-    table = table[~np.isnan(table["position_measured"].to_numpy())].reset_index(drop=True)
+    table = table[~np.isnan(table["speed_measured"].to_numpy())].reset_index(drop=True)
     report["kernel_runs"] = fit.counter.runs + 1
     progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
     return table, report
