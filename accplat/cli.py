@@ -716,12 +716,128 @@ def simulate(
         typer.echo(f"{n:7d} {min_h:11.4g} {at:9.2f} {peak:8.4f} {v_lo:8.3f} {v_hi:8.3f}")
 
 
+TraceFormat = Annotated[str, typer.Option("--format", help="The trace's format (default: detected from the file): "
+                                                          "tidy, openacc, ared, ngsim_chain, ngsim.")]
+Span = Annotated[str, typer.Option(help="Only this part of the trace: T0:T1 in the file's own seconds, both ends "
+                                        "included.")]
+MinStretch = Annotated[float, typer.Option(help="The shortest stretch kept [s]: a trace splits at missing samples "
+                                                "and at gaps <= 0.")]
+Circumference = Annotated[float, typer.Option(help="A ring trace's circumference [m] (0: the format's default, "
+                                                   "ARED 260 m, checked for plausibility).")]
+DataDir = Annotated[Optional[Path], typer.Option(
+    "--data-dir", help="Where a FILE not found as given is looked for (default: $ACCPLAT_DATA, else the user cache "
+                       "folder accplat/data; `accplat data list`).")]
+
+
+class _SweepDefaults:
+    """The calibration sweep's declared defaults (accplat.kinds.calibration.Sweep), loaded when first asked."""
+
+    def __getattr__(self, name):
+        from .kinds.calibration import Sweep
+
+        return getattr(Sweep(), name)
+
+
+_SWEEP = _SweepDefaults()
+
+
+@app.command()
+@user_errors
+def traces(
+        file: Annotated[str, typer.Argument(help="A measured trace: a file or an ARED folder, as a path or relative "
+                                                 "to the data directory (docs/data.md).")],
+        as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (docs/data.md has its keys).")]
+        = False,
+        to: Annotated[Optional[Path], typer.Option(
+            "--to", help="Write the trace in the tidy form (gap and the vehicle ahead included) to this .parquet, "
+                         "the source's sha256 in its metadata.")] = None,
+        trace_format: TraceFormat = "",
+        columns: Annotated[str, typer.Option(help="A tidy trace's column names where they differ: "
+                                                  "time=Time,speed=Speed1,...")] = "",
+        span: Span = "",
+        min_stretch: MinStretch = 20.0,
+        circumference: Circumference = 0.0,
+        length: Annotated[float, typer.Option(
+            "--D", help="Vehicle length plus margin D [m] for gaps from positions where the data do not give the "
+                        "leader's length (the model's D).")] = 5.0,
+        data_dir: DataDir = None):
+    """What a measured trace is: its format, time span, sampling interval, road, the stretches a fit would use, and
+    per vehicle its samples, speed, gap and acceleration ranges, where its gap comes from, and why a vehicle that
+    cannot be fitted is left out."""
+    from . import config, data
+    from . import traces as tr
+    from .kinds.calibration import Sweep, read_options
+
+    path = data.resolve(file, data_dir)
+    sweep = config.build_section(Sweep, "sweep", dict(format=trace_format, columns=columns, span=span,
+                                                      min_stretch=min_stretch, circumference=circumference))
+    D = config.build_section(Model, "model", dict(D=length)).D
+    trace = tr.read(path, read_options(sweep))
+    window = tr.parse_span(sweep.span)
+    if window is not None:
+        trace = trace.span(*window)
+    info = tr.summary(trace, D, sweep.min_stretch)
+    if to is not None:
+        _write_tidy(trace, D, to)
+        info["written"] = str(to)
+    if as_json:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    road = f"ring of {info['circumference']:g} m" if info["road"] == "ring" else "open road"
+    typer.echo(f"{info['path']}: {info['format']}, {info['t_start']:g} to {info['t_end']:g} s every "
+               f"{info['dt']:.4g} s ({1 / info['dt']:.3g} Hz), {len(info['vehicles'])} vehicles, {road}")
+    for note in info["notes"]:
+        typer.echo(f"  note: {note}")
+    typer.echo(f"  {'vehicle':>7} {'label':<18} {'ahead':>5} {'length':>6} {'missing':>7} {'speed m/s':>13} "
+               f"{'gap m':>15} {'accel m/s2':>13}  gap from   stretches")
+
+    def span_of(lo, hi, digits=1):
+        return "-" if lo is None else f"{lo:.{digits}f}..{hi:.{digits}f}"
+
+    for v in info["vehicles"]:
+        own = v["stretches"]
+        typer.echo(f"  {v['number']:>7} {v['label'][:18]:<18} {'-' if v['ahead'] is None else v['ahead']:>5} "
+                   f"{'-' if v['length'] is None else format(v['length'], '.2f'):>6} {v['missing_share']:>7.1%} "
+                   f"{span_of(v['speed_min'], v['speed_max']):>13} {span_of(v['gap_min'], v['gap_max']):>15} "
+                   f"{span_of(v['accel_min'], v['accel_max'], 2):>13}  {v['gap_source'] or '-':<9}  "
+                   + (f"{len(own)}, {sum(s['seconds'] for s in own):.0f} s" if v["fittable"] else
+                      f"left out: {v['left_out']}"))
+        extra = [f"{v['gaps_nonpositive']} gaps <= 0"] if v["gaps_nonpositive"] else []
+        extra += [f"{v['speeds_clipped']} negative speeds set to 0"] if v["speeds_clipped"] else []
+        if extra:
+            typer.echo(f"  {'':>7} {'; '.join(extra)}")
+    shared = info["stretches"]
+    typer.echo(f"a shared fit (--follower 0) simulates vehicles {', '.join(map(str, info['chain'][1:])) or 'none'} "
+               f"behind vehicle {info['chain'][0]}: {len(shared)} stretch(es) of at least {info['min_stretch']:g} s, "
+               f"{sum(s['seconds'] for s in shared):.0f} s in all")
+    if to is not None:
+        typer.echo(f"traces: tidy table -> {to}")
+
+
+def _write_tidy(trace, D: float, to: Path) -> None:
+    """`accplat traces --to`: the tidy table, atomically, with the source in its metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from . import traces as tr
+    from .store import atomic_write_bytes
+
+    if to.suffix.lower() not in (".parquet", ".pq"):
+        fail(f"--to {to}: allowed a .parquet file")
+    meta = dict(source=trace.path, source_sha256=trace.sha256, format=trace.format, road=trace.road,
+                circumference=trace.circumference, D=D)
+    table = pa.Table.from_pandas(tr.tidy_frame(trace, D), preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           b"accplat.trace": json.dumps(meta, sort_keys=True).encode()})
+    atomic_write_bytes(to, lambda tmp: pq.write_table(table, tmp))
+
+
 @app.command()
 @user_errors
 def calibrate(
-        trace: Annotated[Optional[Path], typer.Argument(
-            help="The measured trace, CSV (a header line; # comments) or Parquet: columns time [s], vehicle (0 = the "
-                 "leader), position [m] (front bumper), speed [m/s]. Leave it out with --ring.")] = None,
+        trace: Annotated[Optional[str], typer.Argument(
+            help="The measured trace: a file or an ARED folder in any format of `accplat traces` (docs/data.md), as "
+                 "a path or relative to the data directory. Leave it out with --ring.")] = None,
         law: Annotated[str, typer.Option(help="The law to fit (`accplat laws`).")] = "davis",
         fit: Annotated[str, typer.Option(help="The parameters to fit, comma-separated, e.g. alpha,k,h.")] = "",
         bounds: Annotated[str, typer.Option(
@@ -729,12 +845,18 @@ def calibrate(
                  "`docs/calibration.md`).")] = "",
         objective: Annotated[str, typer.Option(help="The RMSE minimised: gap (default), speed, or mixed (both, "
                                                     "each over its measured RMS).")] = "gap",
-        follower: Annotated[int, typer.Option(help="0: every follower, one parameter set, behind the recorded "
-                                                   "leader; N: vehicle N alone behind recorded vehicle N-1.")] = 0,
+        follower: Annotated[int, typer.Option(help="0: the first vehicle's unbroken chain of followers, one "
+                                                   "parameter set, behind it; N: vehicle N (the file's own number) "
+                                                   "alone behind the recorded vehicle directly ahead of it.")] = 0,
         validate: Annotated[float, typer.Option(help="Hold back this share of the trace, at its end, and report "
                                                      "the fit's RMSE there (e.g. 0.3).")] = 0.0,
-        columns: Annotated[str, typer.Option(help="The trace's column names where they differ: "
+        columns: Annotated[str, typer.Option(help="A tidy trace's column names where they differ: "
                                                   "time=Time,speed=Speed1,...")] = "",
+        trace_format: TraceFormat = "",
+        span: Span = "",
+        min_stretch: MinStretch = 20.0,
+        circumference: Circumference = 0.0,
+        data_dir: DataDir = None,
         seed: Annotated[int, typer.Option(help="The seed of the search and of the bootstrap.")] = 0,
         ring: Annotated[Optional[float], typer.Option(
             "--ring", metavar="LENGTH", help="Fit ring readings instead of a trace: a ring of this circumference "
@@ -757,11 +879,14 @@ def calibrate(
     gives the parameters, their bootstrap uncertainty, the RMSEs, the validation RMSE and the fitted law's string
     stability at the trace's mean speed. docs/calibration.md has the method and its limits.
     """
-    from . import api, config, experiments
+    from . import api, config, data, experiments
 
-    raw = api.calibration_config(trace, law, fit, bounds=bounds, objective=objective, follower=follower,
+    path = None if trace is None else data.resolve(trace, data_dir)
+    extra = {k: v for k, v in dict(format=trace_format, span=span, min_stretch=min_stretch,
+                                   circumference=circumference).items() if v != getattr(_SWEEP, k)}
+    raw = api.calibration_config(path, law, fit, bounds=bounds, objective=objective, follower=follower,
                                  validate=validate, columns=columns, seed=seed, ring=ring, vehicles=vehicles,
-                                 target=target)
+                                 target=target, options=extra)
     exp = config.resolve(config.apply_overrides(raw, set_ or []), "calibrate", base_dir=Path.cwd())
     result = _run_loaded(exp, force, yes)
     meta = result.stored.meta
@@ -772,6 +897,15 @@ def calibrate(
         return
     _report("calibrate", result)
     from .kinds.calibration import names
+
+    if report.get("followers"):
+        sources = sorted({dict(recorded="the recorded gap", positions="the gap from positions").get(g, g)
+                          for g in report["gap_source"].values()})
+        parts = report["stretches"]
+        typer.echo(f"fitted vehicle(s) {', '.join(map(str, report['followers']))} behind recorded vehicle "
+                   f"{report['leader']} ({report['format']}), on {' and '.join(sources)}, over "
+                   f"{len(parts)} stretch(es): " + ", ".join(f"{a:g}-{b:g} s" for a, b in parts[:6])
+                   + (f", ... ({len(parts) - 6} more)" if len(parts) > 6 else ""))
 
     width = max(len(n) for n in report["parameters"])
     unc = report.get("uncertainty") or {}

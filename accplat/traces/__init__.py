@@ -241,17 +241,12 @@ def content_sha256(path: Path, where: str = "") -> str:
         return hashlib.sha256(lines.encode()).hexdigest()
     if not path.is_file():
         raise ConfigError(f"{where}: file not found")
-    h = hashlib.sha256()
+    from .. import data
+
     try:
-        opener = gzip.open if path.suffix == ".gz" else open
-        with opener(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-    except (EOFError, gzip.BadGzipFile) as e:
-        raise ConfigError(f"{where}: not a readable gzip file ({e})") from None
+        return data.content_sha256(path)
     except OSError as e:
         raise ConfigError(f"{where}: cannot read: {e.strerror or e}") from None
-    return h.hexdigest()
 
 
 def car_files(folder: Path) -> list[tuple[str, Path]]:
@@ -458,3 +453,67 @@ def accelerations(trace: Trace) -> np.ndarray:
                 if hi - lo >= width:
                     out[lo:hi, i] = savgol_filter(trace.speed[lo:hi, i], width, ACCEL_ORDER, deriv=1, delta=dt)
     return out
+
+
+# ---------------------------------------------------------------------------------------------- what a file is
+
+
+def _range(a: np.ndarray) -> tuple[float | None, float | None]:
+    """(min, max) of the finite values, None where there are none."""
+    a = a[np.isfinite(a)]
+    return (float(a.min()), float(a.max())) if a.size else (None, None)
+
+
+def _stretch_rows(trace: Trace, found: list[Stretch]) -> list[dict]:
+    """Stretches as {t_start, t_end, seconds, samples}."""
+    return [dict(t_start=float(trace.time[s.first]), t_end=float(trace.time[s.last]), seconds=s.seconds(trace),
+                 samples=s.last - s.first + 1) for s in found]
+
+
+def summary(trace: Trace, D: float, min_stretch: float = MIN_STRETCH) -> dict:
+    """What `accplat traces --json` prints (docs/data.md): the file's format, time span, sampling interval,
+    road; the stretches of a shared fit (`--follower 0`: Trace.chain); per vehicle its number, label, the vehicle
+    ahead, length, samples, share of the grid missing, speed, gap and acceleration ranges (gap: Trace.following_gap
+    with D where a leader's length is unknown; acceleration: `accelerations`), where its gap comes from, how
+    many gaps are <= 0, how many negative speeds were set to 0, its own stretches behind its leader and, for a
+    vehicle that cannot be fitted, why."""
+    gap = trace.following_gap(D)
+    accel = accelerations(trace)
+    chain = trace.chain()
+    shared = stretches(trace, chain[1:], gap, min_stretch) if len(chain) > 1 else []
+    vehicles = []
+    for i, v in enumerate(trace.vehicles):
+        why = trace.fittable(v.number)
+        own = [] if why else stretches(trace, [i], gap, min_stretch)
+        recorded = np.isfinite(trace.speed[:, i])
+        with np.errstate(invalid="ignore"):
+            nonpositive = int(np.sum(gap[:, i] <= 0))
+        (v_lo, v_hi), (g_lo, g_hi), (a_lo, a_hi) = _range(trace.speed[:, i]), _range(gap[:, i]), _range(accel[:, i])
+        vehicles.append(dict(
+            number=v.number, label=v.label, ahead=v.ahead, length=v.length, samples=int(recorded.sum()),
+            missing_share=float(1.0 - recorded.mean()), speed_min=v_lo, speed_max=v_hi, gap_min=g_lo, gap_max=g_hi,
+            accel_min=a_lo, accel_max=a_hi, gap_source=v.gap_source or None, gaps_nonpositive=nonpositive,
+            speeds_clipped=trace.clipped[i] if trace.clipped else 0, fittable=not why, left_out=why or None,
+            stretches=_stretch_rows(trace, own)))
+    return dict(path=trace.path, sha256=trace.sha256, format=trace.format, t_start=float(trace.time[0]),
+                t_end=float(trace.time[-1]), dt=trace.dt, samples=int(trace.time.size), road=trace.road,
+                circumference=trace.circumference, min_stretch=min_stretch,
+                chain=[trace.vehicles[c].number for c in chain], stretches=_stretch_rows(trace, shared),
+                notes=list(trace.notes), vehicles=vehicles)
+
+
+def tidy_frame(trace: Trace, D: float):
+    """The trace in the tidy form (accplat.traces.tidy): one row per vehicle and recorded sample, with the gap a
+    fit uses (Trace.following_gap) and the vehicle ahead, so that reading it back gives the same fit."""
+    import pandas as pd
+
+    gap = trace.following_gap(D)
+    parts = []
+    for i, v in enumerate(trace.vehicles):
+        ok = np.isfinite(trace.speed[:, i])
+        ahead = np.nan if trace.ahead_index(i) is None else float(v.ahead)
+        parts.append(pd.DataFrame(dict(time=trace.time[ok], vehicle=v.number, position=trace.position[ok, i],
+                                       speed=trace.speed[ok, i], gap=gap[ok, i], ahead=ahead)))
+    frame = pd.concat(parts, ignore_index=True)
+    frame["ahead"] = frame["ahead"].astype("Int64")
+    return frame

@@ -1,9 +1,10 @@
 """The tidy form (docs/data.md): one row per vehicle and sample, CSV (a header line; `#` comments) or Parquet,
 with columns `time` [s], `vehicle` (the source's number; holes allowed; in increasing number each vehicle follows
 the one before), `speed` [m/s], and `position` [m] (front bumper) and/or `gap` [m] (bumper-to-bumper, to the
-vehicle ahead). What `accplat.api.simulate` returns and `accplat traces --to` writes. Without a gap column a
-vehicle's gap follows from positions minus the model's vehicle length D (Eq. 4.14); with one, an empty or NaN
-position or gap is a sample without it.
+vehicle ahead), and optionally `ahead`, the number of the vehicle directly ahead (empty: none; without the column
+each vehicle follows the next lower number). What `accplat.api.simulate` returns and `accplat traces --to`
+writes. Without a gap column a vehicle's gap follows from positions minus the model's vehicle length D
+(Eq. 4.14); with one, an empty or NaN position or gap is a sample without it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from ..config import ConfigError
 from . import Vehicle, build, open_text
 
-COLUMNS = ("time", "vehicle", "position", "speed", "gap")
+COLUMNS = ("time", "vehicle", "position", "speed", "gap", "ahead")
 REQUIRED = ("time", "vehicle", "speed")
 
 
@@ -97,13 +98,27 @@ def _number(raw) -> float:
         return math.nan
 
 
+def _ahead(where: str, column: str, number: int, values: np.ndarray, rows: np.ndarray) -> int | None:
+    """A vehicle's `ahead` column: one integer on every row (or empty on every row: none ahead)."""
+    given = values[np.isfinite(values)]
+    if given.size == 0:
+        return None
+    if given.size != values.size or np.any(given != given[0]) or given[0] != round(given[0]) or given[0] == number:
+        i = int(rows[np.flatnonzero(~np.isfinite(values) | (values != given[0]))[0]]) if \
+            given.size != values.size or np.any(given != given[0]) else int(rows[0])
+        raise ConfigError(f"{where}: column {column!r} (the vehicle ahead) at data row {i + 1}: allowed one other "
+                          f"vehicle's number on every row of vehicle {number}, or empty on all of them")
+    return int(given[0])
+
+
 def read(path: Path, sha256: str, columns: dict[str, str] | None = None):
     """A tidy file as a trace (module docstring): each vehicle's times strictly increasing."""
     where = f"trace {path}"
     names = {n: (columns or {}).get(n, n) for n in COLUMNS}
     header, raw = _raw(path, names)
     has_gap = "gap" in raw
-    got = {n: _numbers(where, n, names[n], raw[n], has_gap and n in ("position", "gap")) for n in raw}
+    got = {n: _numbers(where, n, names[n], raw[n], n == "ahead" or (has_gap and n in ("position", "gap")))
+           for n in raw}
     t, veh = got["time"], got["vehicle"]
     if t.size < 2:
         raise ConfigError(f"{where}: needs at least two rows")
@@ -123,6 +138,8 @@ def read(path: Path, sha256: str, columns: dict[str, str] | None = None):
             raise ConfigError(f"{where}: vehicle {n}'s time does not increase at data row {i + 1} "
                               f"({float(t[i]):g} s after {float(t[r[back[0]]]):g} s)")
         ahead = int(ids[k - 1]) if k else None
+        if "ahead" in got:
+            ahead = _ahead(where, names["ahead"], int(n), got["ahead"][r], r)
         c = dict(time=t[r], speed=got["speed"][r])
         for name in ("position", "gap"):
             if name in got:
