@@ -1,10 +1,11 @@
 """Calibration (docs/calibration.md): the parameters of a law that best reproduce a measured car-following trace,
 or a ring's readings, by a global search over the parameters' ranges and a local polish.
 
-A trace is the tidy table `accplat.api.simulate` returns: time [s], vehicle (0 = the leader, 1 = the first
-follower, ...), position [m] (front bumper) and speed [m/s] (`read_trace`). A fit drives the leader of the fitted
-vehicles by its recorded speed, linear between samples, starts each fitted follower from its recorded gap and speed
-at the first sample, runs the kernel at the model's dt and compares the simulated gaps and speeds with the recorded
+A trace is any measured file accplat.traces reads (the tidy form `accplat.api.simulate` returns, OpenACC, the
+Arizona ring, NGSIM; docs/data.md), its vehicles under the file's own numbers. A fit drives the leader of the
+fitted vehicles by its recorded speed, linear between samples, and over each stretch of clean data
+(accplat.traces.stretches) starts each fitted follower from its recorded gap and speed at the stretch's first
+sample, runs the kernel at the model's dt and compares the simulated gaps and speeds with the recorded
 ones at the trace's sample times (`TraceFit`). The search is SciPy's differential evolution with `vectorized=True`:
 a generation's whole population is one batch of kernel runs, spread over the kernel's threads, and so is each
 gradient of the bounded local polish that follows (L-BFGS-B with forward differences). Runs are independent and
