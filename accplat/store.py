@@ -36,10 +36,21 @@ CORE_MODULES = ("kernel.py", "elementary.py", "random.py", "simulate.py", "leade
                 "config.py", "params.py", "parameter.py", "search.py", "ensemble.py",
                 *sorted(f"laws/{p.name}" for p in (PACKAGE_DIR / "laws").glob("*.py")))
 # Numeric modules outside the core that only some kinds use: a kind whose modules import one (`from .. import name`,
-# `from ..name import`) has it in its key, the others do not (an edit of the calibration leaves the paper's tables).
-KIND_NUMERIC = ("calibrate.py",)
-NUMERIC_MODULES = CORE_MODULES + KIND_NUMERIC + tuple(sorted(f"kinds/{p.name}" for p in
-                                                             (PACKAGE_DIR / "kinds").glob("*.py")))
+# `from ..name import`), directly or through another of them, has it in its key, the others do not (an edit of the
+# calibration leaves the paper's tables). A folder stands for every module of that package: the trace readers decide
+# what a fit sees, and data.py the content hash a fit's key holds.
+KIND_NUMERIC = ("calibrate.py", "data.py", "traces")
+
+
+def numeric_files(entry: str, package_dir: Path | None = None) -> tuple[str, ...]:
+    """The files of a KIND_NUMERIC entry: the module itself, or a package's modules in name order."""
+    if entry.endswith(".py"):
+        return (entry,)
+    return tuple(sorted(f"{entry}/{p.name}" for p in ((package_dir or PACKAGE_DIR) / entry).glob("*.py")))
+
+
+NUMERIC_MODULES = CORE_MODULES + tuple(f for m in KIND_NUMERIC for f in numeric_files(m)) + tuple(
+    sorted(f"kinds/{p.name}" for p in (PACKAGE_DIR / "kinds").glob("*.py")))
 
 
 def package_modules(folder: str, name: str, package_dir: Path | None = None) -> tuple[str, ...]:
@@ -64,15 +75,22 @@ def package_modules(folder: str, name: str, package_dir: Path | None = None) -> 
 
 def kind_modules(kind: str, package_dir: Path | None = None) -> tuple[str, ...]:
     """The kind's module, the registry, and every kind module it imports, transitively, with the KIND_NUMERIC
-    modules they import: the code beyond the core a table of that kind depends on."""
+    modules they import, and those these import: the code beyond the core a table of that kind depends on."""
     import re
 
     root = package_dir or PACKAGE_DIR
     own = package_modules("kinds", kind, package_dir)
     texts = [(root / n).read_text(encoding="utf-8") for n in own if (root / n).is_file()]
-    extra = tuple(m for m in KIND_NUMERIC if any(
-        re.search(rf"^from \.\.{m[:-3]} import|^from \.\. import .*\b{m[:-3]}\b", t, re.M) for t in texts))
-    return own + extra
+    extra: list[str] = []
+    while True:
+        found = [m for m in KIND_NUMERIC if m not in extra and any(
+            re.search(rf"^\s*from \.+{m.removesuffix('.py')}\b[\w.]* import|^\s*from \.+ import .*\b"
+                      rf"{m.removesuffix('.py')}\b", t, re.M) for t in texts)]
+        if not found:
+            break
+        extra += found
+        texts = [(root / f).read_text(encoding="utf-8") for m in found for f in numeric_files(m, package_dir)]
+    return own + tuple(f for m in KIND_NUMERIC if m in extra for f in numeric_files(m, package_dir))
 
 
 _DIGESTS: dict = {}

@@ -343,9 +343,11 @@ def test_bad_traces_one_line_exit_2_nothing_written(tmp_path, what, edit, args, 
 
 
 def test_a_missing_trace_and_an_unreadable_one(tmp_path):
-    """A path that is not there, and a file that is neither CSV text nor Parquet."""
+    """A path that is not there (neither as given nor in the data directory: both places named), and a file that is
+    neither CSV text nor Parquet."""
     code, _, err = run_cli(["calibrate", str(tmp_path / "none.csv"), "--fit", "alpha"], tmp_path)
-    assert code == 2 and "file not found" in err and err.count("\n") == 1
+    assert code == 2 and "none.csv: not found as given" in err and "nor in the data directory" in err
+    assert err.count("\n") == 1
     junk = tmp_path / "junk.csv"
     junk.write_bytes(b"\xff\xfe\x00binary")
     code, _, err = run_cli(["calibrate", str(junk), "--fit", "alpha"], tmp_path)
