@@ -36,11 +36,31 @@ from .config import ConfigError, Experiment, Model, legal_value
 # A fit's report (the calibration kind's info, `accplat calibrate --json`), in the order it is printed: a trace fit
 # has all but the ring's keys (targets ... tolerance), a ring fit all but the trace's.
 REPORT = ("parameters", "rmse_gap", "rmse_speed", "objective", "objective_value", "uncertainty", "uncertainty_method",
-          "validation", "string_stable", "peak_gain", "mean_speed", "targets", "readings", "distance", "reached",
-          "tolerance", "bounds", "at_bounds", "evaluations", "generations", "polish_iterations", "seconds",
-          "followers", "leader", "gap_source", "stretches", "format", "t0", "t_split", "samples_fit",
-          "samples_validation", "trace_sha256")
+          "validation", "string_stable", "string_agreement", "string_speeds", "peak_gain", "mean_speed", "correlation",
+          "confounded", "profiles", "targets", "readings", "distance", "reached", "tolerance", "bounds", "at_bounds",
+          "limits_raised", "evaluations", "generations", "polish_iterations", "seconds", "followers", "leader",
+          "gap_source", "stretches", "format", "t0", "t_split", "samples_fit", "samples_validation", "trace_sha256")
 OBJECTIVES = ("gap", "speed", "mixed")
+# The actuator's limits against the data (TraceFit.raise_limits): with `limits = "trace"` a limit that the fitted
+# vehicles' recorded accelerations (accplat.traces.accelerations) exceed on the fitted samples is raised, for the
+# fit, to RAISE_LIMIT times the recorded extreme: a model that cannot accelerate as hard as the car did would bend
+# its other parameters to make up for it (and a binding a_max makes the linear verdict meaningless).
+LIMITS = ("trace", "model")
+LIMIT_NAMES = ("a_max", "b_max")
+RAISE_LIMIT = 1.2
+# The verdict on string stability (TraceFit.verdict): the fitted law's linear analysis at these percentiles of the
+# fitted vehicles' recorded speeds (unstable if unstable at any); it stands only where at least AGREEMENT of the
+# bootstrap replicates give the same verdict and, for a parameter at a bound, the verdict holds at PROFILE_POINTS
+# values across its search range with the other parameters re-fitted (at most PROFILE_POLISH L-BFGS-B
+# iterations); else it is "undetermined".
+VERDICT_PERCENTILES = (10.0, 50.0, 90.0)
+AGREEMENT = 0.9
+PROFILE_POINTS = 5
+PROFILE_POLISH = 20
+# A fitted parameter within this share of its search range from an end of it is at a bound (`at_bounds`).
+AT_BOUND = 0.005
+# Two fitted parameters whose bootstrap correlation exceeds this in magnitude are not told apart by the trace.
+CONFOUNDED = 0.95
 # Fitted only as whole steps of dt, which a continuous search cannot move through: never fitted.
 WHOLE_STEPS = ("td", "theta")
 # The objective of a candidate whose run diverged (a non-finite state) or that the road cannot hold: larger than any
@@ -241,9 +261,9 @@ def search(squared, bounds: list[tuple[float, float]], s: Search, atol: float, g
 
 
 def at_bounds(names: tuple[str, ...], x: np.ndarray, bounds: list[tuple[float, float]]) -> list[str]:
-    """The parameters the search left at an end of its range (within a millionth of the range): their optimum may
-    lie outside it."""
-    return [n for n, value, (lo, hi) in zip(names, x, bounds) if min(value - lo, hi - value) <= 1e-6 * (hi - lo)]
+    """The parameters the search left at an end of its range (within AT_BOUND of the range): their optimum may lie
+    outside it, and the verdict is checked along their profiles (TraceFit.verdict)."""
+    return [n for n, value, (lo, hi) in zip(names, x, bounds) if min(value - lo, hi - value) <= AT_BOUND * (hi - lo)]
 
 
 def fd_points(x: np.ndarray, bounds: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
@@ -257,12 +277,12 @@ def fd_points(x: np.ndarray, bounds: list[tuple[float, float]]) -> tuple[np.ndar
 
 
 def block_bootstrap(J: np.ndarray, r: np.ndarray, blocks: np.ndarray, replicates: int, seed: int) -> np.ndarray:
-    """The linearised segment bootstrap's standard deviation of each parameter (module docstring).
+    """The linearised segment bootstrap's parameter shifts (module docstring), (replicates, p).
 
     J (M, p): the residuals' Jacobian at the optimum; r (M,): the residuals there; blocks (M,): each residual's
     segment (0 .. K-1). Each replicate draws K segments with replacement, weights each residual by its segment's
-    count w, and takes the Gauss-Newton step -(J' W J)^-1 J' W r; returns the (ddof = 1) standard deviation of the
-    steps over the replicates, NaN for a parameter the weighted normal equations cannot resolve (singular)."""
+    count w, and takes the Gauss-Newton step -(J' W J)^-1 J' W r; a replicate whose weighted normal equations are
+    singular is a row of NaN."""
     K = int(blocks.max()) + 1
     rng = np.random.default_rng(seed)
     steps = np.full((replicates, J.shape[1]), np.nan)
@@ -273,10 +293,35 @@ def block_bootstrap(J: np.ndarray, r: np.ndarray, blocks: np.ndarray, replicates
             steps[b] = -np.linalg.solve(A, J.T @ (w * r))
         except np.linalg.LinAlgError:
             continue
+    return steps
+
+
+def bootstrap_spread(steps: np.ndarray) -> np.ndarray:
+    """The (ddof = 1) standard deviation of each parameter's shift over the replicates that could be solved; NaN
+    with fewer than two."""
     ok = np.isfinite(steps).all(axis=1)
     if ok.sum() < 2:
-        return np.full(J.shape[1], np.nan)
+        return np.full(steps.shape[1], np.nan)
     return steps[ok].std(axis=0, ddof=1)
+
+
+def correlation(names: tuple[str, ...], steps: np.ndarray) -> tuple[dict | None, list[list[str]]]:
+    """The fitted parameters' correlation matrix over the bootstrap's shifts ({name: {name: r}}; None with one
+    parameter or fewer than three replicates), and the pairs with |r| > CONFOUNDED: the trace does not tell them
+    apart. A parameter whose shifts do not vary (held at a bound in every replicate) correlates with none."""
+    ok = np.isfinite(steps).all(axis=1)
+    if len(names) < 2 or ok.sum() < 3:
+        return None, []
+    d = steps[ok]
+    sd = d.std(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.corrcoef(d, rowvar=False)
+    r = np.where(np.outer(sd > 0, sd > 0), r, np.nan)
+    matrix = {a: {b: (None if not math.isfinite(r[i, j]) else float(r[i, j])) for j, b in enumerate(names)}
+              for i, a in enumerate(names)}
+    pairs = [[a, b] for i, a in enumerate(names) for j, b in enumerate(names)
+             if i < j and math.isfinite(r[i, j]) and abs(r[i, j]) > CONFOUNDED]
+    return matrix, pairs
 
 
 # ---------------------------------------------------------------------------------------------- a trace fit
@@ -328,6 +373,8 @@ class TraceFit:
     duration: float = math.inf
     min_stretch: float = traces.MIN_STRETCH
     counter: Counter = field(default_factory=lambda: Counter(0))
+    limits: str = "trace"
+    keep_limits: tuple[str, ...] = ()
 
     def __post_init__(self):
         """Which vehicles, which stretches and samples, and the scales of the mixed objective."""
@@ -356,6 +403,7 @@ class TraceFit:
         if self.fit_samples.size < 2:
             raise ConfigError(f"trace {tr.path}: fewer than two samples to fit before the validation part")
         self.stretches = [st for k, st in enumerate(found) if np.any(used & (self.stretch_of == k))]
+        self.limits_raised = self.raise_limits() if self.limits == "trace" else {}
         self.gap = gap[:, self.fitted]
         self.speed = tr.speed[:, self.fitted]
         fit_rows = self.fit_samples
@@ -369,6 +417,24 @@ class TraceFit:
     def numbers(self) -> list[int]:
         """The fitted vehicles' numbers (the file's own)."""
         return [self.trace.vehicles[int(c)].number for c in self.fitted]
+
+    def raise_limits(self) -> dict:
+        """Raise the model's a_max and b_max where the fitted vehicles' recorded accelerations on the fitted samples
+        exceed them (LIMITS), unless the limit is fitted or kept (`keep_limits`): {name: {model, recorded, fit}}."""
+        accel = traces.accelerations(self.trace)[np.ix_(self.fit_samples, self.fitted)]
+        accel = accel[np.isfinite(accel)]
+        if not accel.size:
+            return {}
+        recorded = dict(a_max=float(accel.max()), b_max=float(-accel.min()))
+        raised = {}
+        for name in LIMIT_NAMES:
+            limit = float(getattr(self.model, name))
+            if name in self.names or name in self.keep_limits or recorded[name] <= limit:
+                continue
+            raised[name] = dict(model=limit, recorded=recorded[name], fit=RAISE_LIMIT * recorded[name])
+        if raised:
+            self.model = replace(self.model, **{n: r["fit"] for n, r in raised.items()})
+        return raised
 
     # -- the simulation
 
@@ -547,8 +613,10 @@ class TraceFit:
         K = max(1, round(span / segment))
         blocks = np.minimum(np.floor((t_res - self.t0) / span * K), K - 1).astype(np.int64)
         blocks = np.unique(blocks, return_inverse=True)[1].reshape(-1)
-        se = block_bootstrap(J, r[0], blocks, bootstrap, s.seed) if ok.all() and bootstrap > 0 else \
-            np.full(x.size, np.nan)
+        steps = block_bootstrap(J, r[0], blocks, bootstrap, s.seed) if ok.all() and bootstrap > 0 else \
+            np.full((0, x.size), np.nan)
+        se = bootstrap_spread(steps)
+        matrix, confounded = correlation(self.names, steps)
         fitted = self.rmse(x, self.fit_samples)
         m = candidate(self.model, self.names, x, self.num.dt)
         tr = self.trace
@@ -558,7 +626,8 @@ class TraceFit:
                       uncertainty={n: (None if not math.isfinite(u) else float(u)) for n, u in zip(self.names, se)},
                       uncertainty_method=(f"linearised block bootstrap: {bootstrap} replicates of the trace's "
                                           f"{int(blocks.max()) + 1} segments of {span / K:.3g} s"),
-                      at_bounds=at_bounds(self.names, x, bounds),
+                      at_bounds=at_bounds(self.names, x, bounds), limits_raised=self.limits_raised,
+                      correlation=matrix, confounded=confounded,
                       generations=info["generations"], polish_iterations=info.get("polish_iterations", 0),
                       t0=self.t0, t_split=self.t_split, samples_fit=int(self.fit_samples.size),
                       samples_validation=int(self.validation_samples.size),
@@ -570,23 +639,88 @@ class TraceFit:
         report["validation"] = dict(share=self.validate, **self.rmse(
             x, np.r_[self.fit_samples, self.validation_samples], self.validation_samples)) \
             if self.validation_samples.size else None
-        report.update(self.stability(x))
+        report.update(self.verdict(x, steps, bounds, report["at_bounds"], s))
         report["evaluations"] = self.counter.runs
         report["seconds"] = time.perf_counter() - start
         return dict(report, x=x)
 
-    def stability(self, x: np.ndarray) -> dict:
-        """The fitted law's linear analysis at the trace's mean speed of the fitted vehicles (accplat.stability):
-        string_stable and the peak gain of |G(i omega)|; None for a law without a linearisation."""
+    def judge(self, x: np.ndarray, replicates: np.ndarray | None = None) -> dict:
+        """The fitted law's linear analysis (accplat.stability) at VERDICT_PERCENTILES of the fitted vehicles'
+        recorded speeds on the fitted samples: per speed its peak gain and verdict, and string_stable (stable at
+        every speed); None for a law without a linearisation. With `replicates` (n, p), also each replicate's
+        verdict (n,)."""
         from . import stability
 
-        v = float(np.nanmean(self.speed[self.fit_samples]))
+        speeds = self.speed[self.fit_samples]
+        speeds = np.percentile(speeds[np.isfinite(speeds)], VERDICT_PERCENTILES)
         m = candidate(self.model, self.names, x, self.num.dt)
-        r = stability.analyse_model(m, {}, v)
-        peak = float(r["peak_gain"])
-        if not math.isfinite(peak):
-            return dict(mean_speed=v, string_stable=None, peak_gain=None)
-        return dict(mean_speed=v, string_stable=bool(r["string_stable"]), peak_gain=peak)
+        rows, each = [], None
+        for v in speeds:
+            r = stability.analyse_model(m, {}, float(v))
+            peak = float(r["peak_gain"])
+            if not math.isfinite(peak):
+                return dict(string_stable=None, speeds=[], replicates=None)
+            rows.append(dict(speed=float(v), peak_gain=peak, string_stable=bool(r["string_stable"])))
+            if replicates is not None and replicates.size:
+                got = stability.analyse_model(m, {n: replicates[:, i] for i, n in enumerate(self.names)}, float(v))
+                stable = np.asarray(got["string_stable"], bool) & np.isfinite(np.asarray(got["peak_gain"]))
+                each = stable if each is None else each & stable
+        return dict(string_stable=all(r["string_stable"] for r in rows), speeds=rows, replicates=each)
+
+    def profile(self, i: int, x: np.ndarray, bounds: list[tuple[float, float]]) -> list[dict]:
+        """Parameter i held at PROFILE_POINTS values across its search range, the others re-fitted from x (L-BFGS-B,
+        at most PROFILE_POLISH iterations, forward differences): per point the value, the objective and the
+        verdict."""
+        from scipy.optimize import minimize
+
+        others = [j for j in range(x.size) if j != i]
+        sub = [bounds[j] for j in others]
+        out = []
+        for value in np.linspace(bounds[i][0], bounds[i][1], PROFILE_POINTS):
+            def full(z, value=value):
+                """The whole parameter vector with parameter i at the point."""
+                y = x.copy()
+                y[others], y[i] = z, value
+                return y
+
+            z = x[others].copy()
+            if others:
+                def value_and_gradient(z):
+                    """The objective squared at z and its gradient over the other parameters: one batch."""
+                    pts, h = fd_points(z, sub)
+                    f = self.squared(np.array([full(pts[:, c]) for c in range(pts.shape[1])]).T)
+                    return float(f[0]), (f[1:] - f[0]) / h
+
+                z = np.asarray(minimize(value_and_gradient, z, jac=True, method="L-BFGS-B", bounds=sub,
+                                        options=dict(maxiter=PROFILE_POLISH)).x, dtype=float)
+            y = full(z)
+            out.append(dict(value=float(value), objective=math.sqrt(float(self.squared(y[:, None])[0])),
+                            string_stable=self.judge(y)["string_stable"]))
+        return out
+
+    def verdict(self, x: np.ndarray, steps: np.ndarray, bounds: list[tuple[float, float]], edge: list[str],
+                s: Search) -> dict:
+        """string_stable: True or False where the data decide it, "undetermined" where they do not (module
+        constants AGREEMENT, PROFILE_POINTS), None for a law without a linearisation; string_agreement: the share
+        of the bootstrap's replicates (the fitted x plus each shift, kept inside the search range) with the fitted
+        verdict; string_speeds: the verdict and peak gain at each speed; peak_gain: the largest; profiles: those of
+        the parameters at a bound."""
+        ok = np.isfinite(steps).all(axis=1)
+        lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+        reps = np.clip(x + steps[ok], lo, hi)
+        point = self.judge(x, reps)
+        mean_speed = float(np.nanmean(self.speed[self.fit_samples]))
+        if point["string_stable"] is None:
+            return dict(mean_speed=mean_speed, string_stable=None, string_agreement=None, string_speeds=[],
+                        peak_gain=None, profiles={})
+        agreement = None if point["replicates"] is None else \
+            float(np.mean(point["replicates"] == point["string_stable"]))
+        profiles = {n: self.profile(self.names.index(n), x, bounds) for n in edge}
+        flips = any(p["string_stable"] != point["string_stable"] for rows in profiles.values() for p in rows)
+        decided = (agreement is None or agreement >= AGREEMENT) and not flips
+        return dict(mean_speed=mean_speed, string_stable=point["string_stable"] if decided else "undetermined",
+                    string_agreement=agreement, string_speeds=point["speeds"],
+                    peak_gain=max(r["peak_gain"] for r in point["speeds"]), profiles=profiles)
 
 
 # ---------------------------------------------------------------------------------------------- a ring fit

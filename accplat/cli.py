@@ -832,6 +832,27 @@ def _write_tidy(trace, D: float, to: Path) -> None:
     atomic_write_bytes(to, lambda tmp: pq.write_table(table, tmp))
 
 
+def _verdict_text(report: dict) -> str:
+    """The calibration's verdict on string stability, in words (accplat.calibrate.TraceFit.verdict)."""
+    from .calibrate import AGREEMENT
+
+    verdict = report.get("string_stable")
+    if verdict is None:
+        return "string stability: the fitted law has no linear analysis"
+    speeds = ", ".join(f"{r['speed']:.3g} m/s: peak gain {r['peak_gain']:.4f}" for r in report["string_speeds"])
+    agreement = report.get("string_agreement")
+    share = "" if agreement is None else f"; {agreement:.0%} of the bootstrap replicates agree"
+    if verdict == "undetermined":
+        why = [f"only {agreement:.0%} of the bootstrap replicates agree"] if agreement is not None and \
+            agreement < AGREEMENT else []
+        why += [f"the verdict changes along {n}'s profile" for n, rows in (report.get("profiles") or {}).items()
+                if len({str(p["string_stable"]) for p in rows}) > 1]
+        return (f"string stability UNDETERMINED: this trace does not decide it ({'; '.join(why) or 'see profiles'})"
+                f" [{speeds}]")
+    return (f"the fitted law is {'string stable' if verdict else 'string UNSTABLE'} at the trace's speeds "
+            f"({speeds}{share})")
+
+
 @app.command()
 @user_errors
 def calibrate(
@@ -922,10 +943,13 @@ def calibrate(
             v = report["validation"]
             typer.echo(f"validation (the last {v['share']:.0%}): RMSE gap {v['rmse_gap']:.4g} m, speed "
                        f"{v['rmse_speed']:.4g} m/s")
-        if report.get("string_stable") is not None:
-            typer.echo(f"at the trace's mean speed {report['mean_speed']:.3g} m/s the fitted law is "
-                       f"{'string stable' if report['string_stable'] else 'string UNSTABLE'} (peak gain "
-                       f"{report['peak_gain']:.4f})")
+        for name, r in (report.get("limits_raised") or {}).items():
+            typer.echo(f"{name} raised for the fit to {r['fit']:.3g} m/s2: the model's {r['model']:g} is below the "
+                       f"recorded {r['recorded']:.3g} m/s2 (keep it with --set model.{name}=...)")
+        for a, b in report.get("confounded") or ():
+            r = report["correlation"][a][b]
+            typer.echo(f"{a} and {b} are not told apart by this trace (bootstrap correlation {r:+.3f})")
+        typer.echo(_verdict_text(report))
         typer.echo(f"uncertainty: {report['uncertainty_method']}")
     else:
         got = ", ".join(f"{k} = {v:.4g}" if v is not None else f"{k}: none" for k, v in

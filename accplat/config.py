@@ -407,6 +407,8 @@ def resolve(raw: dict, name: str, base_dir: Path | None = None) -> Experiment:
         raise ConfigError(f"kind = {kind!r}: allowed values are {', '.join(kinds.KINDS)}")
     sections = {s: build_section(cls, s, raw.get(s, {})) for s, cls in SECTIONS.items()}
     sweep = build_section(kinds.KINDS[kind].Sweep, "sweep", raw.get("sweep", {}))
+    if hasattr(kinds.KINDS[kind], "given"):  # what a kind reads of the config beyond its sweep (calibration's limits)
+        sweep = kinds.KINDS[kind].given(sweep, raw)
     sweep, sweep_sha = _resolve_sweep_trace(sweep, base_dir)
     for key in ("title", "caption"):
         if not isinstance(raw.get(key, ""), str):

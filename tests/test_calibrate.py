@@ -115,7 +115,7 @@ def test_block_bootstrap_matches_the_sandwich_standard_error_of_a_linear_fit():
     r = X @ theta - y
     inv = np.linalg.inv(X.T @ X)
     sandwich = np.sqrt(np.diag(inv @ X.T @ (r[:, None] ** 2 * X) @ inv))
-    se = cal.block_bootstrap(X, r, np.arange(n), B, seed=3)
+    se = cal.bootstrap_spread(cal.block_bootstrap(X, r, np.arange(n), B, seed=3))
     assert np.all(np.abs(se / sandwich - 1) < 4 / math.sqrt(2 * B)), se / sandwich
 
 
@@ -131,8 +131,8 @@ def test_block_bootstrap_of_segments_sees_correlated_residuals():
         e[i] = rho * e[i - 1] + math.sqrt(1 - rho * rho) * rng.normal()
     X = np.ones((n, 1))
     r = e - e.mean()
-    single = cal.block_bootstrap(X, r, np.arange(n), 500, seed=1)[0]
-    segments = cal.block_bootstrap(X, r, np.arange(n) // 200, 500, seed=1)[0]
+    single = cal.bootstrap_spread(cal.block_bootstrap(X, r, np.arange(n), 500, seed=1))[0]
+    segments = cal.bootstrap_spread(cal.block_bootstrap(X, r, np.arange(n) // 200, 500, seed=1))[0]
     assert 3.5 < segments / single < 9.0, segments / single
 
 

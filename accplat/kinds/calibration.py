@@ -30,7 +30,7 @@ ROADS = ("open", "ring")
 SERIES = ("position_measured", "position_fitted", "speed_measured", "speed_fitted", "gap_measured", "gap_fitted")
 # The settings of a fit to a trace, which a ring fit refuses rather than ignores.
 TRACE_ONLY = ("columns", "objective", "follower", "validate", "bootstrap", "segment", "polish", "format", "span",
-              "min_stretch", "circumference")
+              "min_stretch", "circumference", "limits", "keep_limits")
 # The ring readings a target may name: the numbers accplat.kinds.ring.readings reports over its window.
 TARGETS = ("wave_speed_kmh", "period_s", "jams", "stops", "stops_per_vehicle_per_min", "speed_range_window",
            "min_speed_window", "max_speed_window", "headway_spread_end", "speed_spread_end")
@@ -68,6 +68,23 @@ class Sweep:
     polish: int = integer(50, ge=0, le=100000, doc="L-BFGS-B iterations of the polish at most (0: none)")
     bootstrap: int = integer(200, ge=0, le=100000, doc="bootstrap replicates of the uncertainty (0: none)")
     segment: float = number(30.0, gt=0.0, le=1e6, doc="the bootstrap's segment of the trace [s]")
+    limits: str = choice("trace", choices=cal.LIMITS, doc="trace: a limit a_max or b_max that the trace's recorded "
+                         "accelerations exceed is raised for the fit to RAISE_LIMIT times the recorded extreme "
+                         "(not one that is fitted or in keep_limits); model: the model's limits as they are")
+    keep_limits: str = choice("", doc="the limits (a_max, b_max) never raised: those given in [model], filled in "
+                                      "from the config (`given`)")
+
+
+def given(sw: Sweep, raw: dict) -> Sweep:
+    """The sweep with keep_limits stating which of the limits the config's [model] gives: a limit set on purpose is
+    the user's, not the fit's to raise."""
+    road = raw.get("road") if isinstance(raw.get("road"), dict) else {}
+    if road.get("kind") == "ring":  # a ring fit has no trace to raise a limit for
+        return sw
+    model = raw.get("model") if isinstance(raw.get("model"), dict) else {}
+    listed = [n for n in sw.keep_limits.replace(" ", "").split(",") if n]
+    named = [n for n in cal.LIMIT_NAMES if n in model or n in listed] + [n for n in listed if n not in cal.LIMIT_NAMES]
+    return dataclasses.replace(sw, keep_limits=",".join(named))
 
 
 def search_settings(sw: Sweep) -> cal.Search:
@@ -146,6 +163,9 @@ def check(exp: Experiment) -> None:
         raise ConfigError("sweep.trace: the measured trace to fit (a file or an ARED folder) is required on the open "
                           "road")
     traces.parse_span(sw.span)
+    unknown = [n for n in sw.keep_limits.split(",") if n and n not in cal.LIMIT_NAMES]
+    if unknown:
+        raise ConfigError(f"sweep.keep_limits: {unknown[0]!r} is not a limit; allowed {', '.join(cal.LIMIT_NAMES)}")
 
 
 def ring_sweep(sw: Sweep) -> ring.Sweep:
@@ -167,8 +187,10 @@ def planned_runs(exp: Experiment) -> int:
 def trace_fit(exp: Experiment, progress: Progress = no_progress) -> cal.TraceFit:
     """The experiment's fit to its trace."""
     sw: Sweep = exp.sweep
+    keep = tuple(n for n in sw.keep_limits.split(",") if n)
     return cal.TraceFit(trace(exp), exp.model, exp.numerics, names(exp), bounds(exp), sw.objective, sw.follower,
-                        sw.validate, exp.numerics.duration, sw.min_stretch, cal.Counter(planned_runs(exp), progress))
+                        sw.validate, exp.numerics.duration, sw.min_stretch, cal.Counter(planned_runs(exp), progress),
+                        limits=sw.limits, keep_limits=keep)
 
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
