@@ -157,12 +157,16 @@ def parse_fit(text: str, law: str) -> tuple[str, ...]:
     return names
 
 
-def parse_bounds(text: str, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
-    """Each fitted parameter's search range: --bounds NAME=LO:HI where given, else the parameter's declared `fit`
-    range; refused outside the parameter's declared range, with LO >= HI, or for a name not fitted."""
+def parse_bounds(text: str, names: tuple[str, ...], law: str = "") -> dict[str, tuple[float, float]]:
+    """Each fitted parameter's search range: --bounds NAME=LO:HI where given, else the law's own range for it
+    (its FIT_RANGES, accplat.laws) or the parameter's declared `fit` range; refused outside the parameter's declared
+    range, with LO >= HI, or for a name not fitted."""
     import dataclasses
 
     from . import params
+    from .laws import LAWS
+
+    own = getattr(LAWS[law], "FIT_RANGES", {}) if law else {}
     from .config import _check_value, _range_text
 
     fields = {f.name: f for f in dataclasses.fields(Model)}
@@ -184,6 +188,8 @@ def parse_bounds(text: str, names: tuple[str, ...]) -> dict[str, tuple[float, fl
             for x in (lo, hi):  # within the declared range: the model field's own check and message
                 _check_value("bounds", fields[name], x)
             out[name] = (lo, hi)
+        elif name in own:
+            out[name] = own[name]
         elif p.fit is None:
             raise ConfigError(f"bounds: {name} has no default search range; give --bounds {name}=LO:HI within "
                               f"{_range_text(fields[name].metadata)}")

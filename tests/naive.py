@@ -29,6 +29,11 @@ def cacc(alpha, k, h, v_max, kappa):
 
 
 
+def linear_acc(k1=0.23, k2=0.07, eta=2.0, h=1.0):
+    """Milanes and Shladover (2014), Eq. 1: the gap's error from eta + h v and the relative speed."""
+    return lambda H, v, v_front, a_front: k1 * (H - eta - h * v) + k2 * (v_front - v)
+
+
 def follower_stopper(U=15.0, dx1_0=4.5, dx2_0=5.25, dx3_0=6.0, d1=1.5, d2=1.0, d3=0.5, t_v=0.1):
     """Stern et al. (2018), Sec. 3.2: the commanded speed from the three curves dx_j = dx_j^0 + dv_-^2 / (2 d_j),
     tracked as (v_cmd - v) / t_v."""

@@ -194,16 +194,21 @@ def test_the_objective_is_aligned_with_the_samples(tmp_path, law):
 
 
 def test_a_stretch_restarts_from_its_recorded_state(tmp_path):
-    """A second of missing samples (the leader and the first follower, 100 <= t <= 101 s) splits the trace into two
-    stretches that end and start on the samples either side of the hole, exactly; each is simulated from its own
-    first recorded state, so at the true parameters the objective is round-off again (below 1e-6 m). A fit that ran
-    on through the hole (the leader's speed bridged linearly across its knot at 100 s) or restarted one sample off
-    would be off by far more (the gap changes 0.1-0.17 m RMS over one sample)."""
+    """A second of missing samples (the leader and the first follower, over the second around the knot where the
+    leader's acceleration changes most) splits the trace into two stretches that end and start on the samples
+    either side of the hole, exactly; each is simulated from its own first recorded state, so at the true
+    parameters the objective is round-off again (below 1e-6 m). A fit that ran on through the hole (the leader's
+    speed bridged linearly across its kink, which shifts its position for good) or restarted one sample off would
+    be off by far more (the gap changes 0.1-0.17 m RMS over one sample)."""
     law = "davis"
+    slopes = np.diff(leader_knots()) / KNOT
+    knot = int(np.argmax(np.abs(np.diff(slopes))[20:120])) + 21  # a knot between 40 s and 240 s
+    T = knot * KNOT
+    assert abs(slopes[knot] - slopes[knot - 1]) > 0.5  # [m/s^2]: bridging it moves the leader by centimetres
     full = write_trace(tmp_path / "full.csv", law)
     rows = full.read_text().splitlines()
     kept = [rows[0]] + [r for r in rows[1:] if not (r.split(",")[1] in ("0", "1") and
-                                                     100.0 - 1e-9 <= float(r.split(",")[0]) <= 101.0 + 1e-9)]
+                                                     T - 0.5 - 1e-9 <= float(r.split(",")[0]) <= T + 0.5 + 1e-9)]
     assert len(rows) - len(kept) == 2 * 11
     trace = tmp_path / "holed.csv"
     trace.write_text("\n".join(kept) + "\n")
@@ -212,7 +217,7 @@ def test_a_stretch_restarts_from_its_recorded_state(tmp_path):
     tf = calibration.trace_fit(exp)
     t = tf.trace.time
     assert [(float(t[s.first]), float(t[s.last])) for s in tf.stretches] == \
-        [pytest.approx((0.0, 99.9)), pytest.approx((101.1, 300.0))]
+        [pytest.approx((0.0, T - 0.6)), pytest.approx((T + 0.6, 300.0))]
     x = np.array([TRUTH[law][n] for n in tf.names])
     squared = tf.squared(x[:, None], tf.windows(tf.fit_samples))
     assert math.sqrt(squared[0]) < 1e-6

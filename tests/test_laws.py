@@ -12,7 +12,8 @@ from accplat import config, laws, simulate, stability
 from accplat.config import ConfigError
 
 # equilibrium speeds inside each law's range (follower_stopper's default U is 15 m/s)
-V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0, "follower_stopper": 10.0, "pi_saturation": 10.0}
+V_EQ = {"davis": 16.0, "cacc": 16.0, "idm": 16.0, "ovm": 10.0, "follower_stopper": 10.0, "pi_saturation": 10.0,
+        "linear_acc": 16.0}
 SWITCHING = ("follower_stopper",)  # laws whose equilibrium lies on the switch between two branches
 STATEFUL = tuple(laws.KERNEL_COMMANDS[i][0] for i in laws.STATEFUL)  # laws with a state: no four partials
 
@@ -28,7 +29,7 @@ def command(m, H, v, v_front, a_front=0.0):
 
 
 def test_the_registry_has_every_law_with_every_part():
-    assert set(laws.NAMES) == {"davis", "cacc", "idm", "ovm", "follower_stopper", "pi_saturation"}
+    assert set(laws.NAMES) == {"davis", "cacc", "idm", "ovm", "follower_stopper", "pi_saturation", "linear_acc"}
     assert STATEFUL == ("pi_saturation",)
     for name, module in laws.LAWS.items():
         assert all(hasattr(module, part) for part in laws.PARTS), name
@@ -90,6 +91,24 @@ def test_cacc_string_stability_closed_form():
     res = stability.analyse_linear(*stability.linear_coefficients(m, 16.0))
     assert np.array_equal(res["string_stable"], margin[keep] > 0)
     assert 0.03 < res["string_stable"].mean() < 0.97  # both classes well represented
+
+
+def test_linear_acc_string_stability_closed_form():
+    """tau = t_d = 0: G(s) = (k2 s + k1) / (s^2 + (k1 h + k2) s + k1), and |G(i w)|^2 <= 1 for every w reduces to
+    w^2 + k1^2 h^2 + 2 k1 k2 h - 2 k1 >= 0, i.e. k1 h^2 + 2 k2 h >= 2 (docs/laws/linear_acc.md); cells at least
+    0.02 from the line. With a lag the general |G(i w)| decides, which the time-domain test below checks."""
+    rng = np.random.default_rng(6)
+    n = 4000
+    k1, k2, h = rng.uniform(0.01, 1.5, n), rng.uniform(0.0, 1.5, n), rng.uniform(0.1, 3.0, n)
+    margin = k1 * h * h + 2 * k2 * h - 2
+    keep = np.abs(margin) > 0.02
+    m = model("linear_acc", k1=k1[keep], k2=k2[keep], h=h[keep])
+    res = stability.analyse_model(m, {}, 16.0)
+    assert np.array_equal(res["string_stable"], margin[keep] > 0)
+    assert np.all(res["internally_stable"])
+    assert 0.1 < res["string_stable"].mean() < 0.9
+    # Milanes and Shladover's ACC gains at a 1 s time gap: string unstable, as they found
+    assert not stability.analyse_model(model("linear_acc", h=1.0), {}, 20.0)["string_stable"]
 
 
 def test_cacc_kappa_0_is_davis_in_the_linear_analysis():
@@ -163,7 +182,8 @@ def test_transfer_function_agrees_with_a_small_perturbation_in_time(law):
                                          ("idm", dict(delta=2.0)), ("idm", dict(delta=3.5)),
                                          ("ovm", dict(a_ov=1.5)), ("follower_stopper", dict(U=12.0)),
                                          ("follower_stopper", dict(U=10.5, t_v=0.3)), ("pi_saturation", {}),
-                                         ("pi_saturation", dict(W_U=5.0, t_s=0.05, t_v=0.2, g_l=5.0, g_u=12.0))])
+                                         ("pi_saturation", dict(W_U=5.0, t_s=0.05, t_v=0.2, g_l=5.0, g_u=12.0)),
+                                         ("linear_acc", dict(k1=0.4, k2=0.5, eta=3.0, h=1.4))])
 def test_each_law_agrees_with_the_naive_platoon(law, values):
     """The kernel's trajectory against tests/naive.py's independent formulas (positions as the state), with a lag,
     a delay and feedback, and for cacc a feed-forward delay of 3 steps; idm with both of its commands (a product
@@ -179,7 +199,7 @@ def test_each_law_agrees_with_the_naive_platoon(law, values):
     tr = simulate.run_trajectory(p, a_lead, exp.numerics)
     formulas = dict(davis=None, cacc=naive.cacc(m.alpha, m.k, m.h, m.v_max, m.kappa),
                     idm=naive.idm(m.a_idm, m.b_idm, m.v0, m.T, m.s0, m.delta),
-                    ovm=naive.ovm(m.a_ov, m.V1, m.V2, m.C1, m.C2),
+                    ovm=naive.ovm(m.a_ov, m.V1, m.V2, m.C1, m.C2), linear_acc=naive.linear_acc(m.k1, m.k2, m.eta, m.h),
                     follower_stopper=naive.follower_stopper(m.U, m.dx1_0, m.dx2_0, m.dx3_0, m.d1, m.d2, m.d3, m.t_v),
                     pi_saturation=[pi_saturation(m, exp.numerics.dt) for _ in range(m.vehicles)])
     x0 = -np.cumsum(p.H0 + m.D)

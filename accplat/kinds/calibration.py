@@ -99,7 +99,7 @@ def names(exp: Experiment) -> tuple[str, ...]:
 
 def bounds(exp: Experiment) -> dict[str, tuple[float, float]]:
     """Each fitted parameter's search range."""
-    return cal.parse_bounds(exp.sweep.bounds, names(exp))
+    return cal.parse_bounds(exp.sweep.bounds, names(exp), exp.model.law)
 
 
 def targets(exp: Experiment) -> dict[str, float]:

@@ -16,7 +16,9 @@ A law module defines
     dt_bound(m)            the largest update time dt it tolerates (its fastest time constant);
     linearise(m, v)        (dA/dH, dA/dv, dA/dv_front, dA/da_front) at the equilibrium of speed v, NumPy, broadcasting
                            over arrays of parameters; accplat.stability builds G(s) from them;
-and, where the law reads the predecessor's acceleration over a delay, `feedforward_delay(m)` [s]; where its
+where a fit should search one of its parameters over another range than the parameter's declared `fit` range (a
+parameter it shares with another law), `FIT_RANGES` {name: (lo, hi)}; and, where the law reads the predecessor's
+acceleration over a delay, `feedforward_delay(m)` [s]; where its
 parameters must agree with each other, `check(m)`: None, or the one-line message of what is wrong; where one formula
 needs a cheaper specialised form for some parameters (idm: a product in place of pow for an integer delta),
     VARIANTS               names of further commands in the module, each with `command`'s signature,
