@@ -38,8 +38,9 @@ from .config import ConfigError, Experiment, Model, legal_value
 REPORT = ("parameters", "rmse_gap", "rmse_speed", "objective", "objective_value", "uncertainty", "uncertainty_method",
           "validation", "string_stable", "string_agreement", "string_speeds", "peak_gain", "mean_speed", "correlation",
           "confounded", "profiles", "targets", "readings", "distance", "reached", "tolerance", "bounds", "at_bounds",
-          "limits_raised", "evaluations", "generations", "polish_iterations", "seconds", "followers", "leader",
-          "gap_source", "stretches", "format", "t0", "t_split", "samples_fit", "samples_validation", "trace_sha256")
+          "limits_raised", "td_profile", "evaluations", "generations", "polish_iterations", "seconds", "followers",
+          "leader", "gap_source", "stretches", "format", "t0", "t_split", "samples_fit", "samples_validation",
+          "trace_sha256")
 OBJECTIVES = ("gap", "speed", "mixed")
 # The actuator's limits against the data (TraceFit.raise_limits): with `limits = "trace"` a limit that the fitted
 # vehicles' recorded accelerations (accplat.traces.accelerations) exceed on the fitted samples is raised, for the
@@ -61,8 +62,12 @@ PROFILE_POLISH = 20
 AT_BOUND = 0.005
 # Two fitted parameters whose bootstrap correlation exceeds this in magnitude are not told apart by the trace.
 CONFOUNDED = 0.95
-# Fitted only as whole steps of dt, which a continuous search cannot move through: never fitted.
-WHOLE_STEPS = ("td", "theta")
+# Parameters that move the numbers only in whole steps of dt, which a continuous search cannot move through: theta
+# is never fitted; td is fitted by profiling a grid (`td_grid`, every TD_STEP seconds across its range): one whole
+# fit of the other parameters per grid value, the best kept (accplat.kinds.calibration.run).
+WHOLE_STEPS = ("theta",)
+PROFILED_STEPS = ("td",)
+TD_STEP = 0.1  # [s]
 # The objective of a candidate whose run diverged (a non-finite state) or that the road cannot hold: larger than any
 # error a run that finishes can make, so that the search leaves it, and finite, so that its statistics stay numbers.
 PENALTY = 1e6
@@ -155,6 +160,12 @@ def parse_fit(text: str, law: str) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ConfigError(f"fit = {text!r}: a parameter is named twice")
     return names
+
+
+def td_grid(lo: float, hi: float, dt: float) -> list[float]:
+    """The delays a td profile tries: lo, lo + TD_STEP, ... up to hi, each a whole number of steps of dt."""
+    n = int(math.floor((hi - lo) / TD_STEP + 1e-9))
+    return sorted({round(round((lo + k * TD_STEP) / dt) * dt, 12) for k in range(n + 1)})
 
 
 def parse_bounds(text: str, names: tuple[str, ...], law: str = "") -> dict[str, tuple[float, float]]:
@@ -586,11 +597,8 @@ class TraceFit:
                     position_fitted=np.concatenate(got["position"]), speed_fitted=np.concatenate(got["speed"]),
                     gap_fitted=np.concatenate(got["gap"]), complete=bool(complete))
 
-    def fit(self, s: Search, bootstrap: int = 200, segment: float = 30.0) -> dict:
-        """Search (module docstring); the report: the fitted parameters, their bootstrap uncertainty, the RMSEs on
-        the fitted and the validation part, and the fitted law's linear string stability at the trace's mean
-        speed."""
-        start = time.perf_counter()
+    def optimum(self, s: Search) -> tuple[np.ndarray, dict]:
+        """The search alone (module docstring): the best parameters and what happened (`search`)."""
         bounds = [self.bounds[n] for n in self.names]
         self._fit_windows = self.windows(self.fit_samples)
 
@@ -602,7 +610,14 @@ class TraceFit:
 
         # the search ends where the population's root mean squares agree to a thousandth of the measured one's
         scale = {"gap": self.scale_gap, "speed": self.scale_speed, "mixed": 1.0}[self.objective]
-        x, info = search(self.squared, bounds, s, (ABS_TOL * scale) ** 2, value_and_gradient if s.polish else None)
+        return search(self.squared, bounds, s, (ABS_TOL * scale) ** 2, value_and_gradient if s.polish else None)
+
+    def fit(self, s: Search, bootstrap: int = 200, segment: float = 30.0) -> dict:
+        """Search (`optimum`); the report: the fitted parameters, their bootstrap uncertainty, the RMSEs on the
+        fitted and the validation part, and the verdict on the fitted law's string stability (`verdict`)."""
+        start = time.perf_counter()
+        bounds = [self.bounds[n] for n in self.names]
+        x, info = self.optimum(s)
         # The uncertainty: the residuals and their Jacobian at the optimum, one batch per stretch.
         pts, h = fd_points(x, bounds)
         r, ok = self.stacked(pts, self._fit_windows)
@@ -632,7 +647,7 @@ class TraceFit:
                       uncertainty={n: (None if not math.isfinite(u) else float(u)) for n, u in zip(self.names, se)},
                       uncertainty_method=(f"linearised block bootstrap: {bootstrap} replicates of the trace's "
                                           f"{int(blocks.max()) + 1} segments of {span / K:.3g} s"),
-                      at_bounds=at_bounds(self.names, x, bounds), limits_raised=self.limits_raised,
+                      at_bounds=at_bounds(self.names, x, bounds), limits_raised=self.limits_raised, td_profile=None,
                       correlation=matrix, confounded=confounded,
                       generations=info["generations"], polish_iterations=info.get("polish_iterations", 0),
                       t0=self.t0, t_split=self.t_split, samples_fit=int(self.fit_samples.size),

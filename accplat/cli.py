@@ -943,6 +943,9 @@ def calibrate(
             v = report["validation"]
             typer.echo(f"validation (the last {v['share']:.0%}): RMSE gap {v['rmse_gap']:.4g} m, speed "
                        f"{v['rmse_speed']:.4g} m/s")
+        if report.get("td_profile"):
+            typer.echo("td profile (objective at each delay): " + ", ".join(
+                f"{r['td']:g} s: {r['objective']:.4g}" for r in report["td_profile"]))
         for name, r in (report.get("limits_raised") or {}).items():
             typer.echo(f"{name} raised for the fit to {r['fit']:.3g} m/s2: the model's {r['model']:g} is below the "
                        f"recorded {r['recorded']:.3g} m/s2 (keep it with --set model.{name}=...)")

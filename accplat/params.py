@@ -20,7 +20,7 @@ ACTUATOR_PARAMS = (
           fit=(0.2, 10.0)),
     Param("tau", r"\tau", "s", "mechanical lag tau", 0.0, ge=0.0, le=100.0, sweepable=True,
           fit=(0.0, 2.0)),
-    Param("td", "t_d", "s", "explicit delay t_d", 0.0, ge=0.0, le=100.0, sweepable=True),
+    Param("td", "t_d", "s", "explicit delay t_d", 0.0, ge=0.0, le=100.0, sweepable=True, fit=(0.0, 1.0)),
     Param("xi", r"\xi", "", "acceleration-feedback gain xi", 0.0, gt=-1.0, le=100.0, sweepable=True,
           fit=(0.0, 2.0)),
 )

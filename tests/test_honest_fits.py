@@ -196,3 +196,28 @@ def test_the_tesla_of_part10_is_not_given_a_confident_verdict(tmp_path):
     assert "k" in r["at_bounds"] and ["alpha", "k"] in r["confounded"]
     assert r["string_stable"] == "undetermined"
     assert r["rmse_gap"] < 1.35  # the raised limits fit better than the binding ones' 1.65 m
+
+
+def test_td_is_fitted_by_profiling_its_grid(tmp_path):
+    """A noiseless davis trace made with a delay td = 0.3 s (the kernel's, api.simulate): fitting alpha,k,h,td
+    profiles td over 0, 0.1, ..., 0.6 s, one search per delay (quick settings: measured 2.4 mm at 0.3 s, 7.4 mm and
+    8.3 mm at its neighbours); the least objective is at 0.3 s, under half of any other delay's, and the report holds
+    the profile and td among the parameters."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_calibrate import TRUTH, leader_csv
+
+    traj = api.simulate(law="davis", vehicles=1, duration=120.0, leader="csv", model="general", td=0.3,
+                        trace=str(leader_csv(tmp_path / "leader.csv")), a_max=2.0, every=10, **TRUTH)
+    trace = tmp_path / "trace.csv"
+    traj.table[["time", "vehicle", "position", "speed"]].to_csv(trace, index=False)
+    r = api.calibrate(str(trace), law="davis", fit="alpha,k,h,td", bounds="td=0:0.6", a_max=2.0, model="general",
+                      results_dir=tmp_path / "results", popsize=8, maxiter=40, bootstrap=20, record=False).report
+    rows = r["td_profile"]
+    assert [row["td"] for row in rows] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    best = min(rows, key=lambda row: row["objective"])
+    assert best["td"] == pytest.approx(0.3) and r["parameters"]["td"] == pytest.approx(0.3)
+    assert best["objective"] < 1e-2 and all(row["objective"] > 2 * best["objective"] for row in rows
+                                            if row is not best)
+    assert r["bounds"]["td"] == [0.0, 0.6] and r["td_profile"] is rows

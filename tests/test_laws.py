@@ -100,7 +100,7 @@ def test_linear_acc_string_stability_closed_form():
     rng = np.random.default_rng(6)
     n = 4000
     k1, k2, h = rng.uniform(0.01, 1.5, n), rng.uniform(0.0, 1.5, n), rng.uniform(0.1, 3.0, n)
-    margin = k1 * h * h + 2 * k2 * h - 2
+    margin = laws.LAWS["linear_acc"].string_margin(model("linear_acc", k1=k1, k2=k2, h=h))
     keep = np.abs(margin) > 0.02
     m = model("linear_acc", k1=k1[keep], k2=k2[keep], h=h[keep])
     res = stability.analyse_model(m, {}, 16.0)

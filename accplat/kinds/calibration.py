@@ -155,6 +155,9 @@ def check(exp: Experiment) -> None:
         given = [f for f in TRACE_ONLY if getattr(sw, f) != getattr(Sweep, f)]
         if given:
             raise ConfigError(f"sweep.{given[0]}: a trace fit's setting; a ring calibration fits ring readings")
+        if "td" in names(exp):
+            raise ConfigError("fit: td is fitted by profiling its grid in a trace fit only; on a ring fix it with "
+                              "--set model.td=...")
         ring.check(dataclasses.replace(exp, sweep=ring_sweep(sw)))
         return
     if sw.target:
@@ -179,18 +182,53 @@ def corners(exp: Experiment) -> list[dict]:
 
 
 def planned_runs(exp: Experiment) -> int:
-    """An upper estimate: the search's runs, the bootstrap's Jacobian and the reports' runs."""
-    n = len(names(exp))
-    return search_settings(exp.sweep).planned_runs(n) + n + 3
+    """An upper estimate: the search's runs, the bootstrap's Jacobian and the reports' runs; a td profile's for each
+    delay and once more for the best."""
+    fitted = names(exp)
+    n = len([f for f in fitted if f not in cal.PROFILED_STEPS])
+    grid = len(td_values(exp)) if "td" in fitted else 1
+    return (grid + 1 if grid > 1 else 1) * (search_settings(exp.sweep).planned_runs(max(n, 1)) + n + 3)
 
 
-def trace_fit(exp: Experiment, progress: Progress = no_progress) -> cal.TraceFit:
-    """The experiment's fit to its trace."""
+def td_values(exp: Experiment) -> list[float]:
+    """The delays of a td profile (accplat.calibrate.td_grid) within td's search range."""
+    lo, hi = bounds(exp)["td"]
+    return cal.td_grid(lo, hi, exp.numerics.dt)
+
+
+def trace_fit(exp: Experiment, progress: Progress = no_progress, td: float | None = None,
+              counter: cal.Counter | None = None, tr: traces.Trace | None = None) -> cal.TraceFit:
+    """The experiment's fit to its trace; with `td`, of the other parameters at that delay (a td profile's point)."""
     sw: Sweep = exp.sweep
     keep = tuple(n for n in sw.keep_limits.split(",") if n)
-    return cal.TraceFit(trace(exp), exp.model, exp.numerics, names(exp), bounds(exp), sw.objective, sw.follower,
-                        sw.validate, exp.numerics.duration, sw.min_stretch, cal.Counter(planned_runs(exp), progress),
-                        limits=sw.limits, keep_limits=keep)
+    fitted = tuple(n for n in names(exp) if n not in cal.PROFILED_STEPS)
+    model = exp.model if td is None else dataclasses.replace(exp.model, td=td)
+    return cal.TraceFit(tr or trace(exp), model, exp.numerics, fitted, {n: bounds(exp)[n] for n in fitted},
+                        sw.objective, sw.follower, sw.validate, exp.numerics.duration, sw.min_stretch,
+                        counter or cal.Counter(planned_runs(exp), progress), limits=sw.limits, keep_limits=keep)
+
+
+def td_profile(exp: Experiment, progress: Progress = no_progress) -> tuple[cal.TraceFit, dict]:
+    """td fitted by profiling its grid: the search of the other parameters at each delay, the delay with the least
+    objective kept and fitted again with the whole report (bootstrap, verdict); its report with td among the
+    parameters and `td_profile` [{td, objective}]."""
+    import time
+
+    sw: Sweep = exp.sweep
+    counter, tr = cal.Counter(planned_runs(exp), progress), trace(exp)
+    rows, start = [], time.perf_counter()
+    for td in td_values(exp):
+        _, info = trace_fit(exp, td=td, counter=counter, tr=tr).optimum(search_settings(sw))
+        rows.append(dict(td=td, objective=info["value"]))
+    best = min(rows, key=lambda r: r["objective"])["td"]
+    fit = trace_fit(exp, td=best, counter=counter, tr=tr)
+    report = fit.fit(search_settings(sw), sw.bootstrap, sw.segment)
+    report["parameters"]["td"] = float(fit.model.td)
+    report["bounds"]["td"] = list(bounds(exp)["td"])
+    report["td_profile"] = rows
+    report["evaluations"] = counter.runs
+    report["seconds"] = time.perf_counter() - start
+    return fit, report
 
 
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
@@ -205,8 +243,11 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         report["kernel_runs"] = report["evaluations"]
         progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
         return table, report
-    fit = trace_fit(exp, progress)
-    report = fit.fit(search_settings(sw), sw.bootstrap, sw.segment)
+    if "td" in names(exp):
+        fit, report = td_profile(exp, progress)
+    else:
+        fit = trace_fit(exp, progress)
+        report = fit.fit(search_settings(sw), sw.bootstrap, sw.segment)
     x = report.pop("x")
     got = fit.series(x)
     t, vehicles = got["time"], got["vehicles"]

@@ -52,6 +52,13 @@ def dt_bound(m):
     return min(1.0 / (m.k1 * m.h + abs(m.k2)), 1.0 / np.sqrt(m.k1))
 
 
+def string_margin(m):
+    """k1 h^2 + 2 k2 h - 2: >= 0 iff the chain is string stable without lag, delay or feedback (docs/laws/
+    linear_acc.md); the general analysis (accplat.stability) covers those."""
+    k1, k2, h = (np.asarray(x, dtype=float) for x in (m.k1, m.k2, m.h))
+    return k1 * h ** 2 + 2.0 * k2 * h - 2.0
+
+
 def linearise(m, v):
     """(dA/dH, dA/dv, dA/dv_front, dA/da_front): constants, at any speed."""
     k1, k2, h = (np.asarray(x, dtype=float) + 0.0 * np.asarray(v, dtype=float) for x in (m.k1, m.k2, m.h))
