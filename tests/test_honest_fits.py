@@ -140,6 +140,7 @@ def test_a_parameter_at_a_bound_makes_the_verdict_wait_for_its_profile(tmp_path,
     assert got["string_stable"] == "undetermined" and got["profiles"]["k"][1]["string_stable"] is False
 
 
+@pytest.mark.slow
 def test_a_profile_holds_its_parameter_and_refits_the_others(tmp_path):
     """k held at PROFILE_POINTS values across its range, alpha and h re-fitted from x: each point's objective is
     at most that of x with only k moved (the re-fit never makes it worse than where it starts), and its verdict is
@@ -184,6 +185,7 @@ def _openacc(name):
     return path
 
 
+@pytest.mark.slow
 def test_the_tesla_of_part10_is_not_given_a_confident_verdict(tmp_path):
     """The fit that once read "string_stable": true on OpenACC part10's Tesla (vehicle 3), davis with the default
     model: the limits the car exceeds are raised (it accelerates to 1.9 m/s^2 and brakes at 4.8 m/s^2), k ends at
@@ -198,6 +200,7 @@ def test_the_tesla_of_part10_is_not_given_a_confident_verdict(tmp_path):
     assert r["rmse_gap"] < 1.35  # the raised limits fit better than the binding ones' 1.65 m
 
 
+@pytest.mark.slow
 def test_td_is_fitted_by_profiling_its_grid(tmp_path):
     """A noiseless davis trace made with a delay td = 0.3 s (the kernel's, api.simulate): fitting alpha,k,h,td
     profiles td over 0, 0.1, ..., 0.6 s, one search per delay (quick settings: measured 2.4 mm at 0.3 s, 7.4 mm and

@@ -24,9 +24,9 @@ def openacc(name):
 
 
 @pytest.mark.parametrize("name,follower,law,fit", [
-    ("short_setting__dynamic_part10.csv", 3, "davis", "alpha,k,h"),
-    ("short_setting__dynamic_part10.csv", 3, "linear_acc", "k1,k2,eta,h"),
-    ("medium_setting__dynamic_part8.csv", 4, "linear_acc", "k1,k2,eta,h"),
+    ("short_setting__dynamic_part12.csv", 9, "davis", "alpha,k,h"),
+    ("short_setting__dynamic_part12.csv", 11, "linear_acc", "k1,k2,eta,h"),
+    ("medium_setting__dynamic_part8.csv", 3, "linear_acc", "k1,k2,eta,h"),
 ])
 def test_the_fit_of_a_real_acc_car_is_as_good_as_an_independent_one(tmp_path, name, follower, law, fit):
     path = openacc(name)

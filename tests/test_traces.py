@@ -156,6 +156,7 @@ def test_ngsim_chains_are_six_cars_named_by_their_file():
     assert whole >= 55  # of 60 followers
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dataset,name,follower,source", [
     ("openacc_zalazone", "short_setting__dynamic_part10.csv", 3, "recorded"),
     ("ared_ring_expA", "", 8, "recorded"),
