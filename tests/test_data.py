@@ -5,13 +5,13 @@ import gzip
 import hashlib
 import http.server
 import json
-import os
 import threading
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
+import realdata
 from accplat import data
 from accplat.cli import app
 from accplat.config import ConfigError
@@ -244,14 +244,9 @@ def test_list_json_on_an_empty_data_dir(catalogue, tmp_path):
     assert text.exit_code == 0 and f"{REPO}@{COMMIT}" in text.stdout and "accplat data fetch tiny" in text.stdout
 
 
-def _shared() -> Path:
-    env = os.environ.get(data.ENV)
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "realdata"
-
-
 @pytest.fixture
 def shared():
-    where = _shared()
+    where = realdata.root()
     if not where.is_dir():
         pytest.skip(f"no data directory at {where}: "
                     + "; ".join(data.needs_data(ds) for ds in ("openacc_zalazone", "ared_ring_expA",

@@ -3,15 +3,15 @@ bootstrap's correlations and confounded pairs, and a verdict on string stability
 bootstrap's replicates or a bound's profile disagree."""
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from accplat import api, calibrate as cal, config, data
+from accplat import api, calibrate as cal, config
 from accplat.cli import _verdict_text
 from accplat.kinds import calibration
+from realdata import real
 
 
 def ramp_trace(path: Path, a_up=1.5, a_down=-2.5) -> Path:
@@ -176,21 +176,12 @@ def test_the_verdict_in_words():
     assert "no linear analysis" in _verdict_text(dict(string_stable=None))
 
 
-def _openacc(name):
-    root = Path(os.environ[data.ENV]) if os.environ.get(data.ENV) else \
-        Path(__file__).resolve().parents[2] / "shared" / "realdata"
-    path = root / "openacc_zalazone" / name
-    if not path.exists():
-        pytest.skip(data.needs_data("openacc_zalazone"))
-    return path
-
-
 @pytest.mark.slow
 def test_the_tesla_of_part10_is_not_given_a_confident_verdict(tmp_path):
     """The fit that once read "string_stable": true on OpenACC part10's Tesla (vehicle 3), davis with the default
     model: the limits the car exceeds are raised (it accelerates to 1.9 m/s^2 and brakes at 4.8 m/s^2), k ends at
     its bound 0, alpha and k are confounded, and the verdict is undetermined."""
-    path = _openacc("short_setting__dynamic_part10.csv")
+    path = real("openacc_zalazone", "short_setting__dynamic_part10.csv")
     got = api.calibrate(str(path), law="davis", fit="alpha,k,h", follower=3, results_dir=tmp_path, record=False)
     r = got.report
     assert set(r["limits_raised"]) == {"a_max", "b_max"}

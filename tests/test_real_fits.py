@@ -3,24 +3,13 @@ Euler loop and SciPy's global search, nothing of accplat): on a follower's longe
 accplat's gap RMSE is within 1 % of the independent one's, or below. docs/real-acc-fits.md does every follower of
 part10, part8, part2 and part12 (docs/real_acc_fits.py); here a few."""
 
-import os
-from pathlib import Path
-
 import pytest
 
 import independent_fit
-from accplat import api, data, traces
+from accplat import api, traces
+from realdata import real
 
 pytestmark = pytest.mark.slow
-
-
-def openacc(name):
-    root = Path(os.environ[data.ENV]) if os.environ.get(data.ENV) else \
-        Path(__file__).resolve().parents[2] / "shared" / "realdata"
-    path = root / "openacc_zalazone" / name
-    if not path.exists():
-        pytest.skip(data.needs_data("openacc_zalazone"))
-    return path
 
 
 @pytest.mark.parametrize("name,follower,law,fit", [
@@ -29,7 +18,7 @@ def openacc(name):
     ("medium_setting__dynamic_part8.csv", 3, "linear_acc", "k1,k2,eta,h"),
 ])
 def test_the_fit_of_a_real_acc_car_is_as_good_as_an_independent_one(tmp_path, name, follower, law, fit):
-    path = openacc(name)
+    path = real("openacc_zalazone", name)
     tr = traces.read(path)
     c, gap = tr.index(follower), tr.following_gap(5.0)
     longest = max(traces.stretches(tr, [c], gap, 60.0), key=lambda st: st.seconds(tr))

@@ -4,7 +4,6 @@ get them, where the data directory lacks them), and on small synthetic files who
 import gzip
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,7 @@ from typer.testing import CliRunner
 from accplat import data, traces
 from accplat.cli import app
 from accplat.config import ConfigError
+from realdata import real
 
 runner = CliRunner()
 
@@ -29,19 +29,6 @@ def one_line_error(r, *words):
     assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:"), r.output
     assert all(w in lines[0] for w in words), r.output
     return lines[0]
-
-
-def _root() -> Path:
-    env = os.environ.get(data.ENV)
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "realdata"
-
-
-def real(dataset: str, name: str = "") -> Path:
-    """A shared dataset's file (or folder), or a skip saying how to get it."""
-    path = _root() / dataset / name if name else _root() / dataset
-    if not path.exists():
-        pytest.skip(data.needs_data(dataset))
-    return path
 
 
 # ---------------------------------------------------------------------------------------------- the real files
