@@ -744,6 +744,25 @@ class TraceFit:
                     peak_gain=max(r["peak_gain"] for r in point["speeds"]), profiles=profiles)
 
 
+def verdict_text(report: dict) -> str:
+    """A trace fit's verdict on string stability in words (TraceFit.verdict): the CLI's line, the figure's."""
+    verdict = report.get("string_stable")
+    if verdict is None:
+        return "string stability: the fitted law has no linear analysis"
+    speeds = ", ".join(f"{r['speed']:.3g} m/s: peak gain {r['peak_gain']:.4f}" for r in report["string_speeds"])
+    agreement = report.get("string_agreement")
+    share = "" if agreement is None else f"; {agreement:.0%} of the bootstrap replicates agree"
+    if verdict == "undetermined":
+        why = [f"only {agreement:.0%} of the bootstrap replicates agree"] if agreement is not None and \
+            agreement < AGREEMENT else []
+        why += [f"the verdict changes along {n}'s profile" for n, rows in (report.get("profiles") or {}).items()
+                if len({str(p["string_stable"]) for p in rows}) > 1]
+        return (f"string stability UNDETERMINED: this trace does not decide it ({'; '.join(why) or 'see profiles'})"
+                f" [{speeds}]")
+    return (f"the fitted law is {'string stable' if verdict else 'string UNSTABLE'} at the trace's speeds "
+            f"({speeds}{share})")
+
+
 # ---------------------------------------------------------------------------------------------- a ring fit
 
 

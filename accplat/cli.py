@@ -832,27 +832,6 @@ def _write_tidy(trace, D: float, to: Path) -> None:
     atomic_write_bytes(to, lambda tmp: pq.write_table(table, tmp))
 
 
-def _verdict_text(report: dict) -> str:
-    """The calibration's verdict on string stability, in words (accplat.calibrate.TraceFit.verdict)."""
-    from .calibrate import AGREEMENT
-
-    verdict = report.get("string_stable")
-    if verdict is None:
-        return "string stability: the fitted law has no linear analysis"
-    speeds = ", ".join(f"{r['speed']:.3g} m/s: peak gain {r['peak_gain']:.4f}" for r in report["string_speeds"])
-    agreement = report.get("string_agreement")
-    share = "" if agreement is None else f"; {agreement:.0%} of the bootstrap replicates agree"
-    if verdict == "undetermined":
-        why = [f"only {agreement:.0%} of the bootstrap replicates agree"] if agreement is not None and \
-            agreement < AGREEMENT else []
-        why += [f"the verdict changes along {n}'s profile" for n, rows in (report.get("profiles") or {}).items()
-                if len({str(p["string_stable"]) for p in rows}) > 1]
-        return (f"string stability UNDETERMINED: this trace does not decide it ({'; '.join(why) or 'see profiles'})"
-                f" [{speeds}]")
-    return (f"the fitted law is {'string stable' if verdict else 'string UNSTABLE'} at the trace's speeds "
-            f"({speeds}{share})")
-
-
 @app.command()
 @user_errors
 def calibrate(
@@ -952,7 +931,9 @@ def calibrate(
         for a, b in report.get("confounded") or ():
             r = report["correlation"][a][b]
             typer.echo(f"{a} and {b} are not told apart by this trace (bootstrap correlation {r:+.3f})")
-        typer.echo(_verdict_text(report))
+        from .calibrate import verdict_text
+
+        typer.echo(verdict_text(report))
         typer.echo(f"uncertainty: {report['uncertainty_method']}")
     else:
         got = ", ".join(f"{k} = {v:.4g}" if v is not None else f"{k}: none" for k, v in

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from accplat import api, calibrate as cal, config
-from accplat.cli import _verdict_text
 from accplat.kinds import calibration
 from realdata import real
 
@@ -169,11 +168,11 @@ def test_the_verdict_in_words():
     speeds = [dict(speed=10.0, peak_gain=1.08, string_stable=False)]
     base = dict(string_speeds=speeds, string_agreement=0.56, profiles={"k": [dict(string_stable=True),
                                                                             dict(string_stable=False)]})
-    text = _verdict_text(dict(base, string_stable="undetermined"))
+    text = cal.verdict_text(dict(base, string_stable="undetermined"))
     assert "UNDETERMINED" in text and "56%" in text and "k's profile" in text
-    assert "string UNSTABLE" in _verdict_text(dict(base, string_stable=False, string_agreement=0.95, profiles={}))
-    assert "is string stable" in _verdict_text(dict(base, string_stable=True, string_agreement=1.0, profiles={}))
-    assert "no linear analysis" in _verdict_text(dict(string_stable=None))
+    assert "string UNSTABLE" in cal.verdict_text(dict(base, string_stable=False, string_agreement=0.95, profiles={}))
+    assert "is string stable" in cal.verdict_text(dict(base, string_stable=True, string_agreement=1.0, profiles={}))
+    assert "no linear analysis" in cal.verdict_text(dict(string_stable=None))
 
 
 @pytest.mark.slow

@@ -73,7 +73,11 @@ def _text(exp: Experiment, meta: dict) -> str:
         v = meta["validation"]
         text += (f" Validation (the last {v['share']:.0%}, shaded): gap {v['rmse_gap']:.3g} m, speed "
                  f"{v['rmse_speed']:.3g} m/s.")
-    if meta.get("string_stable") is not None:
+    if "string_speeds" in meta:
+        from ..calibrate import verdict_text
+
+        text += f" {verdict_text(meta)[0].upper()}{verdict_text(meta)[1:]}."
+    elif meta.get("string_stable") is not None:  # a ring fit's
         text += (f" At {meta['mean_speed']:.3g} m/s the fitted law is "
                  f"{'string stable' if meta['string_stable'] else 'string unstable'} (peak gain "
                  f"{meta['peak_gain']:.3f}).")
