@@ -325,7 +325,7 @@ BAD_TRACES = [
     ("bounds outside", None, ["--fit", "alpha", "--bounds", "alpha=-1:2"], "bounds.alpha = -1.0 is out of range: "
      "allowed > 0 and <= 1000"),
     ("bounds reversed", None, ["--fit", "alpha", "--bounds", "alpha=2:1"], "expected finite LO < HI"),
-    ("a delay fitted", None, ["--fit", "td"], "td is a whole number of steps"),
+    ("a communication delay fitted", None, ["--fit", "theta"], "theta is a whole number of steps"),
     ("follower out of range", None, ["--fit", "alpha", "--follower", "3"], "the trace has no vehicle 3; the vehicles "
      "that can be fitted are 1, 2"),
 ]
