@@ -670,20 +670,36 @@ class TraceFit:
         recorded speeds on the fitted samples: per speed its peak gain and verdict, and string_stable (stable at
         every speed); None for a law without a linearisation. With `replicates` (n, p), also each replicate's
         verdict (n,)."""
+        import dataclasses
+        from types import SimpleNamespace
+
         from . import stability
 
         speeds = self.speed[self.fit_samples]
         speeds = np.percentile(speeds[np.isfinite(speeds)], VERDICT_PERCENTILES)
         m = candidate(self.model, self.names, x, self.num.dt)
-        rows, each = [], None
+        values = {} if replicates is None or not replicates.size else \
+            {n: replicates[:, i] for i, n in enumerate(self.names)}
+
+        def linearised(v: float) -> bytes:
+            """The point's and the replicates' linear coefficients at speed v: a law whose linearisation does not
+            depend on the speed (davis, linear_acc) is analysed once."""
+            ns = SimpleNamespace(**{f.name: values.get(f.name, getattr(m, f.name)) for f in dataclasses.fields(m)})
+            both = stability.linear_coefficients(m, v) + stability.linear_coefficients(ns, v)
+            return b"".join(np.asarray(c, dtype=float).tobytes() for c in both)
+
+        rows, each, seen = [], None, {}
         for v in speeds:
-            r = stability.analyse_model(m, {}, float(v))
+            key = linearised(float(v))
+            if key not in seen:
+                seen[key] = (stability.analyse_model(m, {}, float(v)),
+                             stability.analyse_model(m, values, float(v)) if values else None)
+            r, got = seen[key]
             peak = float(r["peak_gain"])
             if not math.isfinite(peak):
                 return dict(string_stable=None, speeds=[], replicates=None)
             rows.append(dict(speed=float(v), peak_gain=peak, string_stable=bool(r["string_stable"])))
-            if replicates is not None and replicates.size:
-                got = stability.analyse_model(m, {n: replicates[:, i] for i, n in enumerate(self.names)}, float(v))
+            if got is not None:
                 stable = np.asarray(got["string_stable"], bool) & np.isfinite(np.asarray(got["peak_gain"]))
                 each = stable if each is None else each & stable
         return dict(string_stable=all(r["string_stable"] for r in rows), speeds=rows, replicates=each)
