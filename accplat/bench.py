@@ -67,6 +67,7 @@ LAW_MODELS = {
     "cacc": dict(MODELS["simple"], law="cacc", kappa=0.5, theta=0.1),
     "idm": dict(model="simple", law="idm", b_max=9.0),
     "ovm": dict(model="simple", law="ovm", a_ov=2.0),
+    "linear_acc": dict(model="simple", law="linear_acc", k1=0.6, k2=0.8, eta=2.0, h=1.0),
     "follower_stopper": dict(model="simple", law="follower_stopper", U=20.0),
     "pi_saturation": dict(model="simple", law="pi_saturation"),
 }
