@@ -37,7 +37,6 @@ def _has_avx() -> bool:
 
 
 @pytest.mark.skipif(not _has_avx(), reason="no AVX2 or AVX-512 on this CPU: nothing packed to look for")
-@pytest.mark.slow  # compiles every kernel afresh to read its assembly: minutes, in `make test` only
 def test_the_lanes_loop_compiles_to_packed_double_arithmetic(tmp_path):
     r = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=600,
                        cwd=Path(__file__).resolve().parents[1],  # the tree under test (python -c imports from cwd)
@@ -79,7 +78,6 @@ print(json.dumps(out))
 
 
 @pytest.mark.skipif(not _has_avx(), reason="no AVX2 or AVX-512 on this CPU: nothing packed to look for")
-@pytest.mark.slow  # compiles every kernel afresh to read its assembly: minutes, in `make test` only
 def test_every_laws_lanes_loop_is_vectorised_and_calls_nothing(tmp_path):
     """Each law's loop over the lanes (each of its commands: idm has two), compiled alone: packed double arithmetic
     and no call at all, so no libm function (tanh, pow, exp: scalar calls that keep LLVM from vectorising;
