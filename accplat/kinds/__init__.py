@@ -3,7 +3,9 @@
 A kind module defines its `Sweep` (the frozen dataclass of its [sweep] table), `check(exp)` (the checks across
 fields that one field's range cannot say), `corners(exp)` (the model values at the corners of everything the
 sweep reaches, which config validates like any model), `planned_runs(exp)` (an upper estimate of kernel runs,
-for the work limit) and `run(exp, progress)` (the table and its info). Its drawing and recording live in
+for the work limit) and `run(exp, progress)` (the table and its info); optionally `given(sweep, raw)`, the sweep
+completed from what the raw config states beyond it (calibration: which limits [model] gives, never raised by a
+fit), which config.resolve calls. Its drawing and recording live in
 `accplat.views`, outside the hashed code. The numba kernel (accplat.simulate, accplat.executors) is imported inside
 the functions that run it, so resolving a config (`list`, `status`, `--help`) never loads numba. The registry
 below finds every module of this package (but `common`), so adding a kind is adding its module; it refuses, at
