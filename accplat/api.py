@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from .calibrate import REPORT as CALIBRATION_REPORT  # noqa: F401  (accplat calibrate --json's keys)
-from .config import ConfigError, Leader, Numerics  # standard library and NumPy: no numba, no matplotlib
+from .config import ConfigError, Experiment, Leader, Numerics  # standard library and NumPy: no numba, no matplotlib
 
 __all__ = ["Calibration", "ConfigError", "Result", "Trajectory", "calibrate", "dotted", "load", "run", "simulate",
            "stability"]
@@ -415,8 +415,11 @@ class Calibration:
     config: dict = field(repr=False)
 
     def __repr__(self) -> str:
-        """One line: the parameters and the fit's error."""
+        """One line: the parameters and the fit's error (a platoon fit: its cars and laws)."""
         r = self.report
+        if "cars" in r:
+            return (f"Calibration({len(r['cars'])} cars by {', '.join(r['laws'])}; hash={self.hash!r}, "
+                    f"cache_hit={self.cache_hit})")
         fitted = ", ".join(f"{k}={v:.4g}" for k, v in r["parameters"].items())
         error = (f"rmse_gap={r['rmse_gap']:.4g} m" if "rmse_gap" in r else
                  f"distance={r['distance']}, reached={r['reached']}")
@@ -436,7 +439,7 @@ def _pairs_text(value: Any, where: str) -> str:
 
 
 def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | list[str], *, bounds: Any = None,
-                       objective: str = "gap", follower: int = 0, validate: float = 0.0, columns: Any = None,
+                       objective: str = "gap", follower: int | str = 0, validate: float = 0.0, columns: Any = None,
                        seed: int = 0, ring: float | None = None, vehicles: int | None = None, target: Any = None,
                        options: dict[str, Any] | None = None) -> dict:
     """The raw `calibration` config that `accplat calibrate` and `calibrate` run (arguments as `calibrate`'s).
@@ -481,8 +484,13 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     if vehicles is not None:
         raise ConfigError("vehicles: a trace fit simulates the trace's followers; vehicles is for a ring")
     sweep["trace"] = str(trace)
-    if not isinstance(follower, int) or isinstance(follower, bool) or follower < 0:
-        raise ConfigError(f"follower = {follower!r}: allowed an integer >= 0 (0: every follower)")
+    cars, follower = every_car(follower, law)
+    sweep["follower"] = follower
+    if cars is not None:  # each car on its own, by each law (accplat.kinds.platoon_fit)
+        raw["kind"] = "platoon_fit"
+        raw["model"]["law"] = law.split(",")[0].strip()
+        raw["model"].setdefault("vehicles", 1)
+        sweep.update(follower=0, cars=cars, laws=law)
     from . import traces
     from .kinds.calibration import read_options
 
@@ -492,16 +500,46 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     span = traces.parse_span(str(sweep.get("span", "")))
     if span is not None:
         tr = tr.span(*span)
-    fitted = cal.fitted_vehicles(tr, follower)
-    raw["model"].setdefault("vehicles", int(fitted.size))
+    if cars is None:
+        raw["model"].setdefault("vehicles", int(cal.fitted_vehicles(tr, follower).size))
     # the whole span: a fit ends at its last stretch
     raw["numerics"].setdefault("duration", float(tr.time[-1] - tr.time[0]))
     return raw
 
 
+def report_keys(exp: Experiment) -> tuple[str, ...]:
+    """What `accplat calibrate --json` prints of a stored fit: a one-car or shared fit's report, or a platoon's
+    (each car on its own)."""
+    from .kinds import platoon_fit
+
+    return platoon_fit.REPORT if exp.kind == "platoon_fit" else CALIBRATION_REPORT
+
+
+def every_car(follower: Any, law: str) -> tuple[str | None, int]:
+    """Which cars a calibration fits each on its own: 'all', or one car's number, when `follower` is 'all' or
+    several laws (`law` 'a,b') are ranked for one car; None for a one-law fit of follower 0 (the shared set) or
+    n. With it, `follower` as an integer (0 for 'all')."""
+    if isinstance(follower, str):
+        if follower.strip() == "all":
+            return "all", 0
+        try:
+            follower = int(follower.strip())
+        except ValueError:
+            raise ConfigError(f"follower = {follower!r}: allowed 'all' or an integer >= 0") from None
+    if isinstance(follower, bool) or not isinstance(follower, int) or follower < 0:
+        raise ConfigError(f"follower = {follower!r}: allowed 'all' (each car on its own) or an integer >= 0 (0: the "
+                          "platoon, one shared set)")
+    if "," not in law:
+        return None, follower
+    if follower == 0:
+        raise ConfigError(f"law = {law!r}: several laws are ranked per car; fit them with follower = 'all' or one "
+                          "car's number")
+    return str(follower), follower
+
+
 @_one_line_errors
 def calibrate(trace: str | os.PathLike | None = None, *, law: str = "davis", fit: str | list[str] = "",
-              bounds: Any = None, objective: str = "gap", follower: int = 0, validate: float = 0.0,
+              bounds: Any = None, objective: str = "gap", follower: int | str = 0, validate: float = 0.0,
               columns: Any = None, seed: int = 0, ring: float | None = None, vehicles: int | None = None,
               target: Any = None, results_dir: str | os.PathLike | None = None, force: bool = False,
               record: bool = True, yes: bool = False, **options: Any) -> Calibration:
@@ -526,5 +564,5 @@ def calibrate(trace: str | os.PathLike | None = None, *, law: str = "davis", fit
     exp = config.resolve(config.apply_overrides(raw, []), "calibrate", base_dir=Path.cwd())
     result = experiments.run(exp, _results_dir(results_dir), force=force, record=record, yes=yes)
     table, meta = result.stored.read()
-    report = {k: meta[k] for k in CALIBRATION_REPORT if k in meta}
+    report = {k: meta[k] for k in report_keys(exp) if k in meta}
     return Calibration(report, table, result.path, result.hash, result.cache_hit, result.recording, exp.to_dict())

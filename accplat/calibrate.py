@@ -144,12 +144,21 @@ def fittable(law: str) -> tuple[str, ...]:
     return tuple(n for n in names if n not in WHOLE_STEPS)
 
 
+def default_fit(law: str) -> tuple[str, ...]:
+    """What a fit of `law` searches when --fit names nothing: the law's own parameters that declare a fit range
+    (davis alpha, k, h; idm all six; the actuator's limits, lag and delay stay as the model gives them)."""
+    from .laws import LAWS
+
+    return tuple(p.name for p in LAWS[law].PARAMS if p.fit is not None and p.name not in WHOLE_STEPS)
+
+
 def parse_fit(text: str, law: str) -> tuple[str, ...]:
-    """--fit alpha,k,h: the fitted names, each one the law has (`fittable`), none twice."""
-    names = tuple(filter(None, (n.strip() for n in text.split(","))))
+    """--fit alpha,k,h: the fitted names, each one the law has (`fittable`), none twice; '' the law's own
+    (`default_fit`)."""
+    names = tuple(filter(None, (n.strip() for n in text.split(",")))) or default_fit(law)
     if not names:
-        raise ConfigError(f"fit = {text!r}: name at least one parameter to fit; {law}'s are "
-                          f"{', '.join(fittable(law))}")
+        raise ConfigError(f"fit = {text!r}: law {law!r} has no parameter with a fit range; name the parameters to "
+                          f"fit: {', '.join(fittable(law))}")
     for n in names:
         if n in WHOLE_STEPS:
             raise ConfigError(f"fit: {n} is a whole number of steps of dt, which a continuous search cannot fit; fix "

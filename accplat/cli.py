@@ -838,16 +838,20 @@ def calibrate(
         trace: Annotated[Optional[str], typer.Argument(
             help="The measured trace: a file or an ARED folder in any format of `accplat traces` (docs/data.md), as "
                  "a path or relative to the data directory. Leave it out with --ring.")] = None,
-        law: Annotated[str, typer.Option(help="The law to fit (`accplat laws`).")] = "davis",
-        fit: Annotated[str, typer.Option(help="The parameters to fit, comma-separated, e.g. alpha,k,h.")] = "",
+        law: Annotated[str, typer.Option(help="The law to fit (`accplat laws`); several, comma-separated "
+                                              "(linear_acc,davis,idm), are each fitted and ranked per car, with "
+                                              "--follower all or N.")] = "davis",
+        fit: Annotated[str, typer.Option(help="The parameters to fit, comma-separated, e.g. alpha,k,h (default: "
+                                              "the law's own parameters, e.g. davis alpha,k,h).")] = "",
         bounds: Annotated[str, typer.Option(
             help="Search ranges NAME=LO:HI,... inside each parameter's declared range (default: its fit range, "
                  "`docs/calibration.md`).")] = "",
         objective: Annotated[str, typer.Option(help="The RMSE minimised: gap (default), speed, or mixed (both, "
                                                     "each over its measured RMS).")] = "gap",
-        follower: Annotated[int, typer.Option(help="0: the first vehicle's unbroken chain of followers, one "
+        follower: Annotated[str, typer.Option(help="0: the first vehicle's unbroken chain of followers, one "
                                                    "parameter set, behind it; N: vehicle N (the file's own number) "
-                                                   "alone behind the recorded vehicle directly ahead of it.")] = 0,
+                                                   "alone behind the recorded vehicle directly ahead of it; all: "
+                                                   "every car so, each its own fit (docs/platoons.md).")] = "0",
         validate: Annotated[float, typer.Option(help="Hold back this share of the trace, at its end, and report "
                                                      "the fit's RMSE there (e.g. 0.3).")] = 0.0,
         columns: Annotated[str, typer.Option(help="A tidy trace's column names where they differ: "
@@ -890,12 +894,17 @@ def calibrate(
     exp = config.resolve(config.apply_overrides(raw, set_ or []), "calibrate", base_dir=Path.cwd())
     result = _run_loaded(exp, force, yes)
     meta = result.stored.meta
-    report = {k: meta[k] for k in api.CALIBRATION_REPORT if k in meta}
+    report = {k: meta[k] for k in api.report_keys(exp) if k in meta}
     if as_json:
         typer.echo(json.dumps(dict(report, table=str(result.path), recording=str(result.recording) if
                                    result.recording else None, hash=result.hash, cache_hit=result.cache_hit)))
         return
     _report("calibrate", result)
+    if exp.kind == "platoon_fit":
+        _platoon_report(report)
+        fig, _ = experiments.plot(exp, STATE["results"], result.stored)
+        typer.echo(f"calibrate: figure -> {fig}")
+        return
     from .kinds.calibration import names
 
     if report.get("followers"):
@@ -948,6 +957,31 @@ def calibrate(
     typer.echo(f"the search: {report['evaluations']} kernel runs in {report['seconds']:.1f} s")
     fig, _ = experiments.plot(exp, STATE["results"], result.stored)
     typer.echo(f"calibrate: figure -> {fig}")
+
+
+def _platoon_report(report: dict) -> None:
+    """Every car's fit as a table: per car and law its rank, RMSEs, verdict and parameters."""
+    from .calibrate import verdict_text
+
+    val = "validation " if report["ranked_by"].startswith("validation") else ""
+    typer.echo(f"{len(report['cars'])} car(s) fitted, each behind its recorded leader, by "
+               f"{', '.join(report['laws'])}; laws ranked by the {report['ranked_by']}")
+    typer.echo(f"  {'car':>4} {'label':<18} {'law':<12} rank {val + 'rmse gap m':>20} {'speed m/s':>9}  "
+               f"{'verdict':<13} parameters")
+    for car in report["cars"]:
+        for f in car["fits"]:
+            v = f.get("validation") or {}
+            gap, speed = (v.get("rmse_gap"), v.get("rmse_speed")) if val else (f["rmse_gap"], f["rmse_speed"])
+            verdict = {True: "stable", False: "unstable", None: "-"}.get(f["string_stable"], f["string_stable"])
+            params = ", ".join(f"{k}={x:.3g}" for k, x in f["parameters"].items())
+            edge = f" (at a bound: {', '.join(f['at_bounds'])})" if f.get("at_bounds") else ""
+            typer.echo(f"  {car['number']:>4} {car['label'][:18]:<18} {f['law']:<12} {f['rank']:>4} {gap:>20.4g} "
+                       f"{speed:>9.4g}  {verdict:<13} {params}{edge}")
+    for car in report["cars"]:
+        typer.echo(f"car {car['number']} ({car['law']}): {verdict_text(car)}")
+    for c in report["left_out"]:
+        typer.echo(f"car {c['number']} ({c['label']}) left out: {c['why']}")
+    typer.echo(f"the fits: {report['kernel_runs']} kernel runs in {report['seconds']:.1f} s")
 
 
 @app.command()

@@ -123,14 +123,18 @@ def read_options(sw: Sweep) -> traces.Options:
     return traces.Options(sw.format, columns, sw.circumference)
 
 
-def trace(exp: Experiment) -> traces.Trace:
-    """The experiment's trace, read and checked (its `span` only), with the model's vehicles those the fit
-    simulates."""
+def trace_of(exp: Experiment) -> traces.Trace:
+    """The experiment's trace, read and checked (its `span` only)."""
     sw: Sweep = exp.sweep
     tr = cal.read_trace(sw.trace, read_options(sw))
     span = traces.parse_span(sw.span)
-    if span is not None:
-        tr = tr.span(*span)
+    return tr if span is None else tr.span(*span)
+
+
+def trace(exp: Experiment) -> traces.Trace:
+    """The experiment's trace (`trace_of`), with the model's vehicles those the fit simulates."""
+    sw: Sweep = exp.sweep
+    tr = trace_of(exp)
     n = cal.fitted_vehicles(tr, sw.follower).size
     if exp.model.vehicles != n:
         raise ConfigError(f"model.vehicles = {exp.model.vehicles}: the fit simulates {n} follower(s) of the trace "
@@ -208,14 +212,15 @@ def trace_fit(exp: Experiment, progress: Progress = no_progress, td: float | Non
                         counter or cal.Counter(planned_runs(exp), progress), limits=sw.limits, keep_limits=keep)
 
 
-def td_profile(exp: Experiment, progress: Progress = no_progress) -> tuple[cal.TraceFit, dict]:
+def td_profile(exp: Experiment, progress: Progress = no_progress, tr: traces.Trace | None = None
+               ) -> tuple[cal.TraceFit, dict]:
     """td fitted by profiling its grid: the search of the other parameters at each delay, the delay with the least
     objective kept and fitted again with the whole report (bootstrap, verdict); its report with td among the
     parameters and `td_profile` [{td, objective}]."""
     import time
 
     sw: Sweep = exp.sweep
-    counter, tr = cal.Counter(planned_runs(exp), progress), trace(exp)
+    counter, tr = cal.Counter(planned_runs(exp), progress), tr or trace(exp)
     rows, start = [], time.perf_counter()
     for td in td_values(exp):
         _, info = trace_fit(exp, td=td, counter=counter, tr=tr).optimum(search_settings(sw))
@@ -243,11 +248,7 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
         report["kernel_runs"] = report["evaluations"]
         progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
         return table, report
-    if "td" in names(exp):
-        fit, report = td_profile(exp, progress)
-    else:
-        fit = trace_fit(exp, progress)
-        report = fit.fit(search_settings(sw), sw.bootstrap, sw.segment)
+    fit, report = fit_report(exp, progress)
     x = report.pop("x")
     got = fit.series(x)
     t, vehicles = got["time"], got["vehicles"]
@@ -257,6 +258,19 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
                           **{name: got[name].ravel() for name in SERIES}})
     # the samples a vehicle has (a follower without one at a time has no row then)
     table = table[~np.isnan(table["speed_measured"].to_numpy())].reset_index(drop=True)
-    report["kernel_runs"] = fit.counter.runs + 1
-    progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
+    report["kernel_runs"] += 1
     return table, report
+
+
+def fit_report(exp: Experiment, progress: Progress = no_progress, tr: traces.Trace | None = None
+               ) -> tuple[cal.TraceFit, dict]:
+    """A trace fit and its report (td profiled where it is fitted), `x` the fitted vector and `kernel_runs` the
+    runs made."""
+    if "td" in names(exp):
+        fit, report = td_profile(exp, progress, tr)
+    else:
+        fit = trace_fit(exp, progress, tr=tr or trace(exp))
+        report = fit.fit(search_settings(exp.sweep), exp.sweep.bootstrap, exp.sweep.segment)
+    report["kernel_runs"] = fit.counter.runs
+    progress(report["kernel_runs"], report["kernel_runs"])  # the search ends before its planned runs
+    return fit, report

@@ -1,0 +1,210 @@
+"""Every car of a measured platoon fitted on its own (`accplat calibrate TRACE --follower all`, docs/platoons.md):
+each vehicle that can be fitted, behind its recorded leader, by each of the `laws`, with exactly the one-car fit of
+the calibration kind (accplat.calibrate.TraceFit: the search, the bootstrap, the honest verdict), and per car the
+laws ranked by their RMSE on the held-back part of the trace (`validate`) or, without one, on the fitted part.
+
+The table has one row per car and law: the car (its number and label in the file, its leader), the law and its
+rank, the RMSEs, the verdict on string stability and every fitted parameter (NaN where the law has no such
+parameter). The info holds the report (`--json`): per car the best law's one-car report with the fitted `model`,
+and every law's under `fits`; the cars that cannot be fitted under `left_out`, each with the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .. import calibrate as cal
+from ..config import ConfigError, Experiment, check_corners, check_model, choice
+from . import calibration
+from .common import Progress, no_progress
+
+if TYPE_CHECKING:  # pandas is imported where a table is built
+    import pandas as pd
+
+# The platoon's report (`accplat calibrate --follower all --json`), in the order it is printed.
+REPORT = ("cars", "left_out", "laws", "ranked_by", "objective", "seconds", "kernel_runs", "format", "trace_sha256")
+# A car's report: the one-car fit's keys (accplat.calibrate.REPORT) less those of the whole trace, which the
+# platoon's report states once.
+TRACE_KEYS = ("trace_sha256", "format", "followers", "targets", "readings", "distance", "reached", "tolerance")
+# The table's columns beside one per fitted parameter (`p_<name>`).
+COLUMNS = ("number", "label", "leader", "law", "rank", "rmse_gap", "rmse_speed", "validation_rmse_gap",
+           "validation_rmse_speed", "score", "string_stable", "string_agreement", "peak_gain", "mean_speed")
+
+
+@dataclass(frozen=True)
+class Sweep(calibration.Sweep):
+    """A calibration's settings (accplat.kinds.calibration.Sweep: `follower` stays 0 and means nothing here), the
+    laws fitted to each car and which cars."""
+
+    laws: str = choice("", doc="the laws fitted to each car, comma-separated, ranked per car ('': model.law alone)")
+    cars: str = choice("all", doc="the cars fitted: all (every car that can be fitted behind its recorded leader), "
+                                  "or their numbers in the file, comma-separated")
+
+
+given = calibration.given
+
+
+def laws(exp: Experiment) -> tuple[str, ...]:
+    """The laws fitted, in the order given (model.law when none are)."""
+    from ..laws import LAWS
+
+    names = tuple(filter(None, (n.strip() for n in exp.sweep.laws.split(",")))) or (exp.model.law,)
+    for n in names:
+        if n not in LAWS:
+            raise ConfigError(f"sweep.laws: {n!r} is not a law; allowed {', '.join(LAWS)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"sweep.laws = {exp.sweep.laws!r}: a law is named twice")
+    return names
+
+
+def car_experiment(exp: Experiment, number: int, law: str) -> Experiment:
+    """The one-car calibration of vehicle `number` by `law`: the platoon's settings, the law swapped in."""
+    fields = {f.name: getattr(exp.sweep, f.name) for f in dataclasses.fields(calibration.Sweep)}
+    sweep = calibration.Sweep(**dict(fields, follower=number))
+    return dataclasses.replace(exp, kind="calibration", sweep=sweep,
+                               model=dataclasses.replace(exp.model, law=law, vehicles=1))
+
+
+def ranked_by(exp: Experiment) -> str:
+    """What ranks the laws of a car: the RMSE of the fit's objective quantity (gap for a mixed objective), on the
+    held-back part where there is one."""
+    quantity = "rmse_speed" if exp.sweep.objective == "speed" else "rmse_gap"
+    return f"validation {quantity}" if exp.sweep.validate > 0 else quantity
+
+
+def cars(exp: Experiment, tr=None) -> tuple[list[int], list[dict]]:
+    """The numbers of the cars fitted, and those left out with why (a car asked for by number that cannot be fitted
+    is an error)."""
+    tr = tr or calibration.trace_of(exp)
+    text = exp.sweep.cars.replace(" ", "")
+    if text == "all":
+        fit = [v.number for v in tr.vehicles if not tr.fittable(v.number)]
+        out = [dict(number=v.number, label=v.label, why=tr.fittable(v.number)) for v in tr.vehicles
+               if tr.fittable(v.number)]
+        return fit, out
+    try:
+        asked = [int(n) for n in text.split(",") if n]
+    except ValueError:
+        raise ConfigError(f"sweep.cars = {exp.sweep.cars!r}: allowed 'all' or car numbers, comma-separated") from None
+    if not asked:
+        raise ConfigError("sweep.cars: name the cars to fit, or 'all'")
+    for n in asked:
+        cal.fitted_vehicles(tr, n)  # the one-car fit's own error: not in the file, or why it cannot be fitted
+    return asked, []
+
+
+def check(exp: Experiment) -> None:
+    """The open road, a trace, follower left at 0, and every law's one-car fit valid (its names, bounds and the
+    model's values at the corners of its search box)."""
+    sw: Sweep = exp.sweep
+    if exp.road.kind != "open":
+        raise ConfigError("road.kind: fitting every car needs a measured trace on the open road")
+    if sw.follower != 0:
+        raise ConfigError("sweep.follower: every car is fitted on its own here; choose them with sweep.cars")
+    if exp.model.vehicles != 1:
+        raise ConfigError(f"model.vehicles = {exp.model.vehicles}: each car is fitted alone; set model.vehicles = 1")
+    for law in laws(exp):
+        one = car_experiment(exp, 1, law)
+        check_model(one.model, one.numerics)
+        calibration.check(one)
+        check_corners(one, calibration.corners(one))
+
+
+def corners(exp: Experiment) -> list[dict]:
+    """The search box of the first law (config checks it; `check` checks every law's)."""
+    return calibration.corners(car_experiment(exp, 1, laws(exp)[0]))
+
+
+def planned_runs(exp: Experiment) -> int:
+    """An upper estimate: every law's one-car fit for each vehicle the trace could hold (the trace is not read
+    here)."""
+    per_car = sum(calibration.planned_runs(car_experiment(exp, 1, law)) for law in laws(exp))
+    return per_car * max(1, exp.model.vehicles)
+
+
+def fitted_model(exp: Experiment, report: dict) -> dict:
+    """A one-car fit's model as plain data (the [model] keys of its law and the actuator's): the platoon's model
+    with the law swapped in, the fitted parameters and any limit raised for the fit."""
+    model = dataclasses.replace(exp.model, **report["parameters"],
+                                **{n: r["fit"] for n, r in (report.get("limits_raised") or {}).items()})
+    d = dataclasses.replace(exp, model=model).to_dict()["model"]
+    d.pop("vehicles", None)
+    return d
+
+
+def score(exp: Experiment, report: dict) -> float:
+    """The number that ranks a car's laws (`ranked_by`); inf where the fit's run did not finish."""
+    quantity = "rmse_speed" if exp.sweep.objective == "speed" else "rmse_gap"
+    value = (report.get("validation") or {}).get(quantity) if exp.sweep.validate > 0 else report.get(quantity)
+    return math.inf if value is None or not math.isfinite(value) else float(value)
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """Fit every car by every law, rank, and tabulate (module docstring)."""
+    import pandas as pd
+
+    start = time.perf_counter()
+    tr = calibration.trace_of(exp)
+    numbers, left_out = cars(exp, tr)
+    names = laws(exp)
+    total = len(numbers) * len(names)
+    done, runs, per_car = 0, 0, []
+    for number in numbers:
+        fits = []
+        for law in names:
+            one = car_experiment(exp, number, law)
+
+            def step(k, n, done=done):
+                """The fits so far in whole fits, this one's share by its kernel runs."""
+                progress(done * 1000 + min(999, int(1000 * k / max(n, 1))), total * 1000)
+
+            try:
+                _, report = calibration.fit_report(one, step, tr)
+            except ConfigError as e:  # this car cannot be fitted (no stretch long enough): it is left out
+                if len(fits) or law != names[0]:
+                    raise
+                left_out.append(dict(number=number, label=tr.vehicles[tr.index(number)].label, why=str(e)))
+                break
+            runs += report.pop("kernel_runs", 0)
+            report.pop("x", None)
+            fits.append(dict(law=law, model=fitted_model(one, report), score=score(exp, report),
+                             **{k: v for k, v in report.items() if k not in TRACE_KEYS}))
+            done += 1
+        if not fits:
+            done += len(names)
+            continue
+        order = sorted(range(len(fits)), key=lambda i: (fits[i]["score"], i))
+        for rank, i in enumerate(order, 1):
+            fits[i]["rank"] = rank
+        fits = [fits[i] for i in order]
+        v = tr.vehicles[tr.index(number)]
+        per_car.append(dict(number=number, label=v.label, **fits[0], fits=fits))
+    if not per_car:
+        why = "; ".join(f"{c['number']}: {c['why']}" for c in left_out) or "no cars"
+        raise ConfigError(f"trace {tr.path}: no car can be fitted ({why})")
+    rows = []
+    params = sorted({n for c in per_car for f in c["fits"] for n in f["parameters"]})
+    for c in per_car:
+        for f in c["fits"]:
+            val = f.get("validation") or {}
+            rows.append(dict(number=c["number"], label=c["label"], leader=f["leader"], law=f["law"], rank=f["rank"],
+                             rmse_gap=f["rmse_gap"], rmse_speed=f["rmse_speed"],
+                             validation_rmse_gap=val.get("rmse_gap", np.nan),
+                             validation_rmse_speed=val.get("rmse_speed", np.nan), score=f["score"],
+                             string_stable=str(f["string_stable"]).lower(),
+                             string_agreement=np.nan if f["string_agreement"] is None else f["string_agreement"],
+                             peak_gain=np.nan if f["peak_gain"] is None else f["peak_gain"],
+                             mean_speed=f["mean_speed"],
+                             **{f"p_{n}": f["parameters"].get(n, np.nan) for n in params}))
+    table = pd.DataFrame(rows, columns=list(COLUMNS) + [f"p_{n}" for n in params])
+    progress(total * 1000, total * 1000)
+    info = dict(trace_sha256=tr.sha256, format=tr.format, laws=list(names), ranked_by=ranked_by(exp),
+                objective=exp.sweep.objective, cars=per_car, left_out=left_out, kernel_runs=runs,
+                seconds=time.perf_counter() - start)
+    return table, info
