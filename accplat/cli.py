@@ -1028,3 +1028,8 @@ def stability(alpha: Alpha = 2.0, k: K = 1.0, h: Hh = 1.0, tau: Tau = 0.0, td: T
     typer.echo("string stable" if out["string_stable"] else "NOT string stable")
     for key, value in out.items():
         typer.echo(f"  {key}: {value}")
+
+
+from .cli_ring import closed_ring as _closed_ring  # noqa: E402  (the closed ring from fitted drivers)
+
+app.command("closed-ring")(user_errors(_closed_ring))
