@@ -51,6 +51,10 @@ RING_READINGS = ("period_s", "stops_per_vehicle_per_min", "speed_range_window", 
 FITS = {"idm": ("a_idm,b_idm,T,s0,v0", {"T": (0.1, 3.0), "v0": (1.0, 30.0)}),
         "ovm": ("a_ov,V1,V2,C1,C2", None),
         "linear_acc": ("k1,k2,eta,h", None)}
+# The fits' update time [s]: the record's sampling interval (ARED: 30 Hz), so that every step ends on a sample;
+# the drivers respond over a second or more (30 steps), and a third of the steps of the default 0.01 s make the
+# 63 fits of the study affordable on two cores. The closed ring runs at the fits' numerics.
+FIT_DT = 1.0 / 30.0
 
 
 def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
@@ -70,7 +74,7 @@ def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
 
     def fit(n: int):
         got = api.calibrate(str(path), law=law, fit=names, bounds=bounds, follower=n, record=False,
-                            results_dir=results_dir)
+                            results_dir=results_dir, dt=FIT_DT)
         if progress is not None:
             progress(law, share, n, got)
         return got

@@ -18,7 +18,7 @@ from realdata import real
 
 L = 260.0
 N = 20
-D = 5.0
+D = 4.5  # not the model's default 5 m: the closed ring must place each car by its recorded length
 DT = 0.01
 EVERY = 10  # the synthetic recording's samples: every 10th step, 0.1 s
 SYNTH_SECONDS = 40.0
@@ -98,6 +98,20 @@ def test_closed_ring_of_the_true_drivers_reproduces_the_synthetic_run(synthetic)
     assert ring["speed_std"] == pytest.approx(rec["speed_std"], rel=1e-10)
     assert ring["wave_speed_kmh"] == pytest.approx(rec["wave_speed_kmh"], rel=1e-9)
     np.testing.assert_allclose(out["members"][0]["speed_std_per_vehicle"], rec["speed_std_per_vehicle"], rtol=1e-10)
+
+
+def test_positions_are_the_recordings_frame(synthetic):
+    """The closed ring's positions around the ring are the recording's: each car placed behind its leader by the
+    leader's recorded length (4.5 m here, not the model's 5 m), in the recording's frame, at the start and, the
+    run being the naive run's continuation, throughout."""
+    folder, trace, fit, drivers = synthetic
+    models, num, _ = cr.read_fits(fit, trace)
+    first, last = cr.window(trace, SYNTH_START, None)
+    got = cr.run(trace, models, num, first, last)
+    rec = cr.recorded(trace, first, last)
+    assert got["x"].shape == rec["x"].shape
+    diff = (got["x"] - rec["x"] + L / 2) % L - L / 2
+    assert np.abs(diff).max() < 1e-8
 
 
 def test_every_driver_runs_with_its_own_parameters(synthetic):
