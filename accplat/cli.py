@@ -1033,3 +1033,7 @@ def stability(alpha: Alpha = 2.0, k: K = 1.0, h: Hh = 1.0, tau: Tau = 0.0, td: T
 from .cli_ring import closed_ring as _closed_ring  # noqa: E402  (the closed ring from fitted drivers)
 
 app.command("closed-ring")(user_errors(_closed_ring))
+
+from .cli_replay import replay as _replay  # noqa: E402  (a measured platoon replayed from its fits)
+
+app.command("replay")(user_errors(_replay))
