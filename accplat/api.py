@@ -449,7 +449,7 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
     import dataclasses
 
     from . import calibrate as cal
-    from .kinds.calibration import Sweep
+    from .kinds.platoon_fit import Sweep  # a calibration's settings and a platoon fit's
 
     fit_text = fit if isinstance(fit, str) else ",".join(fit)
     sweep = dict(fit=fit_text, bounds=_pairs_text(bounds, "bounds"), objective=objective, follower=follower,
@@ -490,7 +490,7 @@ def calibration_config(trace: str | os.PathLike | None, law: str, fit: str | lis
         raw["kind"] = "platoon_fit"
         raw["model"]["law"] = law.split(",")[0].strip()
         raw["model"].setdefault("vehicles", 1)
-        sweep.update(follower=0, cars=cars, laws=law)
+        sweep.update(follower=0, laws=law, cars=sweep.get("cars", cars) if cars == "all" else cars)
     from . import traces
     from .kinds.calibration import read_options
 

@@ -42,7 +42,9 @@ Shared options (same for the whole batch; modelling choices the paper leaves ope
 
 import hashlib
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import numba
@@ -456,13 +458,30 @@ def _run_into(r, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, semi_impl
     final_speed[r], final_headway[r] = v, H
 
 
+# Kernel batches called from a thread inside `one_thread()` run on that thread alone.
+_CALLER = threading.local()
+
+
+@contextmanager
+def one_thread():
+    """Run the kernel batches this thread calls on this thread only: for a caller that already runs independent
+    work side by side on threads of its own (accplat.kinds.platoon_fit fits each car on one), where the kernel's
+    own threads would only add their start-up to small batches."""
+    before = getattr(_CALLER, "one", False)
+    _CALLER.one = True
+    try:
+        yield
+    finally:
+        _CALLER.one = before
+
+
 def _in_threads(work, n: int) -> None:
     """work(j) for j in range(n), on up to numba.get_num_threads() threads (NUMBA_NUM_THREADS, or
-    numba.set_num_threads). The compiled calls release the GIL (nogil), so threads of the process run them side by
-    side: numba's `parallel=True` would do the same for a loop over independent runs, at the cost of compiling
-    every entry point a second time, as a parallel kernel, and re-optimising everything it calls
-    (docs/performance.md)."""
-    threads = min(n, numba.get_num_threads())
+    numba.set_num_threads; one inside `one_thread`). The compiled calls release the GIL (nogil), so threads of the
+    process run them side by side: numba's `parallel=True` would do the same for a loop over independent runs, at
+    the cost of compiling every entry point a second time, as a parallel kernel, and re-optimising everything it
+    calls (docs/performance.md)."""
+    threads = 1 if getattr(_CALLER, "one", False) else min(n, numba.get_num_threads())
     if threads <= 1:
         for j in range(n):
             work(j)

@@ -145,45 +145,69 @@ def score(exp: Experiment, report: dict) -> float:
     return math.inf if value is None or not math.isfinite(value) else float(value)
 
 
+def fit_car(exp: Experiment, tr, number: int, names: tuple[str, ...], progress) -> tuple[list[dict], str, int]:
+    """One car by each law, best first (`ranked_by`): the fits, '' or why the car cannot be fitted, the kernel
+    runs. progress(law index, runs so far, planned) after every kernel batch."""
+    fits, runs = [], 0
+    for j, law in enumerate(names):
+        one = car_experiment(exp, number, law)
+        try:
+            _, report = calibration.fit_report(one, lambda k, n, j=j: progress(j, k, n), tr)
+        except ConfigError as e:  # no stretch long enough: the car is left out, whichever law
+            if j:
+                raise
+            return [], str(e), 0
+        runs += report.pop("kernel_runs")
+        report.pop("x")
+        fits.append(dict(law=law, model=fitted_model(one, report), score=score(exp, report),
+                         **{k: v for k, v in report.items() if k not in TRACE_KEYS}))
+    order = sorted(range(len(fits)), key=lambda i: (fits[i]["score"], i))
+    for rank, i in enumerate(order, 1):
+        fits[i]["rank"] = rank
+    return [fits[i] for i in order], "", runs
+
+
 def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
-    """Fit every car by every law, rank, and tabulate (module docstring)."""
+    """Fit every car by every law, rank, and tabulate (module docstring). The cars are fitted side by side, one
+    per thread of the kernel's (numba.get_num_threads()), each car's kernel batches on its own thread: a car's
+    batches are small (a generation, a gradient), and a car's fit does not depend on the others', so the report
+    is the same on any number of threads."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
     import pandas as pd
+
+    from .. import kernel
 
     start = time.perf_counter()
     tr = calibration.trace_of(exp)
     numbers, left_out = cars(exp, tr)
     names = laws(exp)
-    total = len(numbers) * len(names)
-    done, runs, per_car = 0, 0, []
-    for number in numbers:
-        fits = []
-        for law in names:
-            one = car_experiment(exp, number, law)
+    share = {n: 0.0 for n in numbers}  # each car's fits done, in whole fits
+    lock = threading.Lock()
 
-            def step(k, n, done=done):
-                """The fits so far in whole fits, this one's share by its kernel runs."""
-                progress(done * 1000 + min(999, int(1000 * k / max(n, 1))), total * 1000)
+    def report(number, j, k, n):
+        """This car's progress, and the whole's."""
+        with lock:
+            share[number] = j + min(1.0, k / max(n, 1))
+            progress(int(1000 * sum(share.values())), 1000 * len(numbers) * len(names))
 
-            try:
-                _, report = calibration.fit_report(one, step, tr)
-            except ConfigError as e:  # this car cannot be fitted (no stretch long enough): it is left out
-                if len(fits) or law != names[0]:
-                    raise
-                left_out.append(dict(number=number, label=tr.vehicles[tr.index(number)].label, why=str(e)))
-                break
-            runs += report.pop("kernel_runs", 0)
-            report.pop("x", None)
-            fits.append(dict(law=law, model=fitted_model(one, report), score=score(exp, report),
-                             **{k: v for k, v in report.items() if k not in TRACE_KEYS}))
-            done += 1
-        if not fits:
-            done += len(names)
-            continue
-        order = sorted(range(len(fits)), key=lambda i: (fits[i]["score"], i))
-        for rank, i in enumerate(order, 1):
-            fits[i]["rank"] = rank
-        fits = [fits[i] for i in order]
+    def one(number):
+        """Car `number`'s fits on this thread alone."""
+        with kernel.one_thread():
+            return fit_car(exp, tr, number, names, lambda j, k, n: report(number, j, k, n))
+
+    workers = max(1, min(len(numbers), numba.get_num_threads()))
+    with ThreadPoolExecutor(workers, thread_name_prefix="accplat-car") as pool:
+        done = list(pool.map(one, numbers))
+    per_car, runs = [], 0
+    for number, (fits, why, n) in zip(numbers, done):
         v = tr.vehicles[tr.index(number)]
+        if why:
+            left_out.append(dict(number=number, label=v.label, why=why))
+            continue
+        runs += n
         per_car.append(dict(number=number, label=v.label, **fits[0], fits=fits))
     if not per_car:
         why = "; ".join(f"{c['number']}: {c['why']}" for c in left_out) or "no cars"
@@ -203,7 +227,8 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
                              mean_speed=f["mean_speed"],
                              **{f"p_{n}": f["parameters"].get(n, np.nan) for n in params}))
     table = pd.DataFrame(rows, columns=list(COLUMNS) + [f"p_{n}" for n in params])
-    progress(total * 1000, total * 1000)
+    total = 1000 * len(numbers) * len(names)
+    progress(total, total)
     info = dict(trace_sha256=tr.sha256, format=tr.format, laws=list(names), ranked_by=ranked_by(exp),
                 objective=exp.sweep.objective, cars=per_car, left_out=left_out, kernel_runs=runs,
                 seconds=time.perf_counter() - start)
