@@ -175,12 +175,13 @@ def test_a_wrong_middle_car_makes_every_car_behind_it_differ(tmp_path, platoon):
 
 
 def test_t_start_is_the_first_sample_where_every_car_has_its_data(tmp_path, platoon):
-    """Car 2's gap is missing before 5 s and car 3's whole record before 7.3 s: the replay starts at 7.3 s, from
-    the recorded state there; with every car instantaneous (no lag, no delay: the state is the recorded gap and
-    speed) it is then exact again. A start at a sample where a car had no gap (5 s, or 0) would start from NaN."""
+    """Car 3's whole record is missing before 5 s and car 2's gap (its speed recorded) before 7.3 s: the replay
+    starts at 7.3 s, from the recorded state there; with every car instantaneous (no lag, no delay: the state is
+    the recorded gap and speed) it is then exact again. A start where every speed but not every gap is there (5 s,
+    the mutant replay-t-start-ignores-gaps) would start car 2 from no gap."""
     ms = [dataclasses.replace(m, tau=0.0, td=0.0, model="simple") for m in models()]
     plat = naive_platoon(ms)
-    rep = replay_of(tmp_path, plat, ms, missing={2: ("gap", 5.0), 3: ("speed", 7.3)})
+    rep = replay_of(tmp_path, plat, ms, missing={3: ("speed", 5.0), 2: ("gap", 7.3)})
     assert rep.report["t_start"] == pytest.approx(7.3)
     assert rep.series["time"][0] == pytest.approx(7.3)
     for car in rep.report["vehicles"]:
