@@ -253,13 +253,20 @@ SetOption = Annotated[Optional[list[str]], typer.Option(
 def list_cmd():
     """List the experiments, shipped with accplat and in ./experiments (or $ACCPLAT_EXPERIMENTS), with where
     each comes from; a user file that replaces a shipped one of the same name says so."""
+    import tomllib
+
     from . import catalog
-    from .config import load
+    from .config import NeedsData, load
 
     for entry in catalog.entries().values():
-        exp = load(entry.path, entry.name)
         note = f"  [{entry.path} replaces the shipped {entry.name}]" if entry.shadows else ""
-        typer.echo(f"{entry.name:12s} {exp.kind:20s} {entry.origin:8s} {exp.title}{note}")
+        try:
+            exp = load(entry.path, entry.name)
+            kind, title = exp.kind, exp.title
+        except NeedsData as e:  # its measured file is not here: the file's own words, and how to get the data
+            raw = tomllib.loads(entry.path.read_text(encoding="utf-8"))
+            kind, title, note = str(raw.get("kind", "")), str(raw.get("title", "")), f"  [{e}]{note}"
+        typer.echo(f"{entry.name:12s} {kind:20s} {entry.origin:8s} {title}{note}")
     shipped, user = catalog.folders()
     typer.echo(f"shipped: {shipped}")
     if user is not None:
@@ -372,10 +379,17 @@ def reproduce(force: Annotated[bool, typer.Option(
 
     from . import experiments
 
+    from .config import NeedsData
+
     start = time.perf_counter()
     done = []
     for name in experiments.reproduce_order(experiments.available()):
-        exp, result = _run_one(name, [], force)
+        try:
+            exp, result = _run_one(name, [], force)
+        except NeedsData as e:  # a measured file not here: said, in the manifest too, and the others still built
+            typer.echo(f"{name}: {e}")
+            done.append((name, e, None))
+            continue
         _report(name, result)
         figure = None
         if experiments.has_figure(exp):
@@ -384,7 +398,8 @@ def reproduce(force: Annotated[bool, typer.Option(
         done.append((exp, result, figure))
     # the verdicts once every table is in, so that a claim that compares with another experiment's table (ext14b
     # with ext14a's, which comes after it by name) finds it
-    entries = [experiments.manifest_entry(exp, result, figure) for exp, result, figure in done]
+    entries = [experiments.needs_data_entry(exp, result) if isinstance(result, NeedsData) else
+               experiments.manifest_entry(exp, result, figure) for exp, result, figure in done]
     path = experiments.write_manifest(STATE["results"], entries)
     typer.echo(f"reproduce: done in {time.perf_counter() - start:.1f} s; manifest -> {path}")
 
@@ -1037,3 +1052,8 @@ app.command("closed-ring")(user_errors(_closed_ring))
 from .cli_replay import replay as _replay  # noqa: E402  (a measured platoon replayed from its fits)
 
 app.command("replay")(user_errors(_replay))
+
+
+from . import cli_transfer  # noqa: E402
+
+app.command("transfer")(user_errors(cli_transfer.transfer))

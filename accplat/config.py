@@ -27,6 +27,20 @@ class ConfigError(ValueError):
     """A user mistake in a config, an option or an override. Its message is one line."""
 
 
+class NeedsData(ConfigError):
+    """An experiment reads a measured file that the data directory does not hold (accplat.data): not a mistake but
+    a file to fetch; `reproduce`, `status` and the report say so and go on. Its message is one line, the command
+    that fetches the dataset."""
+
+    def __init__(self, message: str, dataset: str):
+        super().__init__(message)
+        self.dataset = dataset
+
+
+# A kind's trace given as `data:<dataset>/<file>` is looked up in the data directory (accplat.data.data_dir).
+DATA_PREFIX = "data:"
+
+
 def number(default, *, gt=None, ge=None, le=None, lt=None, doc=""):
     """A float field with its allowed range (bounds are inclusive for ge/le, strict for gt/lt)."""
     return field(default=default, metadata=dict(kind="float", gt=gt, ge=ge, le=le, lt=lt, doc=doc))
@@ -711,13 +725,32 @@ def _resolve_sweep_trace(sweep, base_dir: Path | None):
     taken from the experiment file's folder) and its content hash, which keys the table instead of the path."""
     if not getattr(sweep, "trace", ""):
         return sweep, ""
-    path = Path(sweep.trace)
+    if sweep.trace.startswith(DATA_PREFIX):
+        path = _data_file(sweep.trace[len(DATA_PREFIX):])
+    else:
+        path = Path(sweep.trace)
     if base_dir is not None and not path.is_absolute():
         path = base_dir / path
     from .traces import content_sha256  # a folder (ARED) or a .gz: the hash of what the reader reads
 
     sha = content_sha256(path, f"sweep.trace = {sweep.trace!r}")
     return dataclasses.replace(sweep, trace=str(path.resolve())), sha
+
+
+def _data_file(name: str) -> Path:
+    """`<dataset>/<file>` in the data directory (a .gz copy too), or NeedsData naming the command that fetches the
+    dataset (an unknown dataset is a ConfigError)."""
+    from . import data
+
+    dataset = name.split("/")[0]
+    if dataset not in data.CATALOGUE:
+        raise ConfigError(f"sweep.trace = {DATA_PREFIX}{name!r}: unknown dataset {dataset!r}; the catalogue has "
+                          f"{', '.join(data.CATALOGUE)} (`accplat data list`)")
+    root = data.data_dir()
+    for path in (root / name, root / f"{name}.gz"):
+        if path.exists():
+            return path.resolve()
+    raise NeedsData(data.needs_data(dataset), dataset)
 
 
 def file_sha256(path: Path, where: str) -> str:

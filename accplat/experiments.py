@@ -331,6 +331,25 @@ def manifest_entry(exp: Experiment, result: RunResult, figure: Path | None) -> d
                 environment=meta.get("environment"))  # the table's own (None for tables from before it was stored)
 
 
+def needs_data_entry(name: str, missing: config.NeedsData) -> dict:
+    """The manifest's line of an experiment whose measured file is not in the data directory: no table, its claim
+    open, the evidence the command that fetches the data."""
+    return dict(name=name, title=catalog_title(name), kind=None, hash=None, table=None, table_sha256=None,
+                data_sha256=None, recording=None, figure=None, wall_s=None, kernel_runs=None,
+                needs_data=missing.dataset, claim=dict(claim="(measured data: not in the data directory here)",
+                                                       holds=None, evidence=str(missing)))
+
+
+def catalog_title(name: str) -> str:
+    """An experiment file's title, read without resolving it (its trace may not be here)."""
+    import tomllib
+
+    try:
+        return str(tomllib.loads(catalog.find(name).path.read_text(encoding="utf-8")).get("title", ""))
+    except (OSError, ValueError):
+        return ""
+
+
 def write_manifest(results_dir: Path, entries: list[dict]) -> Path:
     """results/manifest.json, written atomically."""
     path = results_dir / "manifest.json"

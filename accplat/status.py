@@ -11,6 +11,8 @@ For every experiment file, the table its config would have today (resolved, hash
     missing  no table of the experiment is stored
     corrupt  the table is stored but fails its checks
     invalid  the experiment file itself does not load (the reason is given)
+    needs data  the experiment reads a measured file that the data directory does not hold (the command that
+             fetches it is given); nothing can be current until it is fetched
 
 For a current table it also says whether its figure (results/figures/<name>.png) and its recording
 (<hash>.rrd beside the table) are missing, current (made from this table by today's view code:
@@ -23,7 +25,7 @@ import json
 from pathlib import Path
 
 from . import experiments, store
-from .config import ConfigError
+from .config import ConfigError, NeedsData
 
 PRESENTATION = ("name", "title", "caption")  # in the stored config, not in the hash (config.numeric_dict)
 
@@ -92,6 +94,8 @@ def experiment_status(name: str, results_dir: Path, directory: Path | None = Non
     record = dict(name=name, state=None, table=None, detail=None, changes=[], figure=None, recording=None)
     try:
         exp = experiments.load_experiment(name, directory=directory)
+    except NeedsData as e:
+        return dict(record, state="needs data", detail=str(e))
     except ConfigError as e:
         return dict(record, state="invalid", detail=str(e))
     handle = experiments.Stored(exp, results_dir, remember=False)
@@ -133,7 +137,7 @@ def format_status(records: list[dict]) -> str:
     lines = []
     for r in records:
         head = f"{r['name']:12s} {r['state']:8s}"
-        if r["state"] in ("corrupt", "invalid", "stale") and r["detail"]:
+        if r["state"] in ("corrupt", "invalid", "stale", "needs data") and r["detail"]:
             head += f" {r['detail']}"
         lines.append(head.rstrip())
         lines.extend(f"{'':12s}   changed: {c}" for c in r["changes"])

@@ -155,6 +155,12 @@ def test_every_shipped_experiment_round_trips_through_its_stored_form():
 
     from accplat import experiments
 
+    loaded = 0
     for name in experiments.available():
-        exp = experiments.load_experiment(name)
+        try:
+            exp = experiments.load_experiment(name)
+        except config.NeedsData:  # a measured file not in the data directory here (tests/test_data.py)
+            continue
         assert config.from_dict(json.loads(json.dumps(exp.to_dict()))) == exp, name
+        loaded += 1
+    assert loaded >= 36

@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import pytest
+
 from accplat import claims, config, experiments, report
 
 README = Path(__file__).resolve().parents[2] / "README.md"
@@ -10,7 +12,10 @@ README = Path(__file__).resolve().parents[2] / "README.md"
 def test_readme_verdicts_match_the_shipped_experiments(figure_table):
     entries = []
     for name in experiments.reproduce_order(experiments.available()):  # the manifest's order
-        table, meta, _ = figure_table(name)
+        try:
+            table, meta, _ = figure_table(name)
+        except config.NeedsData as e:  # the README states the verdicts on the measured data too
+            pytest.skip(f"{name}: {e}")
         others = {ref: figure_table(ref)[:2] for ref in claims.REFERENCES.get(name, ())}  # as the manifest does
         entries.append(dict(name=name, claim=claims.verdict(name, config.from_dict(meta["config"]), table, meta,
                                                             others)))
