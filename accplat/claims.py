@@ -727,3 +727,29 @@ def _ext17(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
 CLAIMS.update(ext16_idm=_ext16_idm, ext16_davis=_ext16_misfit, ext16_cacc=_ext16_misfit, ext16_ovm=_ext16_misfit,
               ext17=_ext17)
 REFERENCES["ext16_idm"] = tuple(EXT16_OTHERS)
+
+
+# --- ext18-ext20: measured platoons (docs/platoons.md) -----------------------------------------------------------
+
+
+def _verdicts(cars: list[dict]) -> dict:
+    """How many cars' best-ranked fits the data find string stable, unstable, or leave undetermined."""
+    words = [{True: "stable", False: "unstable"}.get(c["string_stable"], str(c["string_stable"])) for c in cars]
+    return {w: words.count(w) for w in ("stable", "unstable", "undetermined", "None") if words.count(w)}
+
+
+def _ext18(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext18: the field's finding that commercial ACC is string unstable (Gunter et al. 2021, seven of seven cars),
+    tested car by car on the fits the data decide; open where the data decide none."""
+    counts = _verdicts(meta["cars"])
+    decided = counts.get("stable", 0) + counts.get("unstable", 0)
+    each = "; ".join(f"car {c['number']} {c['label']}: {c['law']} {c['string_stable']} (peak gain "
+                     f"{c['peak_gain']:.3f})" for c in meta["cars"])
+    return dict(claim="commercial ACC cars are string unstable (Gunter et al. 2021): no car's fit that the data "
+                      "decide is string stable",
+                holds=None if decided == 0 else counts.get("stable", 0) == 0,
+                evidence=f"{', '.join(f'{n} {w}' for w, n in counts.items())} of {len(meta['cars'])} cars, laws "
+                         f"ranked by the {meta['ranked_by']}: {each}")
+
+
+CLAIMS.update(ext18_short=_ext18, ext18_medium=_ext18, ext18_long=_ext18)
