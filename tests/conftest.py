@@ -8,6 +8,15 @@ sys.path.insert(0, str(Path(__file__).parent))  # for `import naive`
 
 REPO = Path(__file__).resolve().parent.parent
 
+# The experiments on measured data (sweep.trace = "data:...") read the data directory: where ACCPLAT_DATA is unset,
+# the tests use the one tests/realdata.py finds (the shared copy beside the project), so that they and the datasets'
+# own tests agree on whether the data are here; without it those experiments skip, saying how to get the data.
+if not os.environ.get("ACCPLAT_DATA"):
+    import realdata
+
+    if realdata.root().is_dir():
+        os.environ["ACCPLAT_DATA"] = str(realdata.root())
+
 
 @pytest.fixture
 def results_dir(tmp_path):
@@ -29,13 +38,17 @@ def shipped_results(tmp_path_factory):
 def stored(shipped_results):
     """stored(name): the (table, meta) of a shipped experiment, run once per session through the package's API
     into `shipped_results`; a fresh copy each call, so that a test doctors its own."""
-    from accplat import experiments, store
+    from accplat import config, experiments, store
 
     cache = {}
 
     def get(name):
         if name not in cache:
-            res = experiments.run(experiments.load_experiment(name), shipped_results)
+            try:
+                exp = experiments.load_experiment(name)
+            except config.NeedsData as e:
+                pytest.skip(f"{name}: {e}")
+            res = experiments.run(exp, shipped_results)
             cache[name] = store.read_table(res.path)
         t, meta = cache[name]
         return t.copy(), dict(meta)

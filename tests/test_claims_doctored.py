@@ -741,3 +741,50 @@ def test_ext17_a_parameter_outside_its_range_fails(stored):
     t, meta = deep(stored, "ext17")
     meta["parameters"]["T"] = meta["bounds"]["T"][1] + 0.01
     assert_fails("ext17", t, meta)
+
+
+# --- ext18: measured platoons; no car that the data decide is string stable --------------------------------------
+
+def _ext18_as_found(stored, name):
+    """The verdict on the real table: holds where no decided car is stable, open where none is decided."""
+    t, meta = stored(name)
+    decided = [c for c in meta["cars"] if c["string_stable"] in (True, False)]
+    assert holds(name, t, meta)[0] is (None if not decided else not any(c["string_stable"] is True for c in decided))
+
+
+def _ext18_decided_stable(stored, name):
+    """One car's fit doctored to a decided 'string stable'."""
+    t, meta = deep(stored, name)
+    meta["cars"][-1]["string_stable"] = True
+    assert_fails(name, t, meta)
+
+
+def test_ext18_short_holds(stored):
+    _ext18_as_found(stored, "ext18_short")
+
+
+def test_ext18_short_a_car_decided_stable_fails(stored):
+    _ext18_decided_stable(stored, "ext18_short")
+
+
+def test_ext18_medium_holds(stored):
+    _ext18_as_found(stored, "ext18_medium")
+
+
+def test_ext18_medium_a_car_decided_stable_fails(stored):
+    _ext18_decided_stable(stored, "ext18_medium")
+
+
+def test_ext18_long_holds(stored):
+    _ext18_as_found(stored, "ext18_long")
+
+
+def test_ext18_long_a_car_decided_stable_fails(stored):
+    _ext18_decided_stable(stored, "ext18_long")
+
+
+def test_ext18_nothing_decided_is_open(stored):
+    t, meta = deep(stored, "ext18_short")
+    for car in meta["cars"]:
+        car["string_stable"] = "undetermined"
+    assert holds("ext18_short", t, meta)[0] is None

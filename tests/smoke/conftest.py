@@ -13,7 +13,10 @@ def figure_table(shipped_results):
     def get(name, *overrides):
         key = (name, overrides)
         if key not in cache:
-            exp = experiments.load_experiment(name, list(overrides))
+            try:
+                exp = experiments.load_experiment(name, list(overrides))
+            except config.NeedsData as e:  # a measured file not in the data directory here
+                pytest.skip(f"{name}: {e}")
             res = experiments.run(exp, results)
             cache[key] = (*store.read_table(res.path), experiments.plot(exp, results)[0])
         return cache[key]
