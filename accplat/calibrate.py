@@ -23,6 +23,7 @@ On a ring there is no trace: the same search minimises the distance of the ring'
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -219,8 +220,13 @@ def parse_bounds(text: str, names: tuple[str, ...], law: str = "") -> dict[str, 
 
 
 def candidate(model: Model, names: tuple[str, ...], x, dt: float) -> Model:
-    """The model with the fitted parameters set to x (a lag below dt taken as dt, as a sweep takes it)."""
-    return replace(model, **{n: legal_value(n, float(value), dt) for n, value in zip(names, x)})
+    """The model with the fitted parameters set to x (a lag below dt taken as dt, as a sweep takes it). A copy with
+    those fields set: equal to dataclasses.replace's, which runs Model's __init__ over all its fields (Model has
+    no __post_init__ to run) and cost a tenth of a fit, once per candidate."""
+    out = copy.copy(model)
+    for n, value in zip(names, x):
+        object.__setattr__(out, n, legal_value(n, float(value), dt))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- the search

@@ -122,3 +122,16 @@ def test_chromium_shows_the_summary_and_every_figure(results, tmp_path):
         colour = tuple(int(report.BADGE[holds][1][i:i + 2], 16) for i in (1, 3, 5))
         rows = close_to(top, colour, tol=6).sum(axis=1) > 30
         assert bands(rows) == HOLDS.count(holds) + (HOLDS[0] is holds), holds
+
+
+def test_an_experiment_that_needs_data_is_listed_with_the_fetch_command(results):
+    from accplat import experiments
+    from accplat.config import NeedsData
+
+    res, entries = results
+    missing = experiments.needs_data_entry("ext18_short", NeedsData("needs data: accplat data fetch x", "x"))
+    assert missing["title"].startswith("ext18 (short setting)")  # read from the file without resolving it
+    (res / "manifest.json").write_text(json.dumps({"experiments": entries + [missing]}))
+    page = report.write_report(res, screenshots=False).read_text()
+    assert "ext18_short" in page and "needs data: accplat data fetch x" in page
+    assert "2 claims hold, 1 do not, 2 open" in page
