@@ -32,10 +32,10 @@ import numpy as np
 
 from .config import ConfigError
 
-# The Welch segment [s]. 40 s gives a resolution of 0.025 Hz, fine enough to resolve the low-frequency peak of a
-# commercial ACC's |G| (Gunter et al. 2021 find it below about 0.1 Hz; linear_acc's default gains put it at 0.07 Hz
-# with a half-power width of about 0.05 Hz), and a 130 s record at 10 Hz (OpenACC's dynamic_part12) holds 5
-# segments at 50 % overlap: the brief's "at least about 4". Longer segments resolve more finely and average fewer.
+# The Welch segment [s]. 40 s gives a resolution of 0.025 Hz, fine enough to resolve the low-frequency peak of an
+# ACC's |G| (linear_acc at Milanes and Shladover's gains peaks at 0.07 Hz with a half-power width of about 0.05 Hz),
+# and a 130 s record at 10 Hz (OpenACC's dynamic_part12) still holds 5 segments at 50 % overlap (MIN_SEGMENTS).
+# Longer segments resolve more finely and average fewer.
 SEGMENT = 40.0
 # The allowed --segment [s]: from 10 s (0.1 Hz: still five frequencies up to F_MAX) to 600 s; and a trace's
 # stretch must hold MIN_SEGMENTS of it.
@@ -60,7 +60,8 @@ COHERENCE_MIN = 0.5
 # ... and where an independent follower's speed would reach the coherence there with at most this probability (at
 # that frequency): the threshold 1 - FALSE_KEEP^(1 / (n_d - 1)) (Carter, Knapp and Nuttall 1973: the estimate of
 # two independent Gaussian signals' coherence from n_d segments has P(gamma_hat^2 >= c) = (1 - c)^(n_d - 1)). At
-# n_d = 4.8 (a 130 s record) it is 0.70: the fixed 0.5 would keep an unrelated frequency one time in five.
+# n_d = 4.8 (a 130 s record) it is 0.70: the fixed 0.5 would keep an unrelated frequency one time in five. From
+# n_d = 7.6 up the fixed 0.5 is the higher.
 FALSE_KEEP = 0.01
 # ... and where the leader's speed spectrum is at least this many times its floor. If the floor is the leader's
 # measurement noise N (white), S_ll >= 10 N bounds the bias of H1, |H1| = |G| / (1 + N / S), to at most 10 % low.
@@ -68,7 +69,7 @@ LEADER_FLOOR = 10.0
 # The floor: the median of S_ll over the frequencies above this share of the Nyquist frequency, far above any
 # vehicle's speed response (a car's acceleration bandwidth is below 1 Hz), so what is left there is noise.
 FLOOR_FROM = 0.5
-# The highest frequency kept [Hz]: ACC amplification is reported below it (Li et al.; Gunter et al. 2021), and in
+# The highest frequency kept [Hz]: ACC amplification is reported below it (Li et al.), and in
 # these records the leader's excitation above it is negligible.
 F_MAX = 0.5
 # The verdict's multiple of gain_error: a gain significantly above 1 at some kept frequency amplifies. eq. 9.90 is a
