@@ -435,3 +435,31 @@ def test_off_grid_samples_are_refused(tmp_path):
         tf.analyse(tr.read(path))
     r = invoke("--results-dir", tmp_path, "transfer", path)
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and "uniform grid" in r.output
+
+
+def test_noise_in_the_leaders_speed_biases_h1_low():
+    """White noise of PSD N on the leader's record (the follower responds to the true speed): H1 estimates
+    |G| S / (S + N), not |G| (docs/transfer.md): below the true |G| by more than 3 gain_errors at every frequency up
+    to 0.3 Hz (where the leader's spectrum S is flat), and |G_hat| / |G| averaged over them is S / (S + N) within 3
+    standard errors of that mean (from the frequencies' own scatter: a frequency's ratio varies with the realised
+    leader spectrum, which gain_error, conditional on the leader, does not cover). The leader floor sees it:
+    S_ll < 10 N everywhere, so nothing is kept and the verdict is undetermined, where H1 alone would understate the
+    amplification by a third."""
+    lead, follow = simulate_pair(12000, seed=9, noise=0.2)
+    sigma = 1.5
+    noisy = lead + sigma * np.random.default_rng(10).standard_normal(lead.size)
+    nperseg = tf.nperseg_of(tf.SEGMENT, FS)
+    s = tf.spectra(noisy, follow, FS, nperseg)
+    n_d = tf.effective_segments(tf.segment_count(noisy.size, nperseg), nperseg)
+    f = s["f"][(s["f"] > 0) & (s["f"] <= 0.3)]
+    at = np.isin(s["f"], f)
+    g = np.abs(s["H1"][at])
+    err = tf.gain_error(g, s["coherence"][at], n_d)
+    S, N = leader_psd(f), 2 * sigma ** 2 / FS
+    assert np.ptp(S) / S.mean() < 0.01  # flat: one S / (S + N) for all of them
+    ratio = g / exact_gain(f, **AMPLIFYING)
+    expect = S.mean() / (S.mean() + N)
+    assert abs(ratio.mean() - expect) <= 3 * ratio.std(ddof=1) / math.sqrt(ratio.size)
+    assert np.all(exact_gain(f, **AMPLIFYING) - g > 3 * err)
+    est = tf.estimate(noisy, follow, FS, nperseg)
+    assert est["kept_hz"] == [] and est["amplifies"] == "undetermined"
