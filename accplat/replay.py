@@ -314,8 +314,8 @@ def growth(values: list[float | None]) -> dict:
 @dataclass(frozen=True)
 class Replay:
     """A replay's report (what `accplat replay --json` prints, less the output paths) and its series at the
-    scored samples: time (K,), recorded speed (K, n + 1: the first vehicle first), gap (K, n) and acceleration
-    (K, n + 1), replayed gap, speed and acceleration (K, n)."""
+    scored samples: time (K,), the vehicles' numbers (n + 1, the first vehicle first), recorded speed (K, n + 1)
+    and gap (K, n), replayed gap, speed and acceleration (K, n), the open loop's speed (K, n)."""
 
     report: dict
     series: dict
@@ -353,11 +353,10 @@ def replay(trace: traces.Trace, fit: dict, fit_path: Path, file: str = "FILE") -
         growth={q: growth([v[q] for v in vehicles]) for q in ("rmse_speed", "rmse_gap", "open_loop_rmse_speed",
                                                               "open_loop_rmse_gap")},
         collision=collision, seconds=seconds)
-    accel = traces.accelerations(trace)[s.samples][:, s.chain]
     series = dict(time=trace.time[s.samples], numbers=np.array([lead.number] + s.numbers),
                   speed_recorded=trace.speed[s.samples][:, s.chain], gap_recorded=s.gap[s.samples],
-                  accel_recorded=accel, speed_replayed=closed["v"], gap_replayed=closed["H"],
-                  accel_replayed=closed["a"], speed_open_loop=opened["v"])
+                  speed_replayed=closed["v"], gap_replayed=closed["H"], accel_replayed=closed["a"],
+                  speed_open_loop=opened["v"])
     return Replay(report, series, s)
 
 

@@ -37,8 +37,13 @@ from .recording import (APPLICATION_ID, LEADER_RGB, MARKER_RGB, PROPERTY, _box_l
 from .store import atomic_write_bytes
 
 LANES = ("recorded", "replayed")
-# The replayed lane's centre below the recorded one's, in lane widths w (Rerun's 2D view has +y down).
-LANE_STEP = 3.0
+# The replayed lane's centre below the recorded one's, in lane widths w (Rerun's 2D view has +y down): the two
+# lanes' edges (at +-w) and the boxes' number labels below them stay clear of each other.
+LANE_STEP = 4.0
+# A vehicle's colour in the speed plot, the same for its recorded (thin) and replayed (broad) series: matplotlib's
+# tab10, as the figure colours the followers.
+TAB10_RGB = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+             (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
 
 
 def fronts(gap: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -96,15 +101,18 @@ def blueprint(t0: float, t1: float, x_range, y_range):
 
 def lanes(rep) -> dict:
     """Per lane: the samples drawn (times), the followers' fronts and accelerations there; and the geometry."""
+    from . import traces
+
     s, r = rep.series, rep.report
     t = s["time"]
     st = rep.setup
     tr = st.trace
+    accel = traces.accelerations(tr)[st.samples][:, st.chain[1:]]  # here only: scipy.signal loads slowly
     lengths = np.array([tr.vehicles[st.chain[k]].length if tr.vehicles[st.chain[k]].length is not None else m.D
                         for k, m in enumerate(st.models)], dtype=np.float64)  # the car ahead of each follower
     drawn = np.all(np.isfinite(s["gap_replayed"]), axis=1)
     out = {"recorded": dict(t=t, x=fronts(bridged(s["gap_recorded"], t), lengths),
-                            a=np.nan_to_num(s["accel_recorded"][:, 1:])),
+                            a=np.nan_to_num(accel)),
            "replayed": dict(t=t[drawn], x=fronts(s["gap_replayed"][drawn], lengths),
                             a=np.nan_to_num(s["accel_replayed"][drawn]))}
     D = float(st.models[0].D)
@@ -142,16 +150,17 @@ def _send_lanes(rec, rep, geo: dict) -> None:
     edges = [[[x_lo, y0], [x_hi, y0]] for k in range(len(LANES)) for y0 in (k * LANE_STEP * w - w,
                                                                              k * LANE_STEP * w + w)]
     rec.log("road/lanes", rr.LineStrips2D(edges, colors=[(90, 90, 90)], draw_order=5.0), static=True, strict=True)
-    rec.log("road/names", rr.Points2D([[x_lo, k * LANE_STEP * w - 1.6 * w] for k in range(len(LANES))],
+    name_x = x_lo + 0.04 * (x_hi - x_lo)  # inside the view: a label is centred on its point
+    rec.log("road/names", rr.Points2D([[name_x, k * LANE_STEP * w - 1.6 * w] for k in range(len(LANES))],
                                       colors=[(220, 220, 220)], radii=[rr.Radius.ui_points(0.5)], labels=list(LANES),
                                       show_labels=True), static=True, strict=True)
     steps = np.linspace(-a_max, a_max, 9)
     kw = (x_hi - x_lo) / 3 / steps.size
     kr = 0.3 * min(kw, w)
-    kx = x_lo + (np.arange(steps.size) + 0.5) * kw
+    kx = name_x + (np.arange(steps.size) + 0.5) * kw  # from where the names start: its end labels stay in view
     labels = [f"{v:+.3g} m/s²" if i in (0, steps.size - 1) else "a = 0" if i == steps.size // 2 else ""
               for i, v in enumerate(steps)]
-    rec.log("road/key", rr.Boxes2D(centers=np.column_stack([kx, np.full(steps.size, (LANE_STEP + 2) * w)]),
+    rec.log("road/key", rr.Boxes2D(centers=np.column_stack([kx, np.full(steps.size, (LANE_STEP + 3) * w)]),
                                    half_sizes=[[kw / 2 - kr, w / 2 - kr]] * steps.size, radii=[kr] * steps.size,
                                    colors=acceleration_colors(steps, a_max), labels=labels, show_labels=True),
             static=True, strict=True)
@@ -181,7 +190,7 @@ def _write(tmp: Path, rep, config: dict, key: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error", category=RerunWarning)  # bad data must fail the write, not vanish
         rec.save(tmp, default_blueprint=blueprint(float(t[0]), float(t[-1]), geo["g"]["x_range"],
-                                                  (-2.0 * geo["g"]["w"], (LANE_STEP + 3.5) * geo["g"]["w"])))
+                                                  (-2.5 * geo["g"]["w"], (LANE_STEP + 4.5) * geo["g"]["w"])))
         try:
             rec.send_recording_name(f"replay {Path(r['trace']).name}")
             rec.send_property(PROPERTY, rr.AnyValues(
@@ -189,14 +198,16 @@ def _write(tmp: Path, rep, config: dict, key: str) -> None:
                 runs=json.dumps([{"label": lane, "entity": lane} for lane in LANES]),
                 replay=json.dumps(r)))
             n = len(names) - 1
-            _send_series(rec, "recorded/velocity", t, s["speed_recorded"], [f"{x} recorded" for x in names],
-                         rr.SeriesLines(names=[f"{x} recorded" for x in names], widths=[0.7] * (n + 1)))
-            _send_series(rec, "replayed/velocity", t, s["speed_replayed"], [f"{x} replayed" for x in names[1:]],
-                         rr.SeriesLines(names=[f"{x} replayed" for x in names[1:]], widths=[2.0] * n))
+            rgb = [(200, 200, 200)] + [TAB10_RGB[i % len(TAB10_RGB)] for i in range(n)]  # the first vehicle gray
+            _send_series(rec, "recorded/velocity", t, s["speed_recorded"], [], rr.SeriesLines(
+                names=[f"{x} recorded" for x in names], colors=rgb, widths=[0.7] * (n + 1)))
+            _send_series(rec, "replayed/velocity", t, s["speed_replayed"], [], rr.SeriesLines(
+                names=[f"{x} replayed" for x in names[1:]], colors=rgb[1:], widths=[2.5] * n))
             _send_series(rec, "recorded/headway", t, s["gap_recorded"], [f"{x} recorded" for x in names[1:]])
             _send_series(rec, "replayed/headway", t, s["gap_replayed"], [f"{x} replayed" for x in names[1:]])
-            _send_series(rec, "error/velocity", t, s["speed_replayed"] - s["speed_recorded"][:, 1:], names[1:])
-            _send_series(rec, "error/headway", t, s["gap_replayed"] - s["gap_recorded"], names[1:])
+            for q, err in (("velocity", s["speed_replayed"] - s["speed_recorded"][:, 1:]),
+                           ("headway", s["gap_replayed"] - s["gap_recorded"])):
+                _send_series(rec, f"error/{q}", t, err, [], rr.SeriesLines(names=names[1:], colors=rgb[1:]))
             _send_lanes(rec, rep, geo)
             rec.log("about", rr.TextDocument(about_markdown(r), media_type=rr.MediaType.MARKDOWN), static=True,
                     strict=True)

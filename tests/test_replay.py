@@ -234,20 +234,31 @@ def files(tmp_path, platoon):
     return path, fit_path, results, invoke
 
 
-def test_the_command_prints_json_and_writes_the_figure_and_the_recording(files):
-    """--json: the report's keys; the figure and the recording under the results directory by default; the
-    recording holds both trees, replayed speeds equal to the report's series, and the road view's two lanes."""
+def test_the_command_prints_json_and_writes_the_figure(files):
+    """--json: the report's keys, the figure under the results directory by default, no recording with
+    --no-record."""
     path, fit_path, results, invoke = files
-    r = invoke(path, "--fit", fit_path, "--json")
+    r = invoke(path, "--fit", fit_path, "--json", "--no-record")
     assert r.exit_code == 0, r.output
     out = json.loads(r.output)
     for key in ("t_start", "t_end", "vehicles", "collision", "seconds", "growth", "figure", "recording"):
         assert key in out
     assert [v["number"] for v in out["vehicles"]] == [1, 2, 3, 4]
-    assert out["figure"] == str(results / "figures" / "replay-platoon.png")
-    assert out["recording"] == str(results / "figures" / "replay-platoon.rrd")
-    rrd = results / "figures" / "replay-platoon.rrd"
+    assert out["figure"] == str(results / "figures" / "replay-platoon.png") and out["recording"] is None
     assert (results / "figures" / "replay-platoon.png").stat().st_size > 10000
+    assert [p.name for p in (results / "figures").iterdir()] == ["replay-platoon.png"]  # no temp left, no .rrd
+
+
+@pytest.mark.slow
+def test_the_recording_holds_both_platoons(files):
+    """The recording, by default beside the figure: both trees, the replayed speeds equal to the naive platoon's,
+    the recorded ones the trace's, the property naming the two trees and holding the report (about 8 s here, most
+    of it importing rerun and scipy.signal)."""
+    path, fit_path, results, invoke = files
+    r = invoke(path, "--fit", fit_path, "--json")
+    assert r.exit_code == 0, r.output
+    rrd = results / "figures" / "replay-platoon.rrd"
+    assert json.loads(r.output)["recording"] == str(rrd)
     t, got = recording.read_series(rrd, "replayed/velocity")
     _, rec = recording.read_series(rrd, "recorded/velocity")
     v_lead, _, v = naive_platoon(models())
@@ -255,10 +266,12 @@ def test_the_command_prints_json_and_writes_the_figure_and_the_recording(files):
     np.testing.assert_allclose(t, rows * DT, atol=1e-9)
     np.testing.assert_allclose(got, v[rows], atol=ATOL_SPEED)
     np.testing.assert_allclose(rec, np.c_[v_lead, v][rows], atol=1e-12)
+    _, err = recording.read_series(rrd, "error/velocity")
+    assert np.max(np.abs(err)) < ATOL_SPEED
     props = recording.read_properties(rrd)
     assert [run["label"] for run in props["runs"]] == ["recorded", "replayed"]
     assert json.loads(props["replay"])["t_start"] == 0.0
-    assert not [p for p in (results / "figures").iterdir() if p.name.startswith(".")]  # no temp left
+    assert sorted(p.name for p in (results / "figures").iterdir()) == ["replay-platoon.png", "replay-platoon.rrd"]
 
 
 def test_the_road_view_puts_both_platoons_side_by_side(files, tmp_path):
