@@ -739,17 +739,45 @@ def _verdicts(cars: list[dict]) -> dict:
 
 
 def _ext18(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
-    """ext18: the field's finding that commercial ACC is string unstable (Gunter et al. 2021, seven of seven cars),
-    tested car by car on the fits the data decide; open where the data decide none."""
+    """ext18: the field's findings that commercial ACC is string unstable (Gunter et al. 2021, seven of seven cars)
+    and amplifies below 0.5 Hz (Li et al., from empirical transfer functions), tested car by car: by the fits the
+    data decide, and by each car's empirical transfer from its recorded leader; open where neither decides."""
     counts = _verdicts(meta["cars"])
-    decided = counts.get("stable", 0) + counts.get("unstable", 0)
+    data = [str((c.get("data") or {}).get("amplifies", "undetermined")).lower() for c in meta["cars"]]
+    decided = counts.get("stable", 0) + counts.get("unstable", 0) + data.count("true") + data.count("false")
+    stable = counts.get("stable", 0) + data.count("false")
     each = "; ".join(f"car {c['number']} {c['label']}: {c['law']} {c['string_stable']} (peak gain "
-                     f"{c['peak_gain']:.3f})" for c in meta["cars"])
-    return dict(claim="commercial ACC cars are string unstable (Gunter et al. 2021): no car's fit that the data "
-                      "decide is string stable",
-                holds=None if decided == 0 else counts.get("stable", 0) == 0,
-                evidence=f"{', '.join(f'{n} {w}' for w, n in counts.items())} of {len(meta['cars'])} cars, laws "
-                         f"ranked by the {meta['ranked_by']}: {each}")
+                     f"{c['peak_gain']:.3f}), data {d}" for c, d in zip(meta["cars"], data))
+    return dict(claim="commercial ACC cars are string unstable (Gunter et al. 2021) and amplify below 0.5 Hz (Li et "
+                      "al.): no car is found stable, by its fit where the data decide it or by its empirical transfer",
+                holds=None if decided == 0 else stable == 0,
+                evidence=f"fits: {', '.join(f'{n} {w}' for w, n in counts.items())}; data: {data.count('true')} "
+                         f"amplify, {data.count('false')} attenuate, {data.count('undetermined')} undetermined, of "
+                         f"{len(meta['cars'])} cars (laws ranked by the {meta['ranked_by']}): {each}")
 
 
-CLAIMS.update(ext18_short=_ext18, ext18_medium=_ext18, ext18_long=_ext18)
+# ext19: the recorded speed oscillation grows along the platoon at least this much (the README's part12 finding:
+# the target car within 8.1-8.2 m/s, the 11th car over 4.8-15.6 m/s), and the replay of the fitted platoon keeps at
+# least this share of that growth (last car's RMS deviation over the first follower's).
+EXT19_GROWTH = 5.0
+EXT19_REPLAYED = 0.5
+
+
+def _ext19(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext19: the wave grows inside the platoon, and the fitted platoon, replayed behind the recorded first car,
+    grows it too."""
+    o = meta["oscillation"]
+    recorded = o["recorded_rms"][-1] / o["recorded_rms"][1]
+    replayed = o["replayed_rms"][-1] / o["replayed_rms"][1]
+    linear = o["predicted_rms"][-1] / o["predicted_rms"][1]
+    return dict(claim=f"the speed oscillation grows along the platoon (last over first follower >= "
+                      f"{EXT19_GROWTH:g}), and the replayed fits keep at least {EXT19_REPLAYED:.0%} of that growth",
+                holds=bool(recorded >= EXT19_GROWTH and replayed >= EXT19_REPLAYED * recorded),
+                evidence=f"RMS speed deviation car {o['numbers'][1]} -> {o['numbers'][-1]}: recorded "
+                         f"{o['recorded_rms'][1]:.3f} -> {o['recorded_rms'][-1]:.3f} m/s (x{recorded:.2f}), replayed "
+                         f"{o['replayed_rms'][1]:.3f} -> {o['replayed_rms'][-1]:.3f} (x{replayed:.2f}), product of "
+                         f"the fitted |G| at {o['dominant_hz']:.3g} Hz x{linear:.2f}; the leader's "
+                         f"{o['recorded_rms'][0]:.3f} m/s; replay from t = {meta['replay']['t_start']:g} s")
+
+
+CLAIMS.update(ext18_short=_ext18, ext18_medium=_ext18, ext18_long=_ext18, ext19=_ext19)

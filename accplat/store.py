@@ -39,7 +39,7 @@ CORE_MODULES = ("kernel.py", "elementary.py", "random.py", "simulate.py", "leade
 # `from ..name import`), directly or through another of them, has it in its key, the others do not (an edit of the
 # calibration leaves the paper's tables). A folder stands for every module of that package: the trace readers decide
 # what a fit sees, and data.py the content hash a fit's key holds.
-KIND_NUMERIC = ("calibrate.py", "data.py", "traces")
+KIND_NUMERIC = ("calibrate.py", "data.py", "traces", "transfer.py", "replay.py", "closed_ring.py")
 
 
 def numeric_files(entry: str, package_dir: Path | None = None) -> tuple[str, ...]:

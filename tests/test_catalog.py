@@ -16,7 +16,8 @@ PAPER = [f"fig{n:02d}" for n in range(2, 12)]
 BEYOND = ["ext01_brake", "ext01_square", "ext02", "ext03", "ext04_kappa", "ext04_theta", "ext05", "ext06", "ext07_idm",
           "ext07_ovm", "ext08", "ext09", "ext10", "ext11_degrade", "ext11_hold", "ext12", "ext13", "ext14_davis",
           "ext14_follower_stopper", "ext14_pi_saturation", "ext15", "ext16_cacc", "ext16_davis", "ext16_idm",
-          "ext16_ovm", "ext17", "ext18_long", "ext18_medium", "ext18_short"]  # beyond the paper (ext18: measured data)
+          "ext16_ovm", "ext17", "ext18_long", "ext18_medium", "ext18_short",
+          "ext19"]  # beyond the paper (ext18: measured data)
 SHIPPED = sorted([*PAPER, *BEYOND])
 
 

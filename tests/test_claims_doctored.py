@@ -746,16 +746,24 @@ def test_ext17_a_parameter_outside_its_range_fails(stored):
 # --- ext18: measured platoons; no car that the data decide is string stable --------------------------------------
 
 def _ext18_as_found(stored, name):
-    """The verdict on the real table: holds where no decided car is stable, open where none is decided."""
+    """The verdict on the real table: holds where no car is found stable (fit or data), open where none is
+    decided either way."""
     t, meta = stored(name)
-    decided = [c for c in meta["cars"] if c["string_stable"] in (True, False)]
-    assert holds(name, t, meta)[0] is (None if not decided else not any(c["string_stable"] is True for c in decided))
+    fits = [c["string_stable"] for c in meta["cars"] if c["string_stable"] in (True, False)]
+    data = [c["data"]["amplifies"] for c in meta["cars"] if c["data"] and c["data"]["amplifies"] in (True, False)]
+    expected = None if not fits + data else (True not in fits and False not in data)
+    assert holds(name, t, meta)[0] is expected
 
 
 def _ext18_decided_stable(stored, name):
-    """One car's fit doctored to a decided 'string stable'."""
+    """One car's fit doctored to a decided 'string stable'; or its data to a pair that attenuates."""
     t, meta = deep(stored, name)
     meta["cars"][-1]["string_stable"] = True
+    assert_fails(name, t, meta)
+    t, meta = deep(stored, name)
+    for car in meta["cars"]:
+        car["string_stable"] = "undetermined"
+    meta["cars"][0]["data"] = dict(meta["cars"][0]["data"] or {}, amplifies=False)
     assert_fails(name, t, meta)
 
 
@@ -787,4 +795,27 @@ def test_ext18_nothing_decided_is_open(stored):
     t, meta = deep(stored, "ext18_short")
     for car in meta["cars"]:
         car["string_stable"] = "undetermined"
+        car["data"] = dict(car["data"] or {}, amplifies="undetermined")
     assert holds("ext18_short", t, meta)[0] is None
+
+
+# --- ext19: the wave grows inside the platoon, recorded and replayed ----------------------------------------------
+
+def test_ext19_holds(stored):
+    assert_holds("ext19", *stored("ext19"))
+
+
+def test_ext19_a_platoon_whose_recorded_wave_does_not_grow_fails(stored):
+    t, meta = deep(stored, "ext19")
+    o = meta["oscillation"]
+    o["recorded_rms"][-1] = 0.99 * claims.EXT19_GROWTH * o["recorded_rms"][1]
+    o["replayed_rms"][-1] = o["replayed_rms"][1] * claims.EXT19_GROWTH  # the replay's growth still enough
+    assert_fails("ext19", t, meta)
+
+
+def test_ext19_a_replay_that_damps_the_wave_fails(stored):
+    t, meta = deep(stored, "ext19")
+    o = meta["oscillation"]
+    o["replayed_rms"][-1] = 0.99 * claims.EXT19_REPLAYED * o["replayed_rms"][1] * (
+        o["recorded_rms"][-1] / o["recorded_rms"][1])
+    assert_fails("ext19", t, meta)

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import calibrate as cal
-from ..config import ConfigError, Experiment, check_corners, check_model, choice
+from ..config import ConfigError, Experiment, check_corners, check_model, choice, flag
 from . import calibration
 from .common import Progress, no_progress
 
@@ -45,6 +45,10 @@ class Sweep(calibration.Sweep):
     laws: str = choice("", doc="the laws fitted to each car, comma-separated, ranked per car ('': model.law alone)")
     cars: str = choice("all", doc="the cars fitted: all (every car that can be fitted behind its recorded leader), "
                                   "or their numbers in the file, comma-separated")
+    transfer: bool = flag(False, doc="also the verdict of the data alone per car: its empirical speed transfer from "
+                                     "its recorded leader (accplat.transfer, docs/transfer.md)")
+    replay: bool = flag(False, doc="also the replay of the fitted platoon behind its recorded first vehicle "
+                                   "(accplat.replay, docs/replay.md) and the speed oscillation along it")
 
 
 given = calibration.given
@@ -138,6 +142,13 @@ def fitted_model(exp: Experiment, report: dict) -> dict:
     return d
 
 
+def numerics(exp: Experiment) -> dict:
+    """A fit's [numerics] as plain data, less the duration (each stretch's own): what a replay runs the car at."""
+    d = exp.to_dict()["numerics"]
+    d.pop("duration", None)
+    return d
+
+
 def score(exp: Experiment, report: dict) -> float:
     """The number that ranks a car's laws (`ranked_by`); inf where the fit's run did not finish."""
     quantity = "rmse_speed" if exp.sweep.objective == "speed" else "rmse_gap"
@@ -159,7 +170,7 @@ def fit_car(exp: Experiment, tr, number: int, names: tuple[str, ...], progress) 
             return [], str(e), 0
         runs += report.pop("kernel_runs")
         report.pop("x")
-        fits.append(dict(law=law, model=fitted_model(one, report), score=score(exp, report),
+        fits.append(dict(law=law, model=fitted_model(one, report), numerics=numerics(one), score=score(exp, report),
                          **{k: v for k, v in report.items() if k not in TRACE_KEYS}))
     order = sorted(range(len(fits)), key=lambda i: (fits[i]["score"], i))
     for rank, i in enumerate(order, 1):
@@ -227,9 +238,82 @@ def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame
                              mean_speed=f["mean_speed"],
                              **{f"p_{n}": f["parameters"].get(n, np.nan) for n in params}))
     table = pd.DataFrame(rows, columns=list(COLUMNS) + [f"p_{n}" for n in params])
+    info = dict(trace_sha256=tr.sha256, format=tr.format, laws=list(names), ranked_by=ranked_by(exp),
+                objective=exp.sweep.objective, cars=per_car, left_out=left_out)
+    if exp.sweep.transfer:
+        table = with_data_verdicts(table, info, tr)
+    if exp.sweep.replay:
+        table = with_replay(table, info, tr)
     total = 1000 * len(numbers) * len(names)
     progress(total, total)
-    info = dict(trace_sha256=tr.sha256, format=tr.format, laws=list(names), ranked_by=ranked_by(exp),
-                objective=exp.sweep.objective, cars=per_car, left_out=left_out, kernel_runs=runs,
-                seconds=time.perf_counter() - start)
-    return table, info
+    return table, dict(info, kernel_runs=runs, seconds=time.perf_counter() - start)
+
+
+# What a car's entry keeps of the data's verdict on its pair (accplat.transfer.analyse).
+DATA_KEYS = ("band_hz", "kept_hz", "gain", "gain_error", "gain_max", "amplitude_ratio", "peak_ratio", "amplifies",
+             "segments", "resolution_hz", "why")
+
+
+def with_data_verdicts(table: pd.DataFrame, info: dict, tr) -> pd.DataFrame:
+    """Each car's verdict from the data alone (`data`: its pair's empirical transfer from its recorded leader, and
+    the fitted law's |G| at the kept frequencies, `model_gain`), and the table's columns of it."""
+    from .. import transfer
+    from ..config import Model, build_section
+
+    pairs = {(p["leader"], p["follower"]): p for p in transfer.analyse(tr)["pairs"]}
+    info["transfer"] = transfer.thresholds()
+    for car in info["cars"]:
+        pair = pairs.get((car["leader"], car["number"]))
+        car["data"] = None if pair is None else {k: pair.get(k) for k in DATA_KEYS}
+        if car["data"] and car["data"]["kept_hz"]:
+            model = build_section(Model, "model", car["model"])
+            car["data"]["model_gain"] = [float(g) for g in transfer.model_gain(model, car["mean_speed"],
+                                                                                car["data"]["kept_hz"])]
+    data = {c["number"]: c["data"] or {} for c in info["cars"]}
+    table["data_amplifies"] = [str(data[n].get("amplifies", "undetermined")).lower() for n in table["number"]]
+    table["data_gain_max"] = [np.nan if data[n].get("gain_max") is None else data[n]["gain_max"]
+                              for n in table["number"]]
+    return table
+
+
+def with_replay(table: pd.DataFrame, info: dict, tr) -> pd.DataFrame:
+    """The fitted platoon (each car's best law) replayed behind its recorded first vehicle (accplat.replay), and
+    the speed oscillation along it (`oscillation`); the table's columns of the replay's errors."""
+    from pathlib import Path
+
+    from .. import replay, transfer
+    from ..config import Model, build_section
+
+    got = replay.replay(tr, dict(trace_sha256=tr.sha256, cars=info["cars"]), Path("(this platoon fit)"))
+    info["replay"] = got.report
+    by = {v["number"]: v for v in got.report["vehicles"]}
+    table["replay_rmse_speed"] = [by.get(n, {}).get("rmse_speed", np.nan) for n in table["number"]]
+    table["replay_rmse_gap"] = [by.get(n, {}).get("rmse_gap", np.nan) for n in table["number"]]
+    models = {c["number"]: (build_section(Model, "model", c["model"]), c["mean_speed"]) for c in info["cars"]}
+    info["oscillation"] = oscillation(got.series, models, 1.0 / float(f"{tr.dt:.9g}"), transfer.F_MAX)
+    return table
+
+
+def oscillation(series: dict, models: dict, fs: float, f_max: float) -> dict:
+    """The speed oscillation along a replayed platoon: per car (the first vehicle first) the recorded and the
+    replayed root-mean-square deviation of the speed from its mean over the replay's samples; the dominant
+    frequency (the peak of the last car's recorded speed spectrum, Welch, 0 < f <= f_max); and what the fitted
+    laws' linear gains predict from the first follower on: its recorded deviation times the product of each later
+    car's |G(2 pi f)| at that frequency and the car's mean speed."""
+    from scipy.signal import welch
+
+    from .. import transfer
+
+    numbers = [int(n) for n in series["numbers"]]
+    rec = series["speed_recorded"]
+    rms = [float(np.nanstd(rec[:, i])) for i in range(rec.shape[1])]
+    rep = [None] + [float(np.nanstd(series["speed_replayed"][:, i])) for i in range(rec.shape[1] - 1)]
+    last = rec[:, -1][np.isfinite(rec[:, -1])]
+    f, S = welch(last - last.mean(), fs=fs, nperseg=min(last.size, transfer.nperseg_of(transfer.SEGMENT, fs)))
+    band = (f > 0) & (f <= f_max)
+    f_star = float(f[band][np.argmax(S[band])])
+    predicted = [None, rms[1]]
+    for n in numbers[2:]:
+        model, v = models[n]
+        predicted.append(predicted[-1] * float(transfer.model_gain(model, v, [f_star])[0]))
+    return dict(numbers=numbers, recorded_rms=rms, replayed_rms=rep, dominant_hz=f_star, predicted_rms=predicted)
