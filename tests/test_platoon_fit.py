@@ -126,3 +126,42 @@ def test_cli_json_and_table(platoon, tmp_path):
     assert text.exit_code == 0 and "cache hit" in text.output
     assert "3 car(s) fitted" in text.output and "car 0 (" in text.output and "left out" in text.output
     assert (tmp_path / "figures" / "calibrate.png").is_file()
+
+
+def test_each_car_gets_the_data_verdict_of_its_own_pair(platoon, tmp_path):
+    import pandas as pd
+
+    r = fit_all(platoon, tmp_path, transfer=True, bootstrap=0).report
+    rows = pd.read_csv(platoon).pivot(index="time", columns="vehicle", values="speed")
+    for car in r["cars"]:
+        ratio = rows[car["number"]].std(ddof=0) / rows[car["leader"]].std(ddof=0)
+        assert car["data"]["amplitude_ratio"] == pytest.approx(ratio, rel=1e-9), car["number"]
+        assert len(car["data"]["model_gain"]) == len(car["data"]["kept_hz"]) > 0
+
+
+def test_the_oscillation_along_a_platoon_and_its_linear_prediction():
+    """oscillation(): the RMS deviations as recorded and replayed, the dominant frequency of the last car's speed
+    on the Welch grid, and the first follower's deviation carried on by each later car's |G| there."""
+    from accplat import config, stability
+    from accplat.kinds.platoon_fit import oscillation
+
+    fs, f0 = 10.0, 0.05  # 0.05 Hz lies on the grid of 40 s segments (0.025 Hz)
+    t = np.arange(0.0, 200.0, 1.0 / fs)
+    rng = np.random.default_rng(3)
+    amplitude = np.array([0.01, 0.3, 0.5, 0.9])
+    rec = 10.0 + amplitude * np.sin(2 * np.pi * f0 * t)[:, None] + 0.01 * rng.standard_normal((t.size, 4))
+    rep = rec[:, 1:] * 0.5
+    models = {n: (config.build_section(config.Model, "model", dict(law="linear_acc", k1=k1, k2=0.5, eta=1.0, h=1.2)),
+                  10.0) for n, k1 in ((2, 0.2), (3, 0.1), (4, 0.05))}
+    got = oscillation(dict(numbers=np.array([1, 2, 3, 4]), speed_recorded=rec, speed_replayed=rep), models, fs, 0.5)
+    assert got["dominant_hz"] == pytest.approx(f0)
+    assert got["recorded_rms"] == pytest.approx(list(np.std(rec, axis=0)))
+    assert got["replayed_rms"][1:] == pytest.approx(list(np.std(rep, axis=0))) and got["replayed_rms"][0] is None
+
+    def gain(m, v):
+        c = stability.linear_coefficients(m, v)
+        return abs(stability.transfer_linear(2 * np.pi * f0, *c, tau=m.tau, td=m.td, xi=m.xi))
+
+    expected = got["recorded_rms"][1] * gain(*models[3]) * gain(*models[4])
+    assert got["predicted_rms"][0] is None and got["predicted_rms"][1] == got["recorded_rms"][1]
+    assert got["predicted_rms"][3] == pytest.approx(expected, rel=1e-12)
