@@ -55,6 +55,12 @@ FITS = {"idm": ("a_idm,b_idm,T,s0,v0", {"T": (0.1, 3.0), "v0": (1.0, 30.0)}),
 # the drivers respond over a second or more (30 steps), and a third of the steps of the default 0.01 s make the
 # 63 fits of the study affordable on two cores. The closed ring runs at the fits' numerics.
 FIT_DT = 1.0 / 30.0
+# The study's search (docs/calibration.md, "The search"): differential evolution with 6 members per parameter (the
+# default 15) for at most 40 generations (100), then the polish, and 50 bootstrap replicates (200). On the shared
+# two cores of this project a default search of one ARED car took 2 to 3 minutes, and a shared fit (19 cars per run)
+# far longer: the default would not fit the study's 63 fits into an afternoon. The polish (L-BFGS-B from the best
+# member) is what settles the optimum; the ranges stay as declared.
+FIT_SEARCH = dict(popsize=6, maxiter=40, bootstrap=50)
 
 
 def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
@@ -74,7 +80,7 @@ def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
 
     def fit(n: int):
         got = api.calibrate(str(path), law=law, fit=names, bounds=bounds, follower=n, record=False,
-                            results_dir=results_dir, dt=FIT_DT)
+                            results_dir=results_dir, dt=FIT_DT, **FIT_SEARCH)
         if progress is not None:
             progress(law, share, n, got)
         return got

@@ -24,19 +24,21 @@ NOISE = (0.0, 0.1, 0.3)
 SEED = 0
 
 
+def fit_file(path: Path, out: Path, law: str, share: str) -> Path:
+    """FIT.json of one law and sharing under `out`, built once: a stored fit file is read back as it is, whatever
+    the code version (which keys the calibrations stored under `out`'s parent)."""
+    target = out / f"fit_{law}_{share}.json"
+    if not target.exists():
+        doc = cr.build_fits(path, law, share, out.parent, progress=lambda law, share, n, got: print(
+            f"  fitted {law} {share} car {n}: rmse_gap {got.report['rmse_gap']:.3f} m, {got.report['seconds']:.0f} s"
+            f"{' (stored)' if got.cache_hit else ''}", file=sys.stderr, flush=True))
+        cr.write_json(target, doc)
+    return target
+
+
 def fit_files(path: Path, out: Path) -> dict:
-    """FIT.json per law and sharing, built (or read back) under `out`."""
-    files = {}
-    for law in LAWS:
-        for share in cr.SHARINGS:
-            target = out / f"fit_{law}_{share}.json"
-            if not target.exists():
-                doc = cr.build_fits(path, law, share, out.parent, progress=lambda law, share, n, got: print(
-                    f"  fitted {law} {share} car {n}: rmse_gap {got.report['rmse_gap']:.3f} m"
-                    f"{' (stored)' if got.cache_hit else ''}", file=sys.stderr, flush=True))
-                cr.write_json(target, doc)
-            files[(law, share)] = target
-    return files
+    """FIT.json per law and sharing (`fit_file`)."""
+    return {(law, share): fit_file(path, out, law, share) for law in LAWS for share in cr.SHARINGS}
 
 
 def fmt(value, se=None, digits=2) -> str:

@@ -94,6 +94,9 @@ def test_closed_ring_of_the_true_drivers_reproduces_the_synthetic_run(synthetic)
     assert out["start"] == pytest.approx(SYNTH_START) and out["duration"] == pytest.approx(SYNTH_SECONDS - SYNTH_START)
     assert out["sharing"] == "per_driver" and out["law"] == "idm" and out["collisions"] == 0
     assert rec["speed_std"] > 0.5 and rec["wave_speed_kmh"] < 0  # a jam travelling backwards, to be reproduced
+    v = trace.speed[(trace.time >= SYNTH_START - 1e-9)]  # the recording's numbers, plainly
+    assert rec["mean_speed"] == pytest.approx(float(np.mean(v)), rel=1e-12)
+    assert rec["speed_std"] == pytest.approx(float(np.sqrt(np.mean((v - np.mean(v)) ** 2))), rel=1e-12)
     assert ring["mean_speed"] == pytest.approx(rec["mean_speed"], rel=1e-12)
     assert ring["speed_std"] == pytest.approx(rec["speed_std"], rel=1e-10)
     assert ring["wave_speed_kmh"] == pytest.approx(rec["wave_speed_kmh"], rel=1e-9)
