@@ -69,10 +69,12 @@ class Setup:
 
     @property
     def t_start(self) -> float:
+        """The replay's start, in the file's seconds."""
         return float(self.trace.time[self.first])
 
     @property
     def t_end(self) -> float:
+        """The replay's end: the first vehicle's last recorded sample, in the file's seconds."""
         return float(self.trace.time[self.last])
 
     @property
