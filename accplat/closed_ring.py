@@ -321,7 +321,8 @@ def run(trace, models: list[Model], num: Numerics, first: int, last: int, noise:
 
 def readings(rows: dict, length: float) -> dict:
     """What the comparison reads off rows (t, x, v, H; `collided`): the mean speed [m/s] and the speed standard
-    deviation [m/s] over every vehicle and row (population), each vehicle's own standard deviation
+    deviation [m/s] over every vehicle and row (population), the latter also over the second half of the rows'
+    time alone, each vehicle's own standard deviation
     (road.speed_std) and their range, and the ring kind's readings over all the rows (accplat.kinds.ring.readings:
     the wave speed [km/h], NaN-free None where no jam or a collision)."""
     from .kinds import ring as ring_kind
@@ -332,7 +333,8 @@ def readings(rows: dict, length: float) -> dict:
     ring = ring_kind.readings(exp, dict(t=t, x=rows["x"], v=v, H=rows["H"], collided=rows["collided"])) \
         if t[-1] > 0 else {}
     per_vehicle = road.speed_std(v)
-    out = dict(mean_speed=float(v.mean()), speed_std=float(v.std()),
+    late = v[t >= 0.5 * t[-1]]  # whether a wave persists or the start's disturbance dies out
+    out = dict(mean_speed=float(v.mean()), speed_std=float(v.std()), speed_std_second_half=float(late.std()),
                speed_std_per_vehicle=[float(s) for s in per_vehicle],
                speed_std_vehicle_min=float(per_vehicle.min()), speed_std_vehicle_max=float(per_vehicle.max()),
                wave_speed_kmh=ring.get("wave_speed_kmh"), seconds=float(t[-1]))
@@ -344,7 +346,8 @@ def ensemble(members: list[dict]) -> tuple[dict, dict]:
     """The mean and standard error over the members that did not collide of each number reading (None where no
     member has it; the standard error None with fewer than two)."""
     mean, se = {}, {}
-    for key in (*READINGS, "speed_std_vehicle_min", "speed_std_vehicle_max", *RING_READINGS):
+    for key in (*READINGS, "speed_std_second_half", "speed_std_vehicle_min", "speed_std_vehicle_max",
+                *RING_READINGS):
         values = np.array([m[key] for m in members if not m["collided"] and m[key] is not None], dtype=float)
         mean[key] = float(values.mean()) if values.size else None
         se[key] = float(values.std(ddof=1) / math.sqrt(values.size)) if values.size >= 2 else None

@@ -68,10 +68,11 @@ def main(results: Path) -> None:
           f"{rec['speed_std_vehicle_min']:.2f} to {rec['speed_std_vehicle_max']:.2f}), wave speed "
           f"{rec['wave_speed_kmh']:.2f} km/h, period {rec['period_s']:.1f} s")
     print()
-    print("| law | sharing | sigma_a m/s^1.5 | mean speed m/s | speed std m/s | per-car std m/s | wave speed km/h | "
-          "period s | collisions |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| law | sharing | sigma_a m/s^1.5 | mean speed m/s | speed std m/s | std, 2nd half m/s | per-car std m/s | "
+          "wave speed km/h | period s | collisions |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     print(f"| recording | | | {fmt(rec['mean_speed'])} | {fmt(rec['speed_std'])} | "
+          f"{fmt(rec['speed_std_second_half'])} | "
           f"{rec['speed_std_vehicle_min']:.2f}–{rec['speed_std_vehicle_max']:.2f} | "
           f"{fmt(rec['wave_speed_kmh'], None, 1)} | {fmt(rec['period_s'], None, 1)} | |")
     for r in rows:
@@ -80,6 +81,7 @@ def main(results: Path) -> None:
             f"{ring['speed_std_vehicle_min']:.2f}–{ring['speed_std_vehicle_max']:.2f}"
         print(f"| {r['law']} | {r['sharing'].replace('_', '-')} | {r['noise']['sigma_a']:g} | "
               f"{fmt(ring['mean_speed'], se.get('mean_speed'))} | {fmt(ring['speed_std'], se.get('speed_std'))} | "
+              f"{fmt(ring['speed_std_second_half'], se.get('speed_std_second_half'))} | "
               f"{per_car} | {fmt(ring['wave_speed_kmh'], se.get('wave_speed_kmh'), 1)} | "
               f"{fmt(ring['period_s'], se.get('period_s'), 1)} | {r['collisions']} of {r['noise']['members']} |")
     print()

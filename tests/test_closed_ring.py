@@ -182,6 +182,7 @@ def test_the_recordings_numbers_are_the_plain_ones(synthetic):
     assert rec["mean_speed"] == pytest.approx(float(np.mean(v)), rel=1e-12)
     assert rec["speed_std"] == pytest.approx(float(np.sqrt(np.mean((v - v.mean()) ** 2))), rel=1e-12)
     np.testing.assert_allclose(rec["speed_std_per_vehicle"], v.std(axis=0), rtol=1e-12)
+    assert rec["speed_std_second_half"] == pytest.approx(float(v[t - t[0] >= (t[-1] - t[0]) / 2].std()), rel=1e-12)
     wave = road.wave_speed(t - t[0], x, v, trace.circumference) * 3.6
     assert rec["wave_speed_kmh"] == pytest.approx(wave, rel=1e-12) and wave < 0
 
