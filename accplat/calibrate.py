@@ -359,6 +359,31 @@ def correlation(names: tuple[str, ...], steps: np.ndarray) -> tuple[dict | None,
 # ---------------------------------------------------------------------------------------------- a trace fit
 
 
+def sample_rows(t: np.ndarray, t_start: float, dt: float) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """A run from t_start through the last of the sample times t, and where each sample lies among its recorded
+    rows: (steps, every, row, w). On the dt grid (every sample within ON_GRID of a step) the run records every
+    `every`-th step (the gcd of the samples' steps) and each sample is row `row` (w = 0); off it every step, and a
+    sample is linear between row `row` and the next with weight w on the next."""
+    steps = int(math.ceil((float(t[-1]) - t_start) / dt - ON_GRID))
+    at = (t - t_start) / dt  # each sample's position on the step grid
+    if np.all(np.abs(at - np.round(at)) <= ON_GRID):
+        k = np.round(at).astype(np.int64)
+        every = int(np.gcd.reduce(np.r_[k, steps])) or 1
+        return steps, every, k // every, np.zeros(k.size)
+    row = np.minimum(np.floor(at).astype(np.int64), steps)
+    return steps, 1, row, at - row
+
+
+def recorded_leader(time: np.ndarray, speed: np.ndarray, t_start: float, steps: int, dt: float
+                    ) -> tuple[np.ndarray, float]:
+    """A recorded vehicle as the kernel's leader from t_start for `steps` steps: its recorded speed (NaN where not
+    recorded) linear between its samples on the dt grid; the per-step accelerations of that line and its speed at
+    t_start."""
+    have = ~np.isnan(speed)
+    line = np.interp(t_start + np.arange(steps + 1) * dt, time[have], speed[have])
+    return np.diff(line) / dt, float(line[0])
+
+
 @dataclass(frozen=True)
 class Window:
     """One simulation of the fitted vehicles over part of the trace: the leader's accelerations per step, the
@@ -475,23 +500,9 @@ class TraceFit:
         `samples`."""
         tr, dt = self.trace, self.num.dt
         t_start = float(tr.time[first])
-        t_last = float(tr.time[samples[-1]])
-        steps = int(math.ceil((t_last - t_start) / dt - ON_GRID))
-        lead = ~np.isnan(tr.speed[:, self.ahead])
-        t_lead, v_lead = tr.time[lead], tr.speed[lead, self.ahead]
-        speed = np.interp(t_start + np.arange(steps + 1) * dt, t_lead, v_lead)
-        at = (tr.time[samples] - t_start) / dt  # each sample's position on the step grid
-        on_grid = np.all(np.abs(at - np.round(at)) <= ON_GRID)
-        if on_grid:
-            k = np.round(at).astype(np.int64)
-            every = int(np.gcd.reduce(np.r_[k, steps])) or 1
-            row, w = k // every, np.zeros(k.size)
-        else:
-            every = 1
-            row = np.minimum(np.floor(at).astype(np.int64), steps)
-            w = at - row
-        return Window(np.diff(speed) / dt, float(speed[0]), self.gap[first].copy(), self.speed[first].copy(), every,
-                      row, w, samples)
+        steps, every, row, w = sample_rows(tr.time[samples], t_start, dt)
+        a_lead, v_lead0 = recorded_leader(tr.time, tr.speed[:, self.ahead], t_start, steps, dt)
+        return Window(a_lead, v_lead0, self.gap[first].copy(), self.speed[first].copy(), every, row, w, samples)
 
     def windows(self, samples: np.ndarray) -> list[Window]:
         """One simulation per stretch that `samples` reach beyond its first sample, each from the stretch's start."""

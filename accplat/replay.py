@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import traces
-from .calibrate import ON_GRID, Window
+from .calibrate import Window, recorded_leader, sample_rows
 from .config import ConfigError, Model, Numerics, build_section, check_model, check_timing
 
 # The command that writes the fit file a replay reads, named where a replay cannot go on without it.
@@ -224,29 +224,16 @@ def setup(trace: traces.Trace, fit: dict, fit_path: Path, file: str) -> Setup:
 def alignment(time_: np.ndarray, first: int, last: int, dt: float) -> tuple[int, np.ndarray, int, np.ndarray,
                                                                             np.ndarray]:
     """The steps of a run from sample `first` through sample `last`, and where each sample lies among the run's
-    rows, by TraceFit.window's rule: on the dt grid (within ON_GRID of a step) the run records every `every`-th
-    step (the gcd of the samples' steps) and each sample is a row; off it every step, and a sample is linear
-    between the rows either side. (steps, samples, every, row, w)."""
+    rows, by the fit's rule (accplat.calibrate.sample_rows): (steps, samples, every, row, w)."""
     samples = np.arange(first, last + 1)
-    t0 = float(time_[first])
-    steps = int(math.ceil((float(time_[last]) - t0) / dt - ON_GRID))
-    at = (time_[samples] - t0) / dt
-    if np.all(np.abs(at - np.round(at)) <= ON_GRID):
-        k = np.round(at).astype(np.int64)
-        every = int(np.gcd.reduce(np.r_[k, steps])) or 1
-        return steps, samples, every, k // every, np.zeros(k.size)
-    row = np.minimum(np.floor(at).astype(np.int64), steps)
-    return steps, samples, 1, row, at - row
+    steps, every, row, w = sample_rows(time_[samples], float(time_[first]), dt)
+    return steps, samples, every, row, w
 
 
 def drive(s: Setup, col: int) -> tuple[np.ndarray, float]:
-    """The recorded vehicle in column `col` as a leader: its recorded speed linear between its samples on the dt
-    grid from t_start, the per-step accelerations of that line, and its speed at t_start (TraceFit.window's
-    leader)."""
-    tr = s.trace
-    have = ~np.isnan(tr.speed[:, col])
-    speed = np.interp(s.t_start + np.arange(s.steps + 1) * s.num.dt, tr.time[have], tr.speed[have, col])
-    return np.diff(speed) / s.num.dt, float(speed[0])
+    """The recorded vehicle in column `col` as a leader from t_start, as a fit drives it
+    (accplat.calibrate.recorded_leader): the per-step accelerations and its speed at t_start."""
+    return recorded_leader(s.trace.time, s.trace.speed[:, col], s.t_start, s.steps, s.num.dt)
 
 
 # ---------------------------------------------------------------------------------------------- the runs
