@@ -616,10 +616,6 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
     "x_label", "y_label": axis names, optional "classes": the class names indexed by verdict, coloured
     CLASS_RGB in order (default ["no collision" (gray), "collision" (red)])}.
     """
-    from rerun.chunk import RrdReader
-
-    from .errors import probe_write, reserve
-
     path = Path(path)
     checked = _checked_runs(runs)
     if map_points is not None:
@@ -634,23 +630,33 @@ def write_recording(path: Path, runs: list[Run], *, name: str, config: dict, con
     if map_points is not None:
         nbytes += 128 * np.size(map_points["x"])
 
-    def write(tmp: Path) -> None:
-        # Rerun's file writer hangs in flush when the disk fills while it drains, and otherwise reports only
-        # "File-writer thread shut down prematurely": reserve the space first, and ask the OS why on a failure.
-        """Write the recording into the temp file `tmp`."""
+    return write_rrd(path, nbytes, lambda tmp: _write(tmp, checked, name=name, config_json=config_json,
+                                                      config_hash=config_hash, map_points=map_points))
+
+
+def write_rrd(path: Path, nbytes: int, write) -> Path:
+    """A recording written by write(tmp) into a temp file of at least `nbytes` reserved, checked, renamed to
+    `path`. Rerun's file writer hangs in flush when the disk fills while it drains, and otherwise reports only
+    "File-writer thread shut down prematurely": the space is reserved first, and the OS asked why on a failure.
+    Before the rename the file must hold a recording and its footer (the chunk manifest, written when the sink
+    closes), which `RrdReader.store()` needs: that catches a sink that failed silently or is still open."""
+    from rerun.chunk import RrdReader
+
+    from .errors import probe_write, reserve
+
+    def checked_write(tmp: Path) -> None:
+        """Write into the temp file `tmp`, then check it reads back."""
         reserve(tmp, nbytes)
         try:
-            _write(tmp, checked, name=name, config_json=config_json, config_hash=config_hash, map_points=map_points)
+            write(tmp)
         except RuntimeError:
             probe_write(tmp)  # raises the OSError (ENOSPC, EFBIG, EDQUOT) behind the failure, if it was one
             raise
-        # Before the rename: the file must hold a recording and its footer (the chunk manifest, written when the
-        # sink closes), which `RrdReader.store()` needs. Catches a sink that failed silently or is still open.
         reader = RrdReader(tmp)
         if not reader.recordings() or len(reader.store()) == 0:
             raise RuntimeError(f"rerun wrote no complete recording to {tmp}")
 
-    atomic_write_bytes(path, write)
+    atomic_write_bytes(path, checked_write)
     return path
 
 

@@ -33,8 +33,7 @@ import numpy as np
 
 from . import recording as rec_
 from .recording import (APPLICATION_ID, LEADER_RGB, MARKER_RGB, PROPERTY, _box_length, _send_series, _time_column,
-                        acceleration_colors, road_geometry)
-from .store import atomic_write_bytes
+                        acceleration_colors, road_geometry, write_rrd)
 
 LANES = ("recorded", "replayed")
 # The replayed lane's centre below the recorded one's, in lane widths w (Rerun's 2D view has +y down): the two
@@ -217,27 +216,11 @@ def _write(tmp: Path, rep, config: dict, key: str) -> None:
 
 
 def write(path: Path, rep, config: dict, key: str) -> Path:
-    """Write the recording of Replay `rep` to `path`, atomically; `config`: the replay's inputs, `key` its id."""
-    from rerun.chunk import RrdReader
-
-    from .errors import probe_write, reserve
-
+    """Write the recording of Replay `rep` to `path`, atomically (accplat.recording.write_rrd); `config`: the
+    replay's inputs, `key` its id."""
     path = Path(path)
     T, n = rep.series["speed_replayed"].shape
     # per sample: 7 series of n values, the boxes of two lanes (centre, colour) and their times; headroom
     nbytes = T * (7 * n * 8 + 2 * n * 12 + 12 * 24) + (1 << 16)
 
-    def write_tmp(tmp: Path) -> None:
-        """Write into the temp file `tmp`, then check it reads back."""
-        reserve(tmp, nbytes)
-        try:
-            _write(tmp, rep, config, key)
-        except RuntimeError:
-            probe_write(tmp)  # raises the OSError (ENOSPC, EFBIG, EDQUOT) behind the failure, if it was one
-            raise
-        reader = RrdReader(tmp)
-        if not reader.recordings() or len(reader.store()) == 0:
-            raise RuntimeError(f"rerun wrote no complete recording to {tmp}")
-
-    atomic_write_bytes(path, write_tmp)
-    return path
+    return write_rrd(path, nbytes, lambda tmp: _write(tmp, rep, config, key))
