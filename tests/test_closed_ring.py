@@ -233,3 +233,31 @@ def test_user_mistakes_are_one_line_exit_2(synthetic, tmp_path, change, option):
     assert err.count("\n") == 1 and err.startswith("error: ") and option in err and "Traceback" not in err
     if change == "car 7 missing":
         assert "vehicle(s) 7 " in err
+
+
+# The real ring's margins (docs/closed-ring.md, "The study"): the noiseless closed ring of the per-driver
+# linear_acc fits keeps the recorded mean speed within MEAN_MARGIN (the study: +1.3 %), and, as every fitted law
+# and sharing of the study, does not make the recorded wave: its speed standard deviation stays below
+# STD_BELOW of the recording's (the study: 0.06 against 0.81 m/s) and dies out (the second half's below
+# DIES_OUT; the recording's is 0.89 m/s).
+MEAN_MARGIN = 0.05
+STD_BELOW = 0.25
+DIES_OUT = 0.05  # [m/s]
+
+
+@pytest.mark.slow
+def test_the_arizona_rings_fitted_drivers_keep_its_speed_but_not_its_wave(shipped_results, tmp_path):
+    """ARED experiment A's 20 drivers, each fitted with linear_acc behind its recorded leader, on the closed ring
+    from the recorded state at 60 s for the record's remaining 356 s: the mean speed is the recording's within
+    MEAN_MARGIN, the stop-and-go wave is not reproduced (what the study finds for every law and sharing)."""
+    path = real("ared_ring_expA")
+    trace = traces.read(path)
+    doc = cr.build_fits(path, "linear_acc", "per_driver", shipped_results)
+    cr.write_json(tmp_path / "FIT.json", doc)
+    models, num, _ = cr.read_fits(tmp_path / "FIT.json", trace)
+    out = cr.closed_ring(trace, models, num)
+    rec, ring = out["recording"], out["closed_ring"]
+    assert out["sharing"] == "per_driver" and out["collisions"] == 0
+    assert abs(ring["mean_speed"] / rec["mean_speed"] - 1.0) < MEAN_MARGIN
+    assert ring["speed_std"] < STD_BELOW * rec["speed_std"]
+    assert ring["speed_std_second_half"] < DIES_OUT < rec["speed_std_second_half"]
