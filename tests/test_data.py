@@ -350,3 +350,43 @@ def test_check_catalogued(catalogue, tmp_path):
     bad.write_bytes(b"not gzip")
     with pytest.raises(ConfigError, match=r"not a valid gzip file.*accplat data fetch tiny$"):
         data.check_catalogued(bad)
+
+
+def test_without_the_data_reproduce_lists_the_experiments_on_it_and_builds_the_rest(monkeypatch, tmp_path):
+    """A fresh clone without a data directory: `reproduce` goes on past an experiment on measured data, saying
+    how to get the data, in its output, the manifest, `status`, `list` and the report; the others are built."""
+    import json
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from accplat.cli import app
+    from conftest import REPO
+
+    folder = tmp_path / "experiments"
+    folder.mkdir()
+    shutil.copy(REPO / "experiments" / "ext18_short.toml", folder)
+    (folder / "quick.toml").write_text('kind = "single"\n[model]\nvehicles = 2\n[numerics]\nduration = 5.0\n')
+    monkeypatch.setenv("ACCPLAT_EXPERIMENTS", str(folder))
+    monkeypatch.setenv(data.ENV, str(tmp_path / "no-data"))
+    results = tmp_path / "results"
+    got = CliRunner().invoke(app, ["--results-dir", str(results), "reproduce"])
+    assert got.exit_code == 0, got.output
+    line = "ext18_short: " + data.needs_data("openacc_zalazone")
+    assert line in got.output and "quick: computed" in got.output
+    entries = {e["name"]: e for e in json.loads((results / "manifest.json").read_text())["experiments"]}
+    assert entries["ext18_short"]["needs_data"] == "openacc_zalazone" and entries["ext18_short"]["table"] is None
+    assert entries["ext18_short"]["claim"]["evidence"] == data.needs_data("openacc_zalazone")
+    assert entries["quick"]["table"] and not list(results.glob("ext18_short*"))
+    status = CliRunner().invoke(app, ["--results-dir", str(results), "status"])
+    assert "ext18_short  needs data needs data: accplat data fetch openacc_zalazone" in status.output
+    listed = CliRunner().invoke(app, ["list"])
+    assert listed.exit_code == 0 and "platoon_fit" in listed.output and "needs data" in listed.output
+    report = CliRunner().invoke(app, ["--results-dir", str(results), "report", "--no-screenshots"])
+    assert report.exit_code == 0, report.output
+    assert data.needs_data("openacc_zalazone") in (results / "report.html").read_text()
+    # an unknown dataset is a mistake, not missing data
+    (folder / "ext18_short.toml").write_text((folder / "ext18_short.toml").read_text().replace(
+        "data:openacc_zalazone/", "data:nosuchset/"))
+    bad = CliRunner().invoke(app, ["--results-dir", str(results), "run", "ext18_short"])
+    assert bad.exit_code == 2 and "unknown dataset 'nosuchset'" in bad.output
