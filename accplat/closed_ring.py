@@ -27,9 +27,9 @@ from .config import (Comm, ConfigError, Model, Noise, Numerics, Road, build_sect
                      with_b_max)
 
 # The default start of the closed ring [s of the recording]. ARED experiment A starts from rest: the 5 s mean speed
-# climbs to 2.9 m/s by t = 35 s, and the start-up's spread of speeds (0.9-1.1 m/s between 15 and 40 s) falls to the
-# level it keeps for the rest of the record (0.4-0.6 m/s, 5 s windows) by t = 55 s; 60 s starts after it, with
-# 356 s of record left to compare (docs/closed-ring.md, "The start").
+# climbs to 2.9 m/s by t = 35 s and then stays at 2.9-3.1 m/s, and the start-up's spread of speeds (0.8-1.1 m/s
+# between 10 and 40 s, 5 s windows) falls to 0.4-0.6 m/s by t = 55 s (the wave's later growth, from about 150 s,
+# is the experiment's own); 60 s starts after it, with 356 s of record left to compare (docs/closed-ring.md).
 DEFAULT_START = 60.0
 # Noisy closed rings are an ensemble of this many members (common random numbers: member m of every setting sees
 # the same draws, accplat.random): 10 give the ensemble means a standard error of about a third of a member's spread.
