@@ -465,8 +465,8 @@ _CALLER = threading.local()
 @contextmanager
 def one_thread():
     """Run the kernel batches this thread calls on this thread only: for a caller that already runs independent
-    work side by side on threads of its own (accplat.kinds.platoon_fit fits each car on one), where the kernel's
-    own threads would only add their start-up to small batches."""
+    work side by side on the cores (accplat.kinds.platoon_fit fits cars in worker processes, one core each), where
+    the kernel's own threads would only compete for the same cores."""
     before = getattr(_CALLER, "one", False)
     _CALLER.one = True
     try:

@@ -67,7 +67,7 @@ def test_every_car_is_the_one_car_fit_and_the_leader_is_left_out(platoon, tmp_pa
     assert np.allclose(table["p_k1"], [c["parameters"]["k1"] for c in r["cars"]])
 
 
-def test_the_same_report_on_one_thread(platoon, tmp_path, monkeypatch):
+def test_the_same_report_in_one_process_as_in_workers(platoon, tmp_path, monkeypatch):
     two = fit_all(platoon, tmp_path).report
     monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
     one = fit_all(platoon, tmp_path, force=True).report

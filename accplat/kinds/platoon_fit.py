@@ -178,40 +178,65 @@ def fit_car(exp: Experiment, tr, number: int, names: tuple[str, ...], progress) 
     return [fits[i] for i in order], "", runs
 
 
-def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
-    """Fit every car by every law, rank, and tabulate (module docstring). The cars are fitted side by side, one
-    per thread of the kernel's (numba.get_num_threads()), each car's kernel batches on its own thread: a car's
-    batches are small (a generation, a gradient), and a car's fit does not depend on the others', so the report
-    is the same on any number of threads."""
-    import threading
-    from concurrent.futures import ThreadPoolExecutor
+# The job of the worker processes that fit cars side by side (`fit_cars`): set before the pool forks them, so that
+# they inherit it, the trace included, with nothing pickled on the way.
+_JOB: tuple | None = None
+
+
+def _fit_in_worker(number: int) -> tuple[list[dict], str, int]:
+    """Car `number`'s fits, in a worker process forked by `fit_cars`, its kernel batches on its one thread."""
+    from .. import kernel
+
+    exp, tr, names = _JOB
+    with kernel.one_thread():
+        return fit_car(exp, tr, number, names, lambda j, k, n: None)
+
+
+def fit_cars(exp: Experiment, tr, numbers: list[int], names: tuple[str, ...], progress: Progress
+             ) -> list[tuple[list[dict], str, int]]:
+    """Every car's fits (`fit_car`), in the order of `numbers`. A car's fit does not depend on another's, and most
+    of its time is Python (the search's bookkeeping, a generation's parameter rows) between small kernel batches,
+    which holds the interpreter's lock: threads do not overlap it (measured: no faster on two than on one), worker
+    processes do. So with more than one kernel thread (numba.get_num_threads()) the cars are fitted in as many
+    worker processes, forked from this one (the compiled kernel inherited, not loaded again), and the report is
+    the same bits as one car after another; progress by whole cars."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     import numba
-    import pandas as pd
 
-    from .. import kernel
+    global _JOB
+    total = 1000 * len(numbers) * len(names)
+    workers = min(len(numbers), numba.get_num_threads())
+    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        out = []
+        for i, number in enumerate(numbers):
+            out.append(fit_car(exp, tr, number, names, lambda j, k, n, i=i: progress(
+                int(1000 * (i * len(names) + j + min(1.0, k / max(n, 1)))), total)))
+        return out
+    done: list = [None] * len(numbers)
+    _JOB = (exp, tr, names)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    try:
+        futures = {pool.submit(_fit_in_worker, number): i for i, number in enumerate(numbers)}
+        for finished, future in enumerate(as_completed(futures), 1):
+            done[futures[future]] = future.result()
+            progress(1000 * len(names) * finished, total)  # the Ctrl-C check too
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _JOB = None
+    return done
+
+
+def run(exp: Experiment, progress: Progress = no_progress) -> tuple[pd.DataFrame, dict]:
+    """Fit every car by every law (`fit_cars`), rank, and tabulate (module docstring)."""
+    import pandas as pd
 
     start = time.perf_counter()
     tr = calibration.trace_of(exp)
     numbers, left_out = cars(exp, tr)
     names = laws(exp)
-    share = {n: 0.0 for n in numbers}  # each car's fits done, in whole fits
-    lock = threading.Lock()
-
-    def report(number, j, k, n):
-        """This car's progress, and the whole's."""
-        with lock:
-            share[number] = j + min(1.0, k / max(n, 1))
-            progress(int(1000 * sum(share.values())), 1000 * len(numbers) * len(names))
-
-    def one(number):
-        """Car `number`'s fits on this thread alone."""
-        with kernel.one_thread():
-            return fit_car(exp, tr, number, names, lambda j, k, n: report(number, j, k, n))
-
-    workers = max(1, min(len(numbers), numba.get_num_threads()))
-    with ThreadPoolExecutor(workers, thread_name_prefix="accplat-car") as pool:
-        done = list(pool.map(one, numbers))
+    done = fit_cars(exp, tr, numbers, names, progress)
     per_car, runs = [], 0
     for number, (fits, why, n) in zip(numbers, done):
         v = tr.vehicles[tr.index(number)]
