@@ -780,4 +780,38 @@ def _ext19(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
                          f"{o['recorded_rms'][0]:.3f} m/s; replay from t = {meta['replay']['t_start']:g} s")
 
 
-CLAIMS.update(ext18_short=_ext18, ext18_medium=_ext18, ext18_long=_ext18, ext19=_ext19)
+# ext20: a closed ring of the fitted drivers makes the recorded wave where its mean speed is within this share of
+# the recording's and its speed standard deviation within this share (both over the same time).
+EXT20_MEAN = 0.10
+EXT20_STD = 0.5
+
+
+def _ext20(e: Experiment, t: pd.DataFrame, meta: dict) -> dict:
+    """ext20: the humans fitted one by one, put back on the closed ring (without the controller, with or without
+    noise), make the recorded wave: some ring's mean speed and speed spread both near the recording's."""
+    rec = meta["rings"][0]["recording"]
+    humans = [r for r in meta["rings"] if r["setting"] == meta["rings"][0]["setting"]]
+
+    def near(r):
+        got = r["closed_ring"]
+        return (r["collisions"] == 0 and abs(got["mean_speed"] / rec["mean_speed"] - 1) <= EXT20_MEAN
+                and abs(got["speed_std"] / rec["speed_std"] - 1) <= EXT20_STD)
+
+    def said(r):
+        got, se = r["closed_ring"], r["closed_ring_se"] or {}
+        def plus(k):
+            """The ensemble's standard error, where the ring is noisy."""
+            return f" +- {se[k]:.2f}" if se.get(k) is not None else ""
+
+        return (f"{r['setting']}, noise {r['sigma_a']:g}: mean {got['mean_speed']:.2f}{plus('mean_speed')} m/s, std "
+                f"{got['speed_std']:.2f}{plus('speed_std')} m/s, {r['collisions']} collided")
+
+    return dict(claim=f"the drivers fitted one by one make the recorded wave on the closed ring: mean speed within "
+                      f"{EXT20_MEAN:.0%} and speed spread within {EXT20_STD:.0%} of the recording's",
+                holds=any(near(r) for r in humans),
+                evidence=f"recorded mean {rec['mean_speed']:.2f} m/s, std {rec['speed_std']:.2f} m/s over "
+                         f"{meta['duration']:.0f} s from t = {meta['start']:g} s; "
+                         + "; ".join(said(r) for r in meta["rings"]))
+
+
+CLAIMS.update(ext18_short=_ext18, ext18_medium=_ext18, ext18_long=_ext18, ext19=_ext19, ext20=_ext20)

@@ -168,6 +168,13 @@ def read_fits(path: Path | str, trace) -> tuple[list[Model], Numerics, dict]:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
         raise ConfigError(f"{where}: not JSON ({e.msg} at line {e.lineno})") from None
+    models, num = fitted_models(doc, trace, where)
+    return models, num, doc
+
+
+def fitted_models(doc: dict, trace, where: str) -> tuple[list[Model], Numerics]:
+    """The fitted models of a fit document (FIT.json's, or a platoon fit's report) for `trace`'s vehicles in the
+    trace's order, and the numerics they were fitted at; ConfigError, one line, naming `where`."""
     cars = doc.get("cars") if isinstance(doc, dict) else None
     if not isinstance(cars, list) or not cars:
         raise ConfigError(f"{where}: no `cars` list; a fit file holds one fitted car per vehicle of the trace")
@@ -193,7 +200,7 @@ def read_fits(path: Path | str, trace) -> tuple[list[Model], Numerics, dict]:
     num = build_section(Numerics, "numerics", json.loads(numerics.pop()))
     for model in models:
         check_model(model, num)
-    return models, num, doc
+    return models, num
 
 
 def sharing(models: list[Model]) -> str:

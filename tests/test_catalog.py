@@ -17,7 +17,7 @@ BEYOND = ["ext01_brake", "ext01_square", "ext02", "ext03", "ext04_kappa", "ext04
           "ext07_ovm", "ext08", "ext09", "ext10", "ext11_degrade", "ext11_hold", "ext12", "ext13", "ext14_davis",
           "ext14_follower_stopper", "ext14_pi_saturation", "ext15", "ext16_cacc", "ext16_davis", "ext16_idm",
           "ext16_ovm", "ext17", "ext18_long", "ext18_medium", "ext18_short",
-          "ext19"]  # beyond the paper (ext18: measured data)
+          "ext19", "ext20"]  # beyond the paper (ext18: measured data)
 SHIPPED = sorted([*PAPER, *BEYOND])
 
 

@@ -819,3 +819,50 @@ def test_ext19_a_replay_that_damps_the_wave_fails(stored):
     o["replayed_rms"][-1] = 0.99 * claims.EXT19_REPLAYED * o["replayed_rms"][1] * (
         o["recorded_rms"][-1] / o["recorded_rms"][1])
     assert_fails("ext19", t, meta)
+
+
+# --- ext20: the fitted humans on the closed ring against the recording ------------------------------------------
+
+def _ext20_near(stored):
+    """The real table with the noisy ring of the fitted drivers doctored to the recording's mean speed."""
+    t, meta = deep(stored, "ext20")
+    noisy = meta["rings"][1]
+    noisy["closed_ring"]["mean_speed"] = noisy["recording"]["mean_speed"]
+    noisy["closed_ring"]["speed_std"] = noisy["recording"]["speed_std"]
+    return t, meta, noisy
+
+
+def test_ext20_as_found(stored):
+    t, meta = stored("ext20")
+    rec = meta["rings"][0]["recording"]
+    near = [r for r in meta["rings"][:2] if abs(r["closed_ring"]["mean_speed"] / rec["mean_speed"] - 1) <= 0.1
+            and abs(r["closed_ring"]["speed_std"] / rec["speed_std"] - 1) <= 0.5 and not r["collisions"]]
+    assert holds("ext20", t, meta)[0] is bool(near)
+
+
+def test_ext20_a_ring_at_the_recordings_numbers_holds(stored):
+    t, meta, _ = _ext20_near(stored)
+    assert_holds("ext20", t, meta)
+
+
+def test_ext20_a_ring_without_the_spread_fails(stored):
+    t, meta, noisy = _ext20_near(stored)
+    noisy["closed_ring"]["speed_std"] = 0.49 * noisy["recording"]["speed_std"]
+    assert_fails("ext20", t, meta)
+
+
+def test_ext20_a_ring_that_collides_fails(stored):
+    t, meta, noisy = _ext20_near(stored)
+    noisy["collisions"] = 1
+    assert_fails("ext20", t, meta)
+
+
+def test_ext20_the_controller_does_not_count_fails(stored):
+    t, meta = deep(stored, "ext20")
+    controlled = meta["rings"][-1]
+    controlled["closed_ring"].update(mean_speed=controlled["recording"]["mean_speed"],
+                                     speed_std=controlled["recording"]["speed_std"])
+    controlled["collisions"] = 0
+    for r in meta["rings"][:2]:
+        r["closed_ring"]["mean_speed"] = 2 * r["recording"]["mean_speed"]
+    assert_fails("ext20", t, meta)
