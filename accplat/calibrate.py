@@ -716,11 +716,11 @@ class TraceFit:
 
         rows, each, seen = [], None, {}
         for v in speeds:
-            key = linearised(float(v))
-            if key not in seen:
-                # a replicate (or the point) with no equilibrium at v (idm above its v0) has NaN coefficients:
-                # its peak gain is NaN and handled below, not a warning on the user's terminal
-                with np.errstate(invalid="ignore", divide="ignore"):
+            # a replicate (or the point) with no equilibrium at v (idm above its v0) has NaN coefficients: its
+            # peak gain is NaN and handled below, not a warning on the user's terminal
+            with np.errstate(invalid="ignore", divide="ignore"):
+                key = linearised(float(v))
+                if key not in seen:
                     seen[key] = (stability.analyse_model(m, {}, float(v)),
                                  stability.analyse_model(m, values, float(v)) if values else None)
             r, got = seen[key]
