@@ -64,10 +64,11 @@ FIT_SEARCH = dict(popsize=6, maxiter=40, bootstrap=50)
 
 
 def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
-    """FIT.json's document for the ring trace at `path`: every car fitted with `law` (FITS) behind its recorded
-    leader (`share` 'per_driver': `accplat.api.calibrate(follower=n)` per car), or one set for the whole platoon
-    behind the recorded first car given to every car ('shared': follower 0), no recordings, each fit stored (and
-    found again) under `results_dir`."""
+    """FIT.json's document for the ring trace at `path`, no recordings, the fits stored (and found again) under
+    `results_dir`: `share` 'per_driver', every car fitted with `law` (FITS) on its own behind its recorded leader
+    (`accplat.api.calibrate(follower="all")`, whose report is the document); 'shared', one set for the whole platoon
+    behind the recorded first car (follower 0), given to every car (`car_entry`). progress(law, share, n, result)
+    after each fit (n: the car, 0 for the platoon's)."""
     import time
 
     from . import api, traces
@@ -77,38 +78,31 @@ def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
     names, bounds = FITS[law]
     trace = traces.read(path)
     start = time.perf_counter()
-
-    def fit(n: int):
-        got = api.calibrate(str(path), law=law, fit=names, bounds=bounds, follower=n, record=False,
-                            results_dir=results_dir, dt=FIT_DT, **FIT_SEARCH)
+    settings = dict(law=law, fit=names, bounds=bounds, record=False, results_dir=results_dir, dt=FIT_DT,
+                    **FIT_SEARCH)
+    if share == "per_driver":
+        got = api.calibrate(str(path), follower="all", **settings)
         if progress is not None:
-            progress(law, share, n, got)
-        return got
-
-    shared = fit(0) if share == "shared" else None
+            progress(law, share, 0, got)
+        return dict(got.report, trace=trace.path)
+    shared = api.calibrate(str(path), follower=0, **settings)
+    if progress is not None:
+        progress(law, share, 0, shared)
     cars = []
     for c, v in enumerate(trace.vehicles):
         ahead = trace.ahead_index(c)
         leader = None if ahead is None else trace.vehicles[ahead].number
-        cars.append(car_entry(shared if shared is not None else fit(v.number), v.number, v.label, leader))
+        cars.append(car_entry(shared, v.number, v.label, leader))
     return fits_document(trace, cars, [law], time.perf_counter() - start)
 
 
+def fitted_model(config: dict, report: dict) -> dict:
+    """The fitted model of a calibration (its stored config and report), as FIT.json's `model`: the platoon fit's
+    (accplat.kinds.platoon_fit.fitted_model: the fitted parameters and any limit raised for the fit)."""
+    from .config import from_dict
+    from .kinds import platoon_fit
 
-def fitted_model(config_model: dict, report: dict) -> dict:
-    """The fitted model of a calibration, as FIT.json's `model`: the calibration's [model] with the actuator's
-    limits as the fit raised them (`limits_raised`: the fit ran with them, accplat.calibrate.TraceFit.raise_limits)
-    and the fitted parameters; every Model field (its law's parameters and the others), `vehicles` left out."""
-    values = dict(config_model)
-    values.update({name: raised["fit"] for name, raised in (report.get("limits_raised") or {}).items()})
-    values.update(report["parameters"])
-    values.pop("vehicles", None)
-    model = with_b_max(build_section(Model, "model", values))
-    from .config import used_params
-
-    keep = used_params(model.law)
-    return {f.name: getattr(model, f.name) for f in dataclasses.fields(model) if f.name in keep
-            and f.name != "vehicles"}
+    return platoon_fit.fitted_model(from_dict(config), report)
 
 
 def _verdict_fields(report: dict) -> dict:
@@ -124,7 +118,7 @@ def car_entry(calibration, number: int, label: str, leader: int | None) -> dict:
     label and leader, its law, fitted model and parameters, the fit's errors and verdict, and its numerics. A shared
     fit (follower 0) gives each car of the platoon the same entry but for number, label and leader."""
     report, config = calibration.report, calibration.config
-    model = fitted_model(config["model"], report)
+    model = fitted_model(config, report)
     fit = dict(law=model["law"], rank=1, model=model, parameters=dict(report["parameters"]), **_verdict_fields(report))
     return dict(number=int(number), label=label, leader=None if leader is None else int(leader), law=model["law"],
                 model=model, parameters=dict(report["parameters"]), **_verdict_fields(report),

@@ -30,8 +30,9 @@ def fit_file(path: Path, out: Path, law: str, share: str) -> Path:
     target = out / f"fit_{law}_{share}.json"
     if not target.exists():
         doc = cr.build_fits(path, law, share, out.parent, progress=lambda law, share, n, got: print(
-            f"  fitted {law} {share} car {n}: rmse_gap {got.report['rmse_gap']:.3f} m, {got.report['seconds']:.0f} s"
-            f"{' (stored)' if got.cache_hit else ''}", file=sys.stderr, flush=True))
+            f"  fitted {law} {share}: " + (f"{len(got.report['cars'])} cars" if "cars" in got.report else
+                                           f"rmse_gap {got.report['rmse_gap']:.3f} m")
+            + f", {got.report['seconds']:.0f} s{' (stored)' if got.cache_hit else ''}", file=sys.stderr, flush=True))
         cr.write_json(target, doc)
     return target
 
