@@ -4,9 +4,9 @@ from the recorded positions and speeds at a stated time; the run's mean speed, s
 speed are compared with the recording's over the same time window.
 
 The fits come in the fit file that `accplat calibrate TRACE --follower all --json` writes (FIT.json: one entry per
-car with the fitted `model`); `car_entry` and `fits_document` write that format from `accplat.api.calibrate`
-results, `read_fits` reads it. The ring is the kernel's (accplat.simulate: a mixed platoon of per-vehicle
-parameter rows on a ring of the trace's circumference), the readings those of the ring kind
+car with the fitted `model`; accplat.ring_fits builds it); `car_entry` and `fits_document` write that format from a
+shared `accplat.api.calibrate` result, `read_fits` reads it. The ring is the kernel's (accplat.simulate: a mixed
+platoon of per-vehicle parameter rows on a ring of the trace's circumference), the readings those of the ring kind
 (accplat.kinds.ring.readings: the wave speed from road.wave_speed), applied alike to the recording and to the run.
 """
 
@@ -61,39 +61,6 @@ FIT_DT = 1.0 / 30.0
 # far longer: the default would not fit the study's 63 fits into an afternoon. The polish (L-BFGS-B from the best
 # member) is what settles the optimum; the ranges stay as declared.
 FIT_SEARCH = dict(popsize=6, maxiter=40, bootstrap=50)
-
-
-def build_fits(path, law: str, share: str, results_dir, progress=None) -> dict:
-    """FIT.json's document for the ring trace at `path`, no recordings, the fits stored (and found again) under
-    `results_dir`: `share` 'per_driver', every car fitted with `law` (FITS) on its own behind its recorded leader
-    (`accplat.api.calibrate(follower="all")`, whose report is the document); 'shared', one set for the whole platoon
-    behind the recorded first car (follower 0), given to every car (`car_entry`). progress(law, share, n, result)
-    after each fit (n: the car, 0 for the platoon's)."""
-    import time
-
-    from . import api, traces
-
-    if share not in SHARINGS:
-        raise ConfigError(f"sharing = {share!r}: allowed {', '.join(SHARINGS)}")
-    names, bounds = FITS[law]
-    trace = traces.read(path)
-    start = time.perf_counter()
-    settings = dict(law=law, fit=names, bounds=bounds, record=False, results_dir=results_dir, dt=FIT_DT,
-                    **FIT_SEARCH)
-    if share == "per_driver":
-        got = api.calibrate(str(path), follower="all", **settings)
-        if progress is not None:
-            progress(law, share, 0, got)
-        return dict(got.report, trace=trace.path)
-    shared = api.calibrate(str(path), follower=0, **settings)
-    if progress is not None:
-        progress(law, share, 0, shared)
-    cars = []
-    for c, v in enumerate(trace.vehicles):
-        ahead = trace.ahead_index(c)
-        leader = None if ahead is None else trace.vehicles[ahead].number
-        cars.append(car_entry(shared, v.number, v.label, leader))
-    return fits_document(trace, cars, [law], time.perf_counter() - start)
 
 
 def fitted_model(config: dict, report: dict) -> dict:

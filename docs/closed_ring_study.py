@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from accplat import closed_ring as cr
-from accplat import data, traces
+from accplat import data, ring_fits, traces
 
 LAWS = ("idm", "ovm", "linear_acc")
 # Acceleration noise [m/s^1.5] (noise.sigma_a, a Wiener process on each driver's acceleration; Treiber and Kesting's
@@ -29,7 +29,7 @@ def fit_file(path: Path, out: Path, law: str, share: str) -> Path:
     the code version (which keys the calibrations stored under `out`'s parent)."""
     target = out / f"fit_{law}_{share}.json"
     if not target.exists():
-        doc = cr.build_fits(path, law, share, out.parent, progress=lambda law, share, n, got: print(
+        doc = ring_fits.build_fits(path, law, share, out.parent, progress=lambda law, share, n, got: print(
             f"  fitted {law} {share}: " + (f"{len(got.report['cars'])} cars" if "cars" in got.report else
                                            f"rmse_gap {got.report['rmse_gap']:.3f} m")
             + f", {got.report['seconds']:.0f} s{' (stored)' if got.cache_hit else ''}", file=sys.stderr, flush=True))

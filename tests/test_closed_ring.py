@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from accplat import closed_ring as cr
-from accplat import road, simulate, traces
+from accplat import ring_fits, road, simulate, traces
 from accplat.cli import app
 from accplat.config import Model, Numerics, build_section
 
@@ -252,7 +252,7 @@ def test_the_arizona_rings_fitted_drivers_keep_its_speed_but_not_its_wave(shippe
     MEAN_MARGIN, the stop-and-go wave is not reproduced (what the study finds for every law and sharing)."""
     path = real("ared_ring_expA")
     trace = traces.read(path)
-    doc = cr.build_fits(path, "linear_acc", "per_driver", shipped_results)
+    doc = ring_fits.build_fits(path, "linear_acc", "per_driver", shipped_results)
     cr.write_json(tmp_path / "FIT.json", doc)
     models, num, _ = cr.read_fits(tmp_path / "FIT.json", trace)
     out = cr.closed_ring(trace, models, num)
