@@ -767,30 +767,37 @@ def _ext18_decided_stable(stored, name):
     assert_fails(name, t, meta)
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_short_holds(stored):
     _ext18_as_found(stored, "ext18_short")
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_short_a_car_decided_stable_fails(stored):
     _ext18_decided_stable(stored, "ext18_short")
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_medium_holds(stored):
     _ext18_as_found(stored, "ext18_medium")
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_medium_a_car_decided_stable_fails(stored):
     _ext18_decided_stable(stored, "ext18_medium")
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_long_holds(stored):
     _ext18_as_found(stored, "ext18_long")
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_long_a_car_decided_stable_fails(stored):
     _ext18_decided_stable(stored, "ext18_long")
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext18_nothing_decided_is_open(stored):
     t, meta = deep(stored, "ext18_short")
     for car in meta["cars"]:
@@ -801,10 +808,12 @@ def test_ext18_nothing_decided_is_open(stored):
 
 # --- ext19: the wave grows inside the platoon, recorded and replayed ----------------------------------------------
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext19_holds(stored):
     assert_holds("ext19", *stored("ext19"))
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext19_a_platoon_whose_recorded_wave_does_not_grow_fails(stored):
     t, meta = deep(stored, "ext19")
     o = meta["oscillation"]
@@ -813,6 +822,7 @@ def test_ext19_a_platoon_whose_recorded_wave_does_not_grow_fails(stored):
     assert_fails("ext19", t, meta)
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext19_a_replay_that_damps_the_wave_fails(stored):
     t, meta = deep(stored, "ext19")
     o = meta["oscillation"]
@@ -832,6 +842,7 @@ def _ext20_near(stored):
     return t, meta, noisy
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext20_as_found(stored):
     t, meta = stored("ext20")
     rec = meta["rings"][0]["recording"]
@@ -840,23 +851,27 @@ def test_ext20_as_found(stored):
     assert holds("ext20", t, meta)[0] is bool(near)
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext20_a_ring_at_the_recordings_numbers_holds(stored):
     t, meta, _ = _ext20_near(stored)
     assert_holds("ext20", t, meta)
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext20_a_ring_without_the_spread_fails(stored):
     t, meta, noisy = _ext20_near(stored)
     noisy["closed_ring"]["speed_std"] = 0.49 * noisy["recording"]["speed_std"]
     assert_fails("ext20", t, meta)
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext20_a_ring_that_collides_fails(stored):
     t, meta, noisy = _ext20_near(stored)
     noisy["collisions"] = 1
     assert_fails("ext20", t, meta)
 
 
+@pytest.mark.slow  # fits measured platoons: minutes (make test only)
 def test_ext20_the_controller_does_not_count_fails(stored):
     t, meta = deep(stored, "ext20")
     controlled = meta["rings"][-1]
