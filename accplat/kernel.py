@@ -154,6 +154,15 @@ _command = njit(**INLINE)(_generated(
     dict(_COMMANDS, np=np)))
 
 
+@njit(**JIT)
+def _initial_command(law, c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front, a_front):
+    """`_command` as a function of its own, not inlined: the command of the initial state that fills a delay line
+    (history_initial), in both loops before their time loop. numba deep-copies an inlined function's whole IR,
+    every law and elementary function in it, at each call site (docs/performance.md, "What a cold compile spends
+    now"); called here, the laws are compiled once for both loops' histories instead of once more in each."""
+    return _command(law, c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front, a_front)
+
+
 # The laws with a state of their own (laws.STATEFUL): whether a law id is one, its start and its command with the
 # state, each dispatched over those ids as `_command` is over all of them.
 _STATE_ARGS = "c0, c1, c2, c3, c4, c5, c6, c7, H, v, v_front"
@@ -277,8 +286,9 @@ def _run_one(p, nd, H, v, a, v_lead, a_lead, dt, semi_implicit, speed_floor, thr
         for i in range(n_veh):
             if nd[i] > 0:  # the command of the initial state (the law at t = 0) fills vehicle i's delay line
                 cl, cc = (PARAM_LAW_BEFORE, PARAM_CB0) if p[i, PARAM_ENGAGE] > 0.0 else (PARAM_LAW, PARAM_C0)
-                A = _command(int(p[i, cl]), p[i, cc], p[i, cc + 1], p[i, cc + 2], p[i, cc + 3], p[i, cc + 4],
-                             p[i, cc + 5], p[i, cc + 6], p[i, cc + 7], H[i], v[i], v_front, a_front)
+                A = _initial_command(int(p[i, cl]), p[i, cc], p[i, cc + 1], p[i, cc + 2], p[i, cc + 3],
+                                     p[i, cc + 4], p[i, cc + 5], p[i, cc + 6], p[i, cc + 7], H[i], v[i], v_front,
+                                     a_front)
                 ring[:, i] = _clip(A - p[i, PARAM_XI] * a[i], -p[i, PARAM_B_MAX], p[i, PARAM_A_MAX])
             v_front, a_front = v[i], a[i]
     status, event_t, event_n = STATUS_OK, -1.0, -1
@@ -1013,9 +1023,9 @@ def _lanes_chunk(runs, params, delay_steps, H0, v0, a0, v_lead0, a_lead, dt, sem
             if history_initial:  # as _run_one: the command of the initial state fills the delay line
                 if nd[i] > 0:
                     q = lp[i if mixed else 0]
-                    A = _command(law[i], q[LP_C0, ln], q[LP_C0 + 1, ln], q[LP_C0 + 2, ln], q[LP_C0 + 3, ln],
-                                 q[LP_C0 + 4, ln], q[LP_C0 + 5, ln], q[LP_C0 + 6, ln], q[LP_C0 + 7, ln], H0[r, i],
-                                 v0[r, i], v_front, a_front)
+                    A = _initial_command(law[i], q[LP_C0, ln], q[LP_C0 + 1, ln], q[LP_C0 + 2, ln],
+                                         q[LP_C0 + 3, ln], q[LP_C0 + 4, ln], q[LP_C0 + 5, ln], q[LP_C0 + 6, ln],
+                                         q[LP_C0 + 7, ln], H0[r, i], v0[r, i], v_front, a_front)
                     ring[:, i, ln] = _clip(A - q[LP_XI, ln] * a0[r, i], -q[LP_B_MAX, ln], q[LP_A_MAX, ln])
                 v_front, a_front = v0[r, i], a0[r, i]
             s[F_MIN_H, ln], s[F_PEAK_A, ln] = H0[r, i], abs(a0[r, i])
